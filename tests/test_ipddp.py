@@ -24,8 +24,8 @@ P_REF_B1 = np.array([0.0, 0.0, 0.5])
 SPHERE_B2 = ObstacleConstraint("sphere", (0.5, 0.0, 0.75), 0.2)
 
 
-def _b1(obstacles=()):
-    return QuadrotorOcp(x0=hover_state((1.0, 0.0, 1.0)), p_ref=P_REF_B1, obstacles=obstacles)
+def _b1(obstacles=(), **kw):
+    return QuadrotorOcp(x0=hover_state((1.0, 0.0, 1.0)), p_ref=P_REF_B1, obstacles=obstacles, **kw)
 
 
 def _b3():
@@ -366,33 +366,50 @@ def test_quad_cost_gauss_newton_hessian_exact_on_linear_residuals():
         np.testing.assert_allclose(d["luu"][k], Hfd, rtol=1e-5, atol=1e-4, err_msg=f"luu vs FD at knot {k}")
 
 
-def test_quad_constraints_values_and_jacobians():
+@pytest.mark.parametrize("intersample", [False, True])
+def test_quad_constraints_values_and_jacobians(intersample):
+    """Kernel constraint values equal the numpy reference and its Jacobians equal central finite
+    differences, for knot and between-knot (segment) constraints, with an infeasible-start
+    relaxation active (the start is inside the sphere's margin)."""
+    from dampc_drake.core.ocp import segment_distance
     rng = np.random.default_rng(99)
     N, dt = 8, 0.05
     params = QuadrotorParams()
     model = QuadrotorModel(params)
     obstacles = (ObstacleConstraint("sphere", (0.3, 0.1, 1.1), 0.3, margin=0.05),
                  ObstacleConstraint("cylinder", (-0.2, 0.4, 0.0), 0.25, margin=0.02))
-    x0 = hover_state((0.1, 0.2, 1.0))
+    x0 = hover_state((0.1, 0.2, 0.85))  # 0.015 m inside the sphere's margin
     x0[3:7] = quat_exp(np.array([0.2, -0.1, 0.3]))
     x0[7:] = rng.normal(0.0, 0.5, 6)
     U = rng.uniform(3.0, 8.0, (N, 4))
     U[0, 0], U[1, 2] = 21.0, -0.5  # box violated: values must still be right
-    ocp = QuadrotorOcp(x0=x0, p_ref=P_REF_B1, N=N, dt=dt, obstacles=obstacles)
+    ocp = QuadrotorOcp(x0=x0, p_ref=P_REF_B1, N=N, dt=dt, obstacles=obstacles, intersample=intersample)
+    assert ocp.relax[0, 0] > 0.0 and ocp.relax[:, 1].max() == 0.0, "only the violated obstacle is relaxed"
     X = model.rollout(x0, U, dt)
     A, B = model.linearize(X, U, dt)
     nc = ocp.nc
     c = np.empty((N, nc)); cx = np.empty((N, nc, 12)); cu = np.empty((N, nc, 4))
-    kern.quad_constraints(X, U, A, B, obstacle_array(obstacles), params.u_min, params.u_max, c, cx, cu, True)
+    kern.quad_constraints(X, U, A, B, obstacle_array(obstacles), ocp.relax, intersample, params.u_min,
+                          params.u_max, c, cx, cu, True)
     np.testing.assert_allclose(c, ocp.constraint_values(X, U), rtol=0, atol=1e-10,
                                err_msg="quad_constraints vs QuadrotorOcp.constraint_values")
     h = 1e-6
+    stage = [0]
 
     def obs_rows(xk, uk):
         p = model.step(xk, uk, dt)[:3]
-        return np.array([-(o.signed_distance(p) - o.margin) for o in obstacles])
+        out = []
+        for j, o in enumerate(obstacles):
+            if intersample:
+                dist = float(segment_distance(xk[:3], p, o.center, o.kind == "cylinder")) - o.radius
+            else:
+                dist = o.signed_distance(p)
+            out.append(-(dist - o.margin) - ocp.relax[stage[0], j])
+        return np.array(out)
 
     for k in range(N):
+        stage[0] = k
+        np.testing.assert_allclose(c[k, 8:], obs_rows(X[k], U[k]), rtol=0, atol=1e-10, err_msg=f"values, stage {k}")
         cx_fd = np.empty((len(obstacles), 12))
         for j in range(12):
             e = np.zeros(12); e[j] = h
@@ -550,8 +567,9 @@ def _assert_failed_least_violating(ocp, res, lower_bound, label):
 
 def test_unavoidable_cylinder_returns_failed():
     """x0 on the axis of a cylinder of radius 0.5: in the first 50 ms the position can move at most
-    1/2 (4 u_max / m) dt^2 = 4.6 cm, so the knot-1 violation is >= 0.45 m whatever the inputs."""
-    ocp = _b1((ObstacleConstraint("cylinder", (1.0, 0.0, 0.0), 0.5),))
+    1/2 (4 u_max / m) dt^2 = 4.6 cm, so the knot-1 violation is >= 0.45 m whatever the inputs.
+    Without the infeasible-start relaxation (``recover=False``) the solve must report failure."""
+    ocp = _b1((ObstacleConstraint("cylinder", (1.0, 0.0, 0.0), 0.5),), recover=False)
     res = IpddpSolver().solve(ocp)
     a_max = 4 * ocp.params.u_max / ocp.params.mass
     _assert_failed_least_violating(ocp, res, 0.5 - 0.5 * a_max * ocp.dt ** 2, "cylinder r=0.5 around x0")
@@ -561,14 +579,14 @@ def test_weak_rotors_over_obstacle_returns_failed():
     """u_max below hover thrust: the drone falls into a cylinder below it whatever it does at knot 1."""
     params = QuadrotorParams(u_max=3.0)  # 4 * 3 N < m g = 21.4 N
     ocp = QuadrotorOcp(x0=hover_state((1.0, 0.0, 1.0)), p_ref=P_REF_B1, params=params,
-                       obstacles=(ObstacleConstraint("cylinder", (1.0, 0.0, 0.0), 0.5),))
+                       obstacles=(ObstacleConstraint("cylinder", (1.0, 0.0, 0.0), 0.5),), recover=False)
     res = IpddpSolver().solve(ocp)
     _assert_failed_least_violating(ocp, res, 0.45, "u_max=3 N, cylinder r=0.5 around x0")
 
 
 @pytest.mark.parametrize("radius", [5.0, 50.0])
 def test_x0_at_centre_of_big_sphere_returns_failed(radius):
-    ocp = _b1((ObstacleConstraint("sphere", (1.0, 0.0, 1.0), radius),))
+    ocp = _b1((ObstacleConstraint("sphere", (1.0, 0.0, 1.0), radius),), recover=False)
     res = IpddpSolver().solve(ocp)  # must not raise
     a_max = 4 * ocp.params.u_max / ocp.params.mass
     _assert_failed_least_violating(ocp, res, radius - 0.5 * a_max * ocp.dt ** 2, f"x0 at centre of sphere r={radius}")

@@ -335,47 +335,88 @@ def _obstacle_offset(p, ob):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _stage_values(p_next, u, obs, umin, umax, out):
+def _segment_offset(pa, pb, ob):
+    """Offset (d0, d1, d2) from obstacle ob to the closest point of the segment [pa, pb], its norm
+    and the segment parameter lam in [0, 1] of that point (cylinder, ob[4] = 1: in the xy plane).
+
+    By the envelope theorem the distance's gradient is ``(1 - lam) n`` with respect to pa and
+    ``lam n`` with respect to pb (n the unit offset), also where lam is clipped to 0 or 1.
+    """
+    cyl = ob[4] > 0.5
+    e0 = pb[0] - pa[0]
+    e1 = pb[1] - pa[1]
+    e2 = 0.0 if cyl else pb[2] - pa[2]
+    a0 = pa[0] - ob[0]
+    a1 = pa[1] - ob[1]
+    a2 = 0.0 if cyl else pa[2] - ob[2]
+    ee = e0 * e0 + e1 * e1 + e2 * e2
+    lam = 0.0
+    if ee > 1e-18:
+        lam = -(a0 * e0 + a1 * e1 + a2 * e2) / ee
+        lam = min(1.0, max(0.0, lam))
+    d0 = a0 + lam * e0
+    d1 = a1 + lam * e1
+    d2 = a2 + lam * e2
+    return d0, d1, d2, np.sqrt(d0 * d0 + d1 * d1 + d2 * d2), lam
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _stage_values(p_prev, p_next, u, obs, relax, chord, umin, umax, out):
     """One stage's constraint values into out (nc,): boxes [u - umax, umin - u], then one row per
-    obstacle, (radius + margin) - distance of the next position."""
+    obstacle, (radius + margin - relax) - distance. The distance is that of the next position
+    (``chord`` False: knots only) or of the segment [p_prev, p_next] (``chord`` True)."""
     nu = u.shape[0]
     for i in range(nu):
         out[i] = u[i] - umax
         out[nu + i] = umin - u[i]
     for j in range(obs.shape[0]):
-        out[2 * nu + j] = obs[j, 3] - _obstacle_offset(p_next, obs[j])[3]
+        if chord:
+            dist = _segment_offset(p_prev, p_next, obs[j])[3]
+        else:
+            dist = _obstacle_offset(p_next, obs[j])[3]
+        out[2 * nu + j] = obs[j, 3] - relax[j] - dist
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def quad_constraints(X, U, A, B, obs, umin, umax, c, cx, cu, with_jac):
-    """Stage constraints: boxes on u_k (rows 0..2nu-1), obstacles on p_{k+1} (rows 2nu..)."""
+def quad_constraints(X, U, A, B, obs, relax, chord, umin, umax, c, cx, cu, with_jac):
+    """Stage constraints: boxes on u_k (rows 0..2nu-1), obstacles (rows 2nu..) on p_{k+1}
+    (knots) or on the segment [p_k, p_{k+1}] (``chord``); relax (N, n_obstacles) [m] is subtracted
+    from the radii (infeasible-start relaxation, ``core.ocp.start_relaxation``)."""
     N, nu = U.shape
     nob = obs.shape[0]
     if with_jac:
         cx[:, :, :] = 0.0
         cu[:, :, :] = 0.0
     for k in range(N):
-        _stage_values(X[k + 1], U[k], obs, umin, umax, c[k])
+        _stage_values(X[k], X[k + 1], U[k], obs, relax[k], chord, umin, umax, c[k])
         if not with_jac:
             continue
         for i in range(nu):
             cu[k, i, i] = 1.0
             cu[k, nu + i, i] = -1.0
         for j in range(nob):
-            d0, d1, d2, n = _obstacle_offset(X[k + 1], obs[j])
+            lam = 1.0
+            if chord:
+                d0, d1, d2, n, lam = _segment_offset(X[k], X[k + 1], obs[j])
+            else:
+                d0, d1, d2, n = _obstacle_offset(X[k + 1], obs[j])
             n = max(n, 1e-12)
             h0 = -d0 / n
             h1 = -d1 / n
             h2 = -d2 / n
             row = 2 * nu + j
             for a in range(A.shape[2]):
-                cx[k, row, a] = h0 * A[k, 0, a] + h1 * A[k, 1, a] + h2 * A[k, 2, a]
+                cx[k, row, a] = lam * (h0 * A[k, 0, a] + h1 * A[k, 1, a] + h2 * A[k, 2, a])
+            if lam < 1.0:  # the segment's start p_k: world position = first 3 tangent coordinates
+                cx[k, row, 0] += (1.0 - lam) * h0
+                cx[k, row, 1] += (1.0 - lam) * h1
+                cx[k, row, 2] += (1.0 - lam) * h2
             for a in range(nu):
-                cu[k, row, a] = h0 * B[k, 0, a] + h1 * B[k, 1, a] + h2 * B[k, 2, a]
+                cu[k, row, a] = lam * (h0 * B[k, 0, a] + h1 * B[k, 1, a] + h2 * B[k, 2, a])
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def quad_forward(x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, n_box, obs, umin, umax,
+def quad_forward(x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, n_box, obs, relax, chord, umin, umax,
                  dW, dt, m, g, J, Jinv, Bal, Xn, Un, sn, yn, cn):
     """Forward pass at step alpha: new trajectory, duals, slacks and constraint values.
 
@@ -406,7 +447,7 @@ def quad_forward(x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, n_box, obs, umin
         for i in range(13):
             if not np.isfinite(Xn[k + 1, i]):
                 return False
-        _stage_values(Xn[k + 1], Un[k], obs, umin, umax, cn[k])
+        _stage_values(Xn[k], Xn[k + 1], Un[k], obs, relax[k], chord, umin, umax, cn[k])
         for q in range(n_box):
             yn[k, q] = -cn[k, q]
     return True

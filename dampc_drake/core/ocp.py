@@ -15,10 +15,24 @@ Two kinds of constraints:
 
 * input boxes ``u_lo <= u <= u_hi``, handled with the *feasible* interior-point variant (the slack
   is eliminated, ``y = -c``), so every iterate, and hence every returned input, is inside the box;
-* obstacles (``Sphere``, vertical ``Cylinder``) as ``r + margin - dist(p_{k+1}, obstacle) <= 0``
+* obstacles (``Sphere``, vertical ``Cylinder``) as ``r + margin - relax_k - dist_k <= 0``
   (a distance, so gradients have unit norm), handled with the *infeasible* variant (explicit
   slack ``y >= 0``, ``c + y = 0`` reached at convergence), so a warm start that cuts through an
-  obstacle is admissible.
+  obstacle is admissible. ``dist_k`` is the distance of the knot p_{k+1} (``intersample`` False,
+  the paper's setting) or of the whole segment [p_k, p_{k+1}] (``intersample`` True, see
+  "Between knots" below). ``relax_k`` is zero unless the start state already violates a
+  constraint (see ``start_relaxation``).
+
+Between knots. With constraints at the knots only, a plan whose knots are all clear may cut an
+obstacle between two of them, and the closed loop does: in scenario 3 every controller cut the
+obstacle surface by up to 1.8 mm between the 50 ms knots, also without disturbance. With
+``intersample`` the constraint is the distance from the obstacle to the chord [p_k, p_{k+1}]
+(closest point at segment parameter lam; its gradient is (1 - lam) n on p_k and lam n on p_{k+1},
+envelope theorem, so it costs one extra 3-vector per row and no extra Jacobian). The flown path
+between knots deviates from the chord by its sagitta, a dt^2 / 8 for a lateral acceleration a
+(0.3 mm at 1 m/s^2 and dt = 50 ms); the measured closed-loop clearances with both settings are
+in README.md ("Obstacle safety") and ``tests/test_safety.py`` checks a plan whose knots are
+clear but whose chord cuts an obstacle.
 
 Models: the quadrotor (``QuadrotorOcpModel``: numba kernels, fast path) or any ``GenericModel``
 that supplies ``step``, ``jacobians``, ``integrate``, ``difference`` as numpy callables (the
@@ -69,6 +83,79 @@ class ObstacleConstraint:
         if self.kind == "cylinder":
             d = d[..., :2]
         return np.linalg.norm(d, axis=-1) - self.radius
+
+
+def segment_distance(pa, pb, center, cylinder: bool) -> np.ndarray:
+    """Distance from ``center`` to the segments [pa, pb] (..., 3); a cylinder ignores z."""
+    pa = np.asarray(pa, float)
+    pb = np.asarray(pb, float)
+    c = np.asarray(center, float)
+    a = pa - c
+    e = pb - pa
+    if cylinder:
+        a = a[..., :2]
+        e = e[..., :2]
+    ee = np.sum(e * e, axis=-1)
+    lam = np.where(ee > 1e-18, -np.sum(a * e, axis=-1) / np.where(ee > 1e-18, ee, 1.0), 0.0)
+    lam = np.clip(lam, 0.0, 1.0)
+    return np.linalg.norm(a + lam[..., None] * e, axis=-1)
+
+
+#: Infeasible-start relaxation (``start_relaxation``): the acceleration [m/s^2] the plan may need
+#: to leave a violated constraint, the floor of the recovery time [s] and the extra room [m] that
+#: keeps the relaxed constraint strictly feasible at the start.
+RECOVERY_ACCEL = 1.0
+RECOVERY_MIN_TIME = 0.3
+RECOVERY_EPS = 1e-3
+#: Dead time [s] before the relaxation starts to shrink: an underactuated vehicle must first turn
+#: its thrust (a quadrotor tilts in about 0.1 s) before it can accelerate out of the violated set.
+RECOVERY_DEAD_TIME = 0.1
+
+
+def start_relaxation(x0, obstacles, N: int, dt: float, intersample: bool) -> np.ndarray:
+    """(N, n_obstacles) [m] amounts subtracted from the obstacle radii when the start state
+    already violates them, so that the problem from an infeasible start is feasible and its plan
+    leaves the violated set.
+
+    For an obstacle violated by v0 = r + margin - dist(p0) > 0, approached at the outward-normal
+    speed -v_in (v_in > 0 moving inward), the vehicle goes on inward for the dead time t_d =
+    ``RECOVERY_DEAD_TIME`` (it must tilt first) and then needs the braking distance v_in^2 /
+    (2 a_rec), with a_rec = ``RECOVERY_ACCEL``: b = v_in t_d + v_in^2 / (2 a_rec). The constraint
+    at time t is relaxed by (v0 + b + eps) s((t - t_d) / T) with the smoothstep
+    s(tau) = 1 - 3 tau^2 + 2 tau^3 (1 for tau <= 0, 0 for tau >= 1): the allowed violation shrinks
+    monotonically from the start's own (plus the braking room) to zero at t_d + T, with zero rate
+    at both ends. s has a peak second derivative of 6 / T^2, so T = sqrt(6 (v0 + b + eps) / a_rec)
+    + 2 v_in / a_rec asks for an outward acceleration of about a_rec after the braking; T is kept
+    within [``RECOVERY_MIN_TIME``, N dt]. Measured on 200 random starts inside the margin of, or
+    inside, random spheres and pillars (``tests/test_safety.py``): with a_rec = 2 m/s^2 and no dead
+    time 21 % of the cold solves failed (the plan cannot tilt fast enough); with these values
+    fewer than 1 %. Constraints not violated at the start are not relaxed. The
+    relaxation is recomputed at every MPC solve from the current start state, so it vanishes as
+    soon as the vehicle is outside the (tightened) obstacle.
+    """
+    x0 = np.asarray(x0, float)
+    p0 = x0[:3]
+    relax = np.zeros((N, len(obstacles)))
+    if x0.shape[0] >= 10:
+        v_W = quat_to_rot(x0[3:7] / np.linalg.norm(x0[3:7])) @ x0[7:10]
+    else:
+        v_W = np.zeros(3)
+    for j, o in enumerate(obstacles):
+        v0 = -(float(o.signed_distance(p0)) - o.margin)
+        if v0 <= 0.0:
+            continue
+        n = p0 - np.asarray(o.center, float)
+        if o.kind == "cylinder":
+            n[2] = 0.0
+        nn = np.linalg.norm(n)
+        v_in = max(0.0, -float(n @ v_W) / nn) if nn > 1e-12 else float(np.linalg.norm(v_W))
+        amp = v0 + v_in * RECOVERY_DEAD_TIME + v_in ** 2 / (2.0 * RECOVERY_ACCEL) + RECOVERY_EPS
+        T = np.sqrt(6.0 * amp / RECOVERY_ACCEL) + 2.0 * v_in / RECOVERY_ACCEL
+        T = float(np.clip(T, RECOVERY_MIN_TIME, N * dt))
+        t = dt * (np.arange(N) + (0.0 if intersample else 1.0))  # the segment's start / the knot
+        tau = np.clip((t - RECOVERY_DEAD_TIME) / T, 0.0, 1.0)
+        relax[:, j] = amp * (1.0 - 3.0 * tau ** 2 + 2.0 * tau ** 3)
+    return relax
 
 
 def obstacle_array(obstacles) -> np.ndarray:
@@ -164,6 +251,8 @@ class QuadrotorOcp:
     u_ref: np.ndarray | None = None
     d_W: np.ndarray | None = None
     obstacles: tuple = ()
+    intersample: bool = False  # obstacle constraints on the segments between knots (module docstring)
+    recover: bool = True  # relax constraints the start state violates (``start_relaxation``)
 
     nx = 13
     ndx = 12
@@ -197,6 +286,9 @@ class QuadrotorOcp:
         for o in self.obstacles:
             if not isinstance(o, ObstacleConstraint):
                 raise ValueError(f"obstacles must be ObstacleConstraint, got {o!r}")
+        self.intersample = bool(self.intersample)
+        self.relax = (start_relaxation(self.x0, self.obstacles, self.N, self.dt, self.intersample)
+                      if self.recover else np.zeros((self.N, len(self.obstacles))))
 
     @staticmethod
     def _traj(name, value, n, m):
@@ -255,7 +347,11 @@ class QuadrotorOcp:
         c[:, :4] = U - P.u_max
         c[:, 4:8] = P.u_min - U
         for j, o in enumerate(self.obstacles):
-            c[:, 8 + j] = -(o.signed_distance(X[1:, :3]) - o.margin)
+            if self.intersample:
+                dist = segment_distance(X[:-1, :3], X[1:, :3], o.center, o.kind == "cylinder") - o.radius
+            else:
+                dist = o.signed_distance(X[1:, :3])
+            c[:, 8 + j] = -(dist - o.margin) - self.relax[:, j]
         return c
 
     def max_violation(self, X, U) -> float:
