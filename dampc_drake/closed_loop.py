@@ -23,7 +23,9 @@ plant step (the estimate at t is computed from the state at t, i.e. of the wrenc
 FOR time t made one MPC period earlier, eq. 40; only at the instants where such a prediction
 exists, NaN elsewhere), ``u``, ``d_true_world``, ``d_hat_world`` (NaN without observer),
 ``p_ref``, ``solve_time_s``, ``solver_status``, ``solver_iterations`` (one per MPC solve),
-``bound_eq45`` (eq. 45 bound for DA-MPC, NaN otherwise), ``tightening_m``, ``wall_time_s``.
+``bound_eq45`` (eq. 45 bound for DA-MPC, NaN otherwise), ``tightening_m``, ``wall_time_s``,
+``fallback`` and ``cold_restart`` (one per MPC tick: the closed-loop fallback was applied / the
+tick solved cold after discarding its warm start, ``core.mpc``), ``vehicle_radius_m``.
 """
 from __future__ import annotations
 
@@ -55,9 +57,18 @@ def ndob_params_for(scenario) -> NdobParams:
     return NdobParams(gamma2=scenario.ndob_gamma2, dt=scenario.ndob_dt)
 
 
-def obstacle_constraints(scenario) -> tuple:
-    return tuple(ObstacleConstraint(o.kind, tuple(o.center), float(o.radius) + float(scenario.body_radius))
-                 for o in scenario.obstacles)
+def vehicle_radius(scenario, params: QuadrotorParams) -> float:
+    """The vehicle's collision radius [m]: the scenario's ``vehicle_radius``, or by default the
+    airframe's bounding sphere (``QuadrotorParams.collision_radius``). Used by every
+    controller's obstacle constraints, by the metrics and by the figures."""
+    return scenario.resolved_vehicle_radius(params)
+
+
+def obstacle_constraints(scenario, params: QuadrotorParams) -> tuple:
+    """The obstacles grown by the vehicle radius (every controller); DA-MPC's eq. 45 tightening
+    is added on top by ``MpcSettings.tightening``."""
+    rv = vehicle_radius(scenario, params)
+    return tuple(ObstacleConstraint(o.kind, tuple(o.center), float(o.radius) + rv) for o in scenario.obstacles)
 
 
 def disturbance_bound_terms(scenario):
@@ -81,14 +92,15 @@ def eq45_bound(scenario, params: QuadrotorParams) -> float:
                                     bound_period(scenario))
 
 
-def mpc_settings_for(scenario, controller: str, params: QuadrotorParams, tightening: float | None = None) -> MpcSettings:
+def mpc_settings_for(scenario, controller: str, params: QuadrotorParams, tightening: float | None = None,
+                     fault_windows=()) -> MpcSettings:
     """MPC settings of ``controller`` on ``scenario``. ``tightening`` [m] overrides the obstacle
     margin (default: eq. 45 radius for DA-MPC, 0 for the others, as in the paper); the ablation
     benchmark uses it to give vanilla MPC the DA-MPC's margin."""
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r} (known: {', '.join(CONTROLLERS)})")
     mode = "da" if controller == "da-mpc" else "vanilla"
-    obstacles = obstacle_constraints(scenario)
+    obstacles = obstacle_constraints(scenario, params)
     tight = eq45_bound(scenario, params) if (mode == "da" and obstacles) else 0.0
     if tightening is not None:
         if not (np.isfinite(tightening) and tightening >= 0):
@@ -98,7 +110,9 @@ def mpc_settings_for(scenario, controller: str, params: QuadrotorParams, tighten
     # t = 4 s without warning. Trajectories (circle, line) are previewed over the horizon.
     preview = not isinstance(scenario.reference, PiecewiseConstantReference)
     return MpcSettings(mode=mode, period=scenario.mpc_dt, N=scenario.horizon_steps, knot_dt=scenario.horizon_dt,
-                       obstacles=obstacles, tightening=tight, preview=preview)
+                       obstacles=obstacles, tightening=tight, preview=preview,
+                       intersample=bool(getattr(scenario, "intersample", True)),
+                       fault_windows=tuple(fault_windows))
 
 
 @dataclass
@@ -112,9 +126,10 @@ class ClosedLoop:
 
 
 def build_diagram(scenario, controller: str, params: QuadrotorParams | None = None,
-                  l1: L1Params | None = None, tightening: float | None = None) -> ClosedLoop:
+                  l1: L1Params | None = None, tightening: float | None = None, fault_windows=()) -> ClosedLoop:
+    """``fault_windows`` ((t0, t1), ...) [s]: MPC solves forced to fail there (fault injection)."""
     params = params or QuadrotorParams()
-    settings = mpc_settings_for(scenario, controller, params, tightening)
+    settings = mpc_settings_for(scenario, controller, params, tightening, fault_windows)
     dtp = scenario.plant_dt
     b = DiagramBuilder()
     x0 = hover_state(scenario.p0)
@@ -170,9 +185,9 @@ def build_diagram(scenario, controller: str, params: QuadrotorParams | None = No
 
 
 def simulate(scenario, controller: str, progress_cb=None, params: QuadrotorParams | None = None,
-             chunk_s: float = 0.1, tightening: float | None = None) -> dict:
+             chunk_s: float = 0.1, tightening: float | None = None, fault_windows=()) -> dict:
     """Simulate one controller on one scenario; return the log dict (module docstring)."""
-    loop = build_diagram(scenario, controller, params, tightening=tightening)
+    loop = build_diagram(scenario, controller, params, tightening=tightening, fault_windows=fault_windows)
     sim = Simulator(loop.diagram)
     ctx = sim.get_mutable_context()
     set_plant_state(loop.plant, loop.plant.GetMyMutableContextFromRoot(ctx), hover_state(scenario.p0))
@@ -191,10 +206,10 @@ def simulate(scenario, controller: str, progress_cb=None, params: QuadrotorParam
         if progress_cb is not None:
             progress_cb(t)
     wall = time.perf_counter() - wall0
-    return collect_logs(scenario, loop, ctx, wall)
+    return collect_logs(scenario, loop, ctx, wall, params)
 
 
-def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float) -> dict:
+def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float, params: QuadrotorParams | None = None) -> dict:
     def get(name):
         lg = loop.loggers[name].FindLog(ctx)
         return lg.sample_times().copy(), lg.data().T.copy()
@@ -224,6 +239,9 @@ def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float) -> dict:
     out["solve_time_s"] = st[solved, 2]
     out["solver_status"] = st[solved, 0].astype(int)
     out["solver_iterations"] = st[solved, 1].astype(int)
+    out["fallback"] = st[solved | (st[:, 0] == 4), 4].astype(bool)  # per MPC tick: fallback applied
+    out["cold_restart"] = st[solved, 5].astype(bool)
+    out["vehicle_radius_m"] = float(vehicle_radius(scenario, params or QuadrotorParams()))
     out["p_ref"] = np.asarray(scenario.reference.values(t), float)
     out["bound_eq45"] = np.full(n, loop.bound)
     out["tightening_m"] = float(loop.settings.tightening)

@@ -9,9 +9,18 @@ A log is a dict of numpy arrays (see ``LOG_SHAPES`` and the README): ``t`` (T,) 
 
 Conventions:
 - position error e = p_real - p_ref (world frame);
-- obstacle clearance = distance from the vehicle's position to the obstacle surface minus
-  ``body_radius`` (0 by default: the vehicle is a point; a cylinder's distance is horizontal);
-  ``collided`` = clearance < 0 at any logged sample;
+- obstacle clearance = distance from the vehicle's position to the obstacle surface minus the
+  vehicle radius (the log's ``vehicle_radius_m``: the scenario's ``vehicle_radius``, by default
+  the airframe's bounding sphere; a cylinder's distance is horizontal), over every plant sample
+  (1 kHz), so cuts between MPC knots count; ``collided`` = clearance < 0 at any logged sample;
+  ``time_inside_margin_s`` = time with clearance below the controller's own tightening
+  (``tightening_m``: DA-MPC's eq. 45 radius, 0 for the others, where it equals the time in
+  collision ``time_in_collision_s``);
+- steady-state error of a disturbance interval [t0, t1): mean |e| over the half-open window
+  [max(t0, t1 - 1 s), t1) (the sample at t1 already belongs to the next interval);
+- recovery (``core.mpc``): ``fallback_fraction`` = fraction of MPC ticks at which the closed-loop
+  fallback was applied, ``cold_restarts`` = ticks that solved cold after discarding the warm
+  start, ``solver_failed_count`` = ticks whose solve was invalid (status failed);
 - ||x_r - x_p|| is the norm of the 12-D tangent difference ``lie.state_difference(x_p, x_r)``
   (position [m], rotation [rad], body velocities [m/s, rad/s] mixed, as in eq. 45);
 - estimate error: force part (first 3 components) of d_hat_world - d_true_world.
@@ -70,6 +79,8 @@ def normalize_log(log: dict) -> dict:
         if not np.all(np.isfinite(out[key])):
             raise ValueError(f"log {key!r} has non-finite entries (first at sample {int(np.argwhere(~np.isfinite(out[key]))[0, 0])})")
     out["tightening_m"] = float(log.get("tightening_m", 0.0) or 0.0)
+    if log.get("vehicle_radius_m") is not None:
+        out["vehicle_radius_m"] = float(log["vehicle_radius_m"])
     out["wall_time_s"] = float(log.get("wall_time_s", np.nan))
     for key, value in log.items():  # extra numeric arrays (e.g. solver iterations) are kept as they are
         if key not in out and isinstance(value, np.ndarray) and value.dtype.kind in "biuf":
@@ -94,11 +105,12 @@ def position_rmse(t, p, p_ref) -> dict:
 
 
 def steady_state_errors(t, p, p_ref, intervals, window: float = STEADY_STATE_WINDOW) -> list:
-    """Per interval (t0, t1, label): mean |e| per axis and mean ||e|| over [max(t0, t1 - window), t1]."""
+    """Per interval (t0, t1, label): mean |e| per axis and mean ||e|| over the half-open window
+    [max(t0, t1 - window), t1); the sample at t1 belongs to the next interval."""
     out = []
     e = p - p_ref
     for t0, t1, label in intervals:
-        mask = (t >= max(t0, t1 - window) - 1e-12) & (t <= t1 + 1e-12)
+        mask = (t >= max(t0, t1 - window) - 1e-12) & (t < t1 - 1e-12)
         if not np.any(mask):
             out.append({"label": label, "t0": t0, "t1": t1, "x": None, "y": None, "z": None, "norm": None})
             continue
@@ -164,16 +176,30 @@ def compute_metrics(scenario, log: dict, params=None) -> dict:
         "steady_state_error_m": steady_state_errors(t, p, p_ref, scenario.disturbance_intervals),
         "mean_total_thrust_N": float(np.mean(np.sum(log["u"], axis=1))),
     }
+    rv = log.get("vehicle_radius_m")
+    rv = float(rv) if rv is not None and np.isfinite(rv) else scenario.resolved_vehicle_radius(params)
+    m["vehicle_radius_m"] = rv
+    m["intersample"] = bool(getattr(scenario, "intersample", True))
+    dt = np.diff(t, append=t[-1] + (t[-1] - t[-2]))
     if scenario.obstacles:
-        c = clearance(p, scenario.obstacles, scenario.body_radius)
+        c = clearance(p, scenario.obstacles, rv)
         m["min_obstacle_clearance_m"] = float(c.min())
         m["collided"] = bool(c.min() < 0.0)
         m["first_collision_s"] = float(t[np.argmax(c < 0)]) if c.min() < 0 else None
+        m["time_in_collision_s"] = float(np.sum(dt[c < 0.0]))
+        m["time_inside_margin_s"] = float(np.sum(dt[c < log["tightening_m"]]))
     else:
         m["min_obstacle_clearance_m"] = None
         m["collided"] = False
         m["first_collision_s"] = None
+        m["time_in_collision_s"] = None
+        m["time_inside_margin_s"] = None
     m["tightening_m"] = log["tightening_m"]
+    fb = np.asarray(log.get("fallback", np.zeros(0)), float).reshape(-1)
+    m["fallback_fraction"] = float(np.mean(fb)) if fb.size else 0.0
+    m["cold_restarts"] = int(np.sum(np.asarray(log.get("cold_restart", np.zeros(0)), float)))
+    status = np.asarray(log.get("solver_status", np.zeros(0)), float).reshape(-1)
+    m["solver_failed_count"] = int(np.sum(status == 3))
 
     err = tangent_error_norm(x, log["x_pred"])
     bound = log["bound_eq45"]

@@ -161,11 +161,21 @@ def _tube_halfwidth(log) -> float:
     return w
 
 
-def _draw_obstacles_xz(ax, obstacles, y_slice=0.0):
-    """Obstacles cut by the plane y = y_slice: spheres as circles, pillars as vertical bands."""
+def _draw_obstacles_xz(ax, obstacles, y_slice=0.0, vehicle_radius=0.0):
+    """Obstacles cut by the plane y = y_slice: spheres as circles, pillars as vertical bands;
+    with a vehicle radius, the obstacle grown by it (where the vehicle's centre may not go) as a
+    dashed outline."""
     patches = []
     for ob in obstacles:
         cx, cy, cz = ob.center
+        grown = ob.radius + vehicle_radius
+        g_half = grown**2 - (cy - y_slice) ** 2
+        if vehicle_radius > 0 and g_half > 0:
+            if ob.kind == "sphere":
+                ax.add_patch(Circle((cx, cz), np.sqrt(g_half), fill=False, ls="--", color="0.25", lw=0.8))
+            else:
+                for xv in (cx - np.sqrt(g_half), cx + np.sqrt(g_half)):
+                    ax.axvline(xv, ls="--", color="0.25", lw=0.8)
         half = ob.radius**2 - (cy - y_slice) ** 2
         if ob.kind == "sphere":
             ax.add_patch(Circle((cx, cz), ob.radius, fill=False, ls=":", color="0.4", lw=0.8))
@@ -182,8 +192,11 @@ def _draw_obstacles_xz(ax, obstacles, y_slice=0.0):
 def fig_xz_tube(scenario, logs, out_dir):
     """Fig. 10b: xz trajectories, obstacles at y = 0 and the tightened tube around the prediction."""
     fig, ax = plt.subplots(figsize=(8, 4))
-    _draw_obstacles_xz(ax, scenario.obstacles)
     ref = next(iter(logs.values()))
+    rv = float(ref.get("vehicle_radius_m", 0.0) or 0.0)
+    _draw_obstacles_xz(ax, scenario.obstacles, vehicle_radius=rv)
+    if rv > 0:
+        ax.plot([], [], ls="--", color="0.25", lw=0.8, label=f"obstacle + vehicle radius {rv:.3f} m")
     ax.plot(ref["p_ref"][:, 0], ref["p_ref"][:, 2], "k--", lw=1.0, label="reference")
     for c, log in logs.items():
         w = _tube_halfwidth(log)

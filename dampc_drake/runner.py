@@ -169,7 +169,13 @@ def summary_markdown(scenario: Scenario, metrics: dict, figures) -> str:
         ("mean total thrust [N]", lambda m: _fmt(m["mean_total_thrust_N"], ".3f")),
         ("min obstacle clearance [m]", lambda m: _fmt(m["min_obstacle_clearance_m"])),
         ("collided", lambda m: _fmt(m["collided"])),
+        ("vehicle radius [m]", lambda m: _fmt(m.get("vehicle_radius_m"))),
         ("tightening [m]", lambda m: _fmt(m["tightening_m"])),
+        ("time inside own margin / in collision [s]",
+         lambda m: f"{_fmt(m.get('time_inside_margin_s'))} / {_fmt(m.get('time_in_collision_s'))}"),
+        ("fallback fraction / cold restarts / failed solves",
+         lambda m: f"{_fmt(m.get('fallback_fraction'), '.3f')} / {m.get('cold_restarts', 0)} / "
+                   f"{m.get('solver_failed_count', 0)}"),
         ("max ||x_r - x_p|| / bound (eq. 45)", lambda m: _fmt(m["bound_max_ratio"], ".3f")),
         ("NDOB force estimate RMSE [N]", lambda m: _fmt(m["estimate_rmse_N"])),
         ("solve time median / p95 / max [ms]",
@@ -277,7 +283,7 @@ def load_log(path) -> dict:
     """Read a ``<controller>.npz`` back into a dict of arrays (scalars as floats)."""
     with np.load(path, allow_pickle=False) as z:
         out = {k: z[k] for k in z.files}
-    for k in ("tightening_m", "wall_time_s"):
+    for k in ("tightening_m", "wall_time_s", "vehicle_radius_m"):
         if k in out:
             out[k] = float(out[k])
     for k in ("controller", "scenario_json"):

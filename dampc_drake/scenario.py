@@ -202,7 +202,8 @@ class Scenario:
     horizon_steps: int = 20  # knots (T = 1 s)
     ndob_gamma2: float = 0.02  # gamma^2 of the NDOB (eq. 45, Fig. 9b)
     bound_dt: float = 5e-3  # s, Delta t of eq. 45 (r_d_bar = max change of ||d|| over bound_dt)
-    body_radius: float = 0.0  # m, radius of the quadrotor's collision sphere in the metrics
+    vehicle_radius: float | None = None  # m, collision sphere of the vehicle (controllers, metrics, figures); None: the airframe's bounding sphere
+    intersample: bool = True  # obstacle constraints on the segments between knots; False: knots only (the paper's setting)
     plant: str = "mujoco"  # "mujoco" | "drake": the reference plant
     plant_mismatch: object = None  # PlantMismatch (dampc_drake.mismatch) or None: plant = nominal model
     is_fast: bool = False  # True for the shortened test variant made by fast()
@@ -244,10 +245,21 @@ class Scenario:
         if isinstance(self.horizon_steps, bool) or int(self.horizon_steps) != self.horizon_steps or self.horizon_steps < 1:
             raise ValueError(f"Scenario.horizon_steps must be a positive integer, got {self.horizon_steps!r}")
         set_("horizon_steps", int(self.horizon_steps))
-        body_radius = _finite_scalar("Scenario", "body_radius", self.body_radius)
-        if body_radius < 0:
-            raise ValueError(f"Scenario.body_radius must be >= 0 [m], got {self.body_radius!r}")
-        set_("body_radius", body_radius)
+        if self.vehicle_radius is not None:
+            if isinstance(self.vehicle_radius, bool):
+                raise ValueError(f"Scenario.vehicle_radius must be a number [m] or null, got {self.vehicle_radius!r}")
+            rv = _finite_scalar("Scenario", "vehicle_radius", self.vehicle_radius)
+            if rv < 0 or rv > 10.0:
+                raise ValueError(f"Scenario.vehicle_radius must be in [0, 10] m, got {self.vehicle_radius!r}")
+            set_("vehicle_radius", rv)
+        if not isinstance(self.intersample, bool):
+            raise ValueError(f"Scenario.intersample must be true or false, got {self.intersample!r}")
+        rv = self.resolved_vehicle_radius()
+        for i, o in enumerate(self.obstacles):
+            if float(o.signed_distance(np.asarray(self.p0))) - rv <= 0.0:
+                raise ValueError(
+                    f"Scenario.vehicle_radius: a vehicle of radius {rv:.3g} m at p0 = {list(self.p0)} overlaps "
+                    f"obstacle {i} ({o.kind} at {list(o.center)}, radius {o.radius:g} m): no free space at the start")
         for k in ("ndob_dt", "mpc_dt"):
             ratio = getattr(self, k) / self.plant_dt
             if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
@@ -286,6 +298,14 @@ class Scenario:
         return tuple(out)
 
     # ----------------------------------------------------------------------------------
+    def resolved_vehicle_radius(self, params=None) -> float:
+        """``vehicle_radius``, or the nominal airframe's bounding sphere when it is None."""
+        if self.vehicle_radius is not None:
+            return float(self.vehicle_radius)
+        from dampc_drake.core.params import QuadrotorParams
+
+        return float((params or QuadrotorParams()).collision_radius)
+
     @property
     def mpc_rate_hz(self) -> float:
         return 1.0 / self.mpc_dt

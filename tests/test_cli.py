@@ -31,7 +31,9 @@ def _leftovers(out):
 @pytest.fixture(scope="module")
 def scenario3_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("res")
-    res = runner.run_scenario(bs.SCENARIO3, out_dir=out, fast=True, simulate_fn=fake_sim.fake_simulate, jobs=1,
+    # the synthetic logs fly 0.3-0.4 m off the reference: a point vehicle keeps them clear
+    res = runner.run_scenario(bs.SCENARIO3.replace(vehicle_radius=0.0), out_dir=out, fast=True,
+                              simulate_fn=fake_sim.fake_simulate, jobs=1,
                               progress=False)
     return out, res
 

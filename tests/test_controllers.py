@@ -100,17 +100,24 @@ def test_non_finite_state_holds_safe_input(mode):
         assert step.status == "unsafe_state"
 
 
-def test_failed_solve_holds_last_input():
+def test_failed_solve_applies_closed_loop_fallback():
     ctl = _controller()
-    # a warm start that cannot be solved in one iteration is not a failure; force one instead:
-    # an OCP whose rollout overflows (absurd angular velocity) makes the solver report failure.
+    # force a failure: an OCP whose rollout overflows (absurd angular velocity) makes the solver
+    # report failure; the controller must then apply the closed-loop fallback (not hold an input)
     x = hover_state(P0)
     x[10:] = 1e200
     last = np.array([5.0, 5.0, 5.0, 5.0])
     step = ctl.step(x, 0.0, ctl.initial_warm_start(), last_u=last)
-    assert step.status == "failed"
-    np.testing.assert_array_equal(step.u, last)
-    assert np.all(np.isfinite(step.warm.U))
+    assert step.status == "failed" and step.fallback and step.cold_restart
+    np.testing.assert_array_equal(step.u, ctl.fallback_input(x, 0.0), err_msg="the LQR fallback's input")
+    assert np.all(step.u >= ctl.params.u_min) and np.all(step.u <= ctl.params.u_max)
+    assert step.warm.s is None and np.all(step.warm.U == ctl.params.hover_thrust), "next tick starts cold"
+    # a small offset: the fallback pushes back towards the reference (x too far +x -> tilt to -x)
+    x = hover_state(np.asarray(P0) + np.array([0.2, 0.0, -0.1]))
+    u = ctl.fallback_input(x, 0.0)
+    assert np.sum(u) > 4 * ctl.params.hover_thrust, "below the set point: more thrust"
+    B = ctl.params.allocation
+    assert (B @ u)[4] < 0, "beyond the set point in +x: pitch torque about -y tilts the thrust towards -x"
 
 
 def test_nan_in_closed_loop_is_logged_and_does_not_crash(caplog):

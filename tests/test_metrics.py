@@ -36,10 +36,12 @@ def test_steady_state_uses_only_the_last_second():
     s = bs.SCENARIO1
     log = _log(s)
     t = log["t"]
-    # error 1 m in x until 3 s, 0.2 m in the last second of the first interval, 0 afterwards
-    log["x_real"][:, 0] += np.where(t < 3.0, 1.0, np.where(t <= 4.0, 0.2, 0.0))
+    # error 1 m in x until 3 s, 0.2 m in the last second of the first interval [0, 4) s, then a
+    # 5 m jump at t = 4 s (the new set point) that decays to 0 after 4.5 s
+    log["x_real"][:, 0] += np.where(t < 3.0, 1.0, np.where(t < 4.0 - 1e-9, 0.2, np.where(t < 4.5, 5.0, 0.0)))
     e1, e2 = compute_metrics(s, log)["steady_state_error_m"]
-    # window [3, 4] s: samples at t = 3.00..4.00; at t=4.00 the error is 0.2 (t <= 4)
+    # half-open window [3, 4) s: samples t = 3.00..3.99; the sample at 4.00 belongs to the next
+    # interval (an inclusive end would add (5 - 0.2) / 101 = 0.048 m here)
     assert e1["x"] == pytest.approx(0.2, abs=1e-12), e1
     assert e2["x"] == pytest.approx(0.0, abs=1e-12), e2
 
@@ -55,15 +57,21 @@ def test_clearance_sphere_and_cylinder():
 
 
 def test_clearance_and_collision_in_metrics():
-    s = bs.SCENARIO3  # spheres at (1.5, 0, 1.8) r 0.4 and (3.2, 0, 2.2) r 0.4
+    s = bs.SCENARIO3.replace(vehicle_radius=0.0)  # spheres at (1.5, 0, 1.8) r 0.4 and (3.2, 0, 2.2) r 0.4
     log = _log(s, offset=(0.0, 0.0, 0.5))  # z = 2.5 passes 0.3 m above sphere B's centre: 0.1 m inside
     m = compute_metrics(s, log)
     assert m["collided"] is True and m["min_obstacle_clearance_m"] == pytest.approx(-0.1, abs=1e-3)
     assert m["first_collision_s"] == pytest.approx((3.2 - np.sqrt(0.4**2 - 0.3**2)) / 0.5, abs=0.02)
     m = compute_metrics(s, _log(s, offset=(0.0, 0.0, 0.7)))  # z = 2.7: 0.5 m above B's centre
     assert m["collided"] is False and m["min_obstacle_clearance_m"] == pytest.approx(0.1, abs=1e-3)
-    m = compute_metrics(s.replace(body_radius=0.15), _log(s, offset=(0.0, 0.0, 0.7)))
+    m = compute_metrics(s.replace(vehicle_radius=0.15), _log(s, offset=(0.0, 0.0, 0.7)))
     assert m["collided"] is True and m["min_obstacle_clearance_m"] == pytest.approx(-0.05, abs=1e-3)
+    # default: the airframe's bounding sphere, 0.226 m arm + 0.127 m propeller
+    m = compute_metrics(bs.SCENARIO3, _log(s, offset=(0.0, 0.0, 0.7)))
+    assert m["vehicle_radius_m"] == pytest.approx(0.3533, abs=1e-4)
+    assert m["min_obstacle_clearance_m"] == pytest.approx(0.1 - 0.3533, abs=1e-3)
+    assert m["time_in_collision_s"] > 0 and m["time_inside_margin_s"] == m["time_in_collision_s"], \
+        "with no tightening the margin is the obstacle itself"
 
 
 def test_bound_ratio_uses_tangent_difference():

@@ -262,6 +262,7 @@ class IpddpSolver:
                                 t_start, "initial rollout is not finite")
         J = ev.cost(X, U)
         c = ev.constraints(X, U)
+        viol0 = float(max(0.0, np.max(c))) if c.size else 0.0
         y = np.maximum(-c, opt.y0)
         if warm is not None and warm.y is not None and warm.y.shape == (N, nc):
             y[:, nb:] = np.maximum(warm.y[:, nb:], 1e-8)
@@ -387,6 +388,7 @@ class IpddpSolver:
         if status == "failed" and best[0] < (float(np.max(c)) if c.size else 0.0):
             _, X, U, s, y = best  # report the least-violating iterate seen
         res = self._result(status, ocp, ev, X, U, s, y, mu, it, kkt, t_start, msg, gains)
+        res.initial_violation = viol0
         return res
 
     @staticmethod

@@ -10,10 +10,24 @@ horizon *in the world frame*, rotated with the attitude of the OCP's start state
 disturbance does not turn with the body; for the paper's near-level flight the two choices
 differ by the tilt angle).
 
-Safe behaviour (documented, tested): if the start state is not finite, or the solve fails, the
-controller holds the last good input (the shifted previous solution's first input), or hover
-thrust clipped to the box when there is none, and reports status ``failed``; the warm start is
-then the shifted (finite) failed iterate, or hover when it is not finite.
+Recovery (documented, tested in ``tests/test_safety.py``):
+
+* a solve is *valid* when it converged, or when it stopped at the iteration or time cap with a
+  finite iterate inside the input box that violates the constraints no more than its warm start
+  did; only a valid solve's first input is applied;
+* after an invalid (failed, non-finite or worse-than-warm) solve the warm start is discarded and
+  the problem is re-solved at once, cold: hover guess, fresh barrier and duals, up to
+  ``cold_max_iter`` iterations (a *cold restart*);
+* while no valid plan exists the controller applies the closed-loop fallback of
+  ``core.fallback.HoverLqr`` (LQR about hover at the current reference, from the measured state)
+  instead of an open-loop hold, and the next tick starts cold again;
+* a start state that violates an obstacle constraint (inside the tightened margin, or inside the
+  obstacle) is solved with the infeasible-start relaxation of ``core.ocp.start_relaxation``;
+* a non-finite start state: the fallback from the measured state when that is finite, else the
+  last input (hover when there is none), status ``unsafe_state``.
+
+Each tick reports whether the fallback was applied and whether a cold restart was done
+(``MpcStep.fallback``, ``MpcStep.cold_restart``); the metrics count them.
 """
 from __future__ import annotations
 
@@ -21,6 +35,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .fallback import HoverLqr
 from .ipddp import IpddpOptions, IpddpSolver, WarmStart
 from .lie import quat_to_rot
 from .ocp import BENCHMARK_WEIGHTS, ObstacleConstraint, OcpResult, QuadrotorCostWeights, QuadrotorOcp
@@ -53,6 +68,9 @@ class MpcSettings:
     obstacles: tuple = ()  # ObstacleConstraint, un-tightened
     tightening: float = 0.0  # m, added to every obstacle radius (DA-MPC: eq. 45 radius)
     preview: bool = True  # False: hold the current reference over the horizon (set-point regulation)
+    intersample: bool = True  # obstacle constraints on the segments between knots (core.ocp)
+    cold_max_iter: int = 50  # iteration cap of a cold restart after an invalid solve
+    fault_windows: tuple = ()  # ((t0, t1), ...) [s]: every solve in [t0, t1) is forced to fail (fault injection)
 
     def __post_init__(self):
         if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 1:
@@ -68,10 +86,20 @@ class MpcSettings:
         for o in self.obstacles:
             if not isinstance(o, ObstacleConstraint):
                 raise ValueError(f"obstacles must be ObstacleConstraint, got {o!r}")
+        if isinstance(self.cold_max_iter, bool) or not isinstance(self.cold_max_iter, (int, np.integer)) \
+                or self.cold_max_iter < 1:
+            raise ValueError(f"cold_max_iter must be a positive integer, got {self.cold_max_iter!r}")
+        windows = tuple(tuple(float(v) for v in w) for w in self.fault_windows)
+        if any(len(w) != 2 or not (np.isfinite(w[0]) and np.isfinite(w[1]) and w[0] < w[1]) for w in windows):
+            raise ValueError(f"fault_windows must be (t0, t1) pairs with t0 < t1, got {self.fault_windows!r}")
+        object.__setattr__(self, "fault_windows", windows)
 
     @property
     def solver_options(self) -> IpddpOptions:
         return IpddpOptions(tol=self.tol, max_iter=self.max_iter, time_budget_s=self.time_budget_s)
+
+    def faulted(self, t: float) -> bool:
+        return any(t0 <= t < t1 for t0, t1 in self.fault_windows)
 
     def tightened_obstacles(self) -> tuple:
         return tuple(o.with_margin(o.margin + self.tightening) for o in self.obstacles)
@@ -89,6 +117,8 @@ class MpcStep:
     solve_time_s: float
     cost: float
     X: np.ndarray | None = None  # (N+1, 13) predicted trajectory (None on failure)
+    fallback: bool = False  # the input is the closed-loop fallback's (no valid plan)
+    cold_restart: bool = False  # this tick solved cold (warm start discarded after an invalid solve)
 
 
 class MpcController:
@@ -100,6 +130,9 @@ class MpcController:
         self.params = params or QuadrotorParams()
         self.model = QuadrotorModel(self.params)
         self.solver = IpddpSolver(settings.solver_options)
+        self.cold_solver = IpddpSolver(IpddpOptions(tol=settings.tol, max_iter=settings.cold_max_iter,
+                                                    time_budget_s=settings.time_budget_s))
+        self.fallback = HoverLqr(self.params, settings.weights, settings.period)
         # the margin is whatever the settings say: the eq. 45 radius for DA-MPC, 0 for Problem 1
         # unless a caller deliberately gives it one (benchmarks/ablation_tightening.py)
         self.obstacles = settings.tightened_obstacles()
@@ -145,35 +178,75 @@ class MpcController:
             R = quat_to_rot(np.asarray(x_start[3:7], float))
             d_W = np.concatenate([R @ d_hat_B[:3], R @ d_hat_B[3:]])
         return QuadrotorOcp(x0=x_start, p_ref=P, v_ref=V, N=S.N, dt=S.knot_dt, params=self.params,
-                            weights=S.weights, d_W=d_W, obstacles=self.obstacles)
+                            weights=S.weights, d_W=d_W, obstacles=self.obstacles, intersample=S.intersample)
+
+    def fallback_input(self, x, t: float) -> np.ndarray:
+        """The closed-loop fallback (``core.fallback.HoverLqr``) at the reference of time t."""
+        p = np.asarray(self.reference.value(t), float)
+        v = np.asarray(self.reference.velocity(t), float) if hasattr(self.reference, "velocity") else None
+        if not self.settings.preview:
+            v = None  # a set point: hold it
+        return self.fallback.input(x, p, v)
+
+    def valid(self, res: OcpResult) -> bool:
+        """Whether a solve's plan may be applied (module docstring)."""
+        if res.status == "failed":
+            return False
+        if not (np.all(np.isfinite(res.U)) and np.all(np.isfinite(res.X))):
+            return False
+        P = self.params
+        if np.any(res.U < P.u_min - 1e-9) or np.any(res.U > P.u_max + 1e-9):
+            return False
+        if res.status == "converged":
+            return True
+        return res.max_violation <= max(res.initial_violation, 0.0) + 1e-9
 
     def step(self, x_start, t, warm: WarmStart | None, last_u=None, d_hat_B=None,
-             solver: IpddpSolver | None = None) -> MpcStep:
+             solver: IpddpSolver | None = None, x_meas=None) -> MpcStep:
+        """One MPC tick from ``x_start`` (the measured state, or DA-MPC's x_n) at time t.
+        ``x_meas`` (13,): the measured state the fallback acts on (default ``x_start``)."""
         S = self.settings
         x_start = np.asarray(x_start, float)
+        x_fb = x_start if x_meas is None else np.asarray(x_meas, float)
         ok_state = x_start.shape == (13,) and np.all(np.isfinite(x_start)) and np.linalg.norm(x_start[3:7]) > 0.5
         if d_hat_B is not None and not np.all(np.isfinite(d_hat_B)):
             ok_state = False
         if not ok_state:
-            u = self.safe_input(last_u)
+            fb_ok = x_fb.shape == (13,) and np.all(np.isfinite(x_fb)) and np.linalg.norm(x_fb[3:7]) > 0.5
+            u = self.fallback_input(x_fb, t) if fb_ok else self.safe_input(last_u)
             return MpcStep(u=u, x_pred=np.full(13, np.nan), warm=self.initial_warm_start(), status="unsafe_state",
-                           iterations=0, solve_time_s=0.0, cost=np.nan)
+                           iterations=0, solve_time_s=0.0, cost=np.nan, fallback=fb_ok)
         ocp = self.build_ocp(x_start, t, d_hat_B)
-        if warm is None or warm.U.shape != (S.N, 4) or (warm.s is not None and warm.s.shape[1] != ocp.nc):
+        faulted = S.faulted(t)
+        cold = warm is None or warm.s is None or warm.U.shape != (S.N, 4) or warm.s.shape[1] != ocp.nc
+        if cold:
             warm = self.initial_warm_start()
-        res: OcpResult = (solver or self.solver).solve(ocp, warm=warm)
-        if res.status == "failed" or not np.all(np.isfinite(res.U)):
-            u = self.safe_input(last_u)
-            # keep a finite (e.g. slightly violating) iterate as the next warm start: near an
-            # obstacle it still goes around it, a hover guess would not
-            finite = np.all(np.isfinite(res.U)) and np.all(np.isfinite(res.s)) and np.all(np.isfinite(res.y))
-            nxt = (shifted_warm_start(res, S.period, S.knot_dt, mu_floor=S.mu_floor) if finite
-                   else self.initial_warm_start())
+        res = self._solve(solver or (self.cold_solver if cold else self.solver), ocp, warm, faulted)
+        iterations, solve_time = res.iterations, res.solve_time_s
+        cold_restart = cold and solver is None
+        if not self.valid(res) and not cold:
+            # discard the warm start: cold re-solve with a hover guess and a fresh barrier
+            cold_restart = True
+            res = self._solve(self.cold_solver, ocp, self.initial_warm_start(), faulted)
+            iterations += res.iterations
+            solve_time += res.solve_time_s
+        if not self.valid(res):
+            u = self.fallback_input(x_fb, t)
             return MpcStep(u=u, x_pred=self.model.step(x_start, u, S.period, d_W=ocp.d_W),
-                           warm=nxt, status="failed", iterations=res.iterations,
-                           solve_time_s=res.solve_time_s, cost=res.cost)
+                           warm=self.initial_warm_start(), status="failed", iterations=iterations,
+                           solve_time_s=solve_time, cost=res.cost, fallback=True, cold_restart=cold_restart)
         u = np.clip(res.U[0], self.params.u_min, self.params.u_max)
         x_pred = self.model.step(x_start, u, S.period, d_W=ocp.d_W)
         nxt = shifted_warm_start(res, S.period, S.knot_dt, mu_floor=S.mu_floor)
-        return MpcStep(u=u, x_pred=x_pred, warm=nxt, status=res.status, iterations=res.iterations,
-                       solve_time_s=res.solve_time_s, cost=res.cost, X=res.X)
+        return MpcStep(u=u, x_pred=x_pred, warm=nxt, status=res.status, iterations=iterations,
+                       solve_time_s=solve_time, cost=res.cost, X=res.X, cold_restart=cold_restart)
+
+    @staticmethod
+    def _solve(solver: IpddpSolver, ocp, warm: WarmStart, faulted: bool) -> OcpResult:
+        if faulted:  # fault injection: the solve is reported failed without being run
+            N = ocp.N
+            return OcpResult(status="failed", X=np.full((N + 1, 13), np.nan), U=np.full((N, 4), np.nan),
+                             s=np.full((N, ocp.nc), np.nan), y=np.full((N, ocp.nc), np.nan), mu=np.nan,
+                             cost=np.nan, max_violation=np.inf, iterations=0, kkt_error=np.inf,
+                             solve_time_s=0.0, message="fault injected")
+        return solver.solve(ocp, warm=warm)

@@ -226,6 +226,7 @@ class OcpResult:
     solve_time_s: float
     message: str = ""
     K: np.ndarray | None = None  # (N, nu, ndx) feedback gains of the last backward pass
+    initial_violation: float = float("nan")  # max(0, max c) of the initial guess's rollout
 
     @property
     def converged(self) -> bool:

@@ -49,8 +49,13 @@ class QuadrotorParams:
     u_min: float = 0.0  # N, per rotor
     u_max: float = 20.0  # N, per rotor
     gravity: float = 9.81  # m/s^2 along -z of the world frame
+    #: m, propeller radius. The rotors sit 0.226 m from the centre, a 450 mm (motor-to-motor
+    #: diagonal) frame, which flies 10-inch propellers: radius 0.127 m.
+    prop_radius: float = 0.127
 
     def __post_init__(self):
+        if not (np.isfinite(self.prop_radius) and self.prop_radius >= 0):
+            raise ValueError(f"prop_radius must be a finite number >= 0 [m], got {self.prop_radius!r}")
         if not (np.isfinite(self.mass) and self.mass > 0):
             raise ValueError(f"mass must be a positive finite number [kg], got {self.mass!r}")
         J = np.array(self.inertia, dtype=float)
@@ -97,6 +102,13 @@ class QuadrotorParams:
         B[4, :] = -r[:, 0]
         B[5, :] = self.kappa * np.array(self.yaw_signs)
         return B
+
+    @property
+    def collision_radius(self) -> float:
+        """Radius [m] of the airframe's bounding sphere about the CoM: the farthest rotor's
+        distance from the centre plus the propeller radius (0.226 + 0.127 = 0.353 m by default).
+        The default vehicle radius of the obstacle constraints and the clearance metrics."""
+        return float(np.max(np.linalg.norm(self.r, axis=1)) + self.prop_radius)
 
     @property
     def hover_thrust(self) -> float:

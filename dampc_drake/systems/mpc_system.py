@@ -6,11 +6,12 @@ inputs:  ``plant_state`` (13); DA-MPC only: ``nominal_state`` (13, the NDOB's x_
          ``disturbance_estimate`` (6, body frame, eq. 46 coordinates).
 outputs: ``rotor_thrust`` (4, zero-order hold of the last solve), ``predicted_state`` (13, the
          model's prediction x_p of the state one MPC period after the last solve, eq. 40),
-         ``solver_stats`` (4: status code (see ``core.mpc.STATUS_CODES``), iterations, solve wall
-         time [s], cost), ``predicted_trajectory`` ((N+1) * 13: the last solve's predicted states
+         ``solver_stats`` (6: status code (see ``core.mpc.STATUS_CODES``), iterations, solve wall
+         time [s], cost, 1 if the closed-loop fallback was applied, 1 if the tick solved cold
+         after discarding its warm start), ``predicted_trajectory`` ((N+1) * 13: the last solve's predicted states
          at the knots, row-major, NaN after a failed solve).
 
-State (all in the Context): discrete groups ``u`` (4), ``x_pred`` (13), ``stats`` (4); abstract
+State (all in the Context): discrete groups ``u`` (4), ``x_pred`` (13), ``stats`` (6); abstract
 state: the ``WarmStart`` (inputs, duals, slacks, barrier parameter), replaced at every tick.
 An initialization event computes a converged cold plan from the initial plant state, so the
 first periodic solve is warm-started (a real vehicle plans before it takes off).
@@ -19,9 +20,10 @@ state (no direct feedthrough, no algebraic loop). Events at one tick read the pr
 so with the default offset of half a plant step the MPC sees the plant state and the NDOB's
 nominal state of the same physical instant.
 
-Safe behaviour: a non-finite input state or a failed solve holds the last good input (or hover
-clipped to the box) and records status ``unsafe_state`` / ``failed`` in ``solver_stats``; the
-event is also counted in a log (``logging`` warning, at most once per status change).
+Recovery (``core.mpc``): an invalid solve is followed by a cold restart; while no valid plan
+exists the closed-loop fallback (LQR about hover at the reference, from the measured plant
+state) is applied. Status, fallback and cold-restart flags go to ``solver_stats``; a ``logging``
+warning is emitted when the controller enters or leaves the fallback.
 """
 from __future__ import annotations
 
@@ -56,7 +58,7 @@ class MpcSystem(LeafSystem):
         hover = controller.safe_input(None)
         self._iu = self.DeclareDiscreteState(hover)
         self._ix = self.DeclareDiscreteState(np.full(13, np.nan))
-        self._is = self.DeclareDiscreteState(np.array([-1.0, 0.0, 0.0, np.nan]))
+        self._is = self.DeclareDiscreteState(np.array([-1.0, 0.0, 0.0, np.nan, 0.0, 0.0]))
         self._iw = self.DeclareAbstractState(AbstractValue.Make(controller.initial_warm_start()))
         self._ntraj = (S.N + 1) * 13
         self._it = self.DeclareDiscreteState(np.full(self._ntraj, np.nan))
@@ -89,15 +91,20 @@ class MpcSystem(LeafSystem):
             x_start = x_meas
         warm = context.get_abstract_state(self._iw).get_value()
         last_u = context.get_discrete_state(self._iu).get_value()
-        prev_status = context.get_discrete_state(self._is).get_value()[0]
-        step = self.controller.step(x_start, t, warm, last_u=last_u, d_hat_B=d_hat)
+        prev = context.get_discrete_state(self._is).get_value()
+        step = self.controller.step(x_start, t, warm, last_u=last_u, d_hat_B=d_hat, x_meas=x_meas)
         code = STATUS_CODES[step.status]
-        if code >= 3 and prev_status != code:
-            LOG.warning("MPC at t=%.4f s: %s; holding safe input %s", t, step.status, np.round(step.u, 3))
+        if (code >= 3 and prev[0] != code) or (step.fallback and not prev[4]):
+            what = "closed-loop fallback (LQR about hover), cold restarts until a valid plan" if step.fallback \
+                else f"holding input {np.round(step.u, 3)}"
+            LOG.warning("MPC at t=%.4f s: %s; %s", t, step.status, what)
+        elif prev[4] and not step.fallback:
+            LOG.warning("MPC at t=%.4f s: valid plan again (%s); fallback off", t, step.status)
         state.get_mutable_discrete_state(self._iu).set_value(step.u)
         state.get_mutable_discrete_state(self._ix).set_value(step.x_pred)
         state.get_mutable_discrete_state(self._is).set_value(
-            np.array([code, step.iterations, step.solve_time_s, step.cost]))
+            np.array([code, step.iterations, step.solve_time_s, step.cost, float(step.fallback),
+                      float(step.cold_restart)]))
         state.get_mutable_abstract_state(self._iw).set_value(step.warm)
         traj = np.full(self._ntraj, np.nan) if step.X is None else np.asarray(step.X, float).ravel()
         state.get_mutable_discrete_state(self._it).set_value(traj)
