@@ -101,17 +101,28 @@ class IpddpOptions:
 
 @dataclass
 class WarmStart:
-    """Primal-dual iterate carried between MPC solves (replaced, never mutated, by the MPC)."""
+    """Primal-dual iterate carried between MPC solves (replaced, never mutated, by the MPC).
+
+    The MPC also keeps here (so that it lives in the Drake Context) the last *valid* plan, which
+    its closed-loop fallback tracks (``core.fallback``), and whether the previous tick already
+    started from a violated constraint (``core.ocp.start_relaxation``).
+    """
 
     U: np.ndarray  # (N, nu)
     s: np.ndarray | None = None  # (N, nc)
     y: np.ndarray | None = None  # (N, nc) (only the slack rows are used)
     mu: float | None = None
+    plan_X: np.ndarray | None = None  # (N+1, nx) last valid plan's states at its knots
+    plan_t0: float = float("nan")  # s, time of the plan's first knot
+    recovery: np.ndarray | None = None  # (n_obstacles, 4) anchored relaxation profile (core.ocp), or None
+    recovery_t0: float = float("nan")  # s, time at which ``recovery`` was anchored
 
     def __deepcopy__(self, memo):
         # Drake deep-copies abstract state on every clone / update; the generic dataclass path is slow
         return WarmStart(U=self.U.copy(), s=None if self.s is None else self.s.copy(),
-                         y=None if self.y is None else self.y.copy(), mu=self.mu)
+                         y=None if self.y is None else self.y.copy(), mu=self.mu,
+                         plan_X=self.plan_X, plan_t0=self.plan_t0, recovery=self.recovery,
+                         recovery_t0=self.recovery_t0)
 
 
 class _QuadrotorEval:

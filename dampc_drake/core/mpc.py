@@ -19,8 +19,12 @@ Recovery (documented, tested in ``tests/test_safety.py``):
   the problem is re-solved at once, cold: hover guess, fresh barrier and duals, up to
   ``cold_max_iter`` iterations (a *cold restart*);
 * while no valid plan exists the controller applies the closed-loop fallback of
-  ``core.fallback.HoverLqr`` (LQR about hover at the current reference, from the measured state)
-  instead of an open-loop hold, and the next tick starts cold again;
+  ``core.fallback.HoverLqr`` from the measured state instead of an open-loop hold, and the next
+  tick starts cold again. The fallback's set point is the last valid plan at the current time
+  (position and velocity interpolated between its knots; its last knot at rest once the plan
+  has run out), which was clear of the obstacles, or the reference when there was never a plan.
+  Tracking the reference instead would fly an obstacle-unaware law straight at the obstacle the
+  plan was going around (measured in scenario 3: clearance -0.42 m);
 * a start state that violates an obstacle constraint (inside the tightened margin, or inside the
   obstacle) is solved with the infeasible-start relaxation of ``core.ocp.start_relaxation``;
 * a non-finite start state: the fallback from the measured state when that is finite, else the
@@ -38,7 +42,8 @@ import numpy as np
 from .fallback import HoverLqr
 from .ipddp import IpddpOptions, IpddpSolver, WarmStart
 from .lie import quat_to_rot
-from .ocp import BENCHMARK_WEIGHTS, ObstacleConstraint, OcpResult, QuadrotorCostWeights, QuadrotorOcp
+from .ocp import (BENCHMARK_WEIGHTS, RECOVERY_DEAD_TIME, RECOVERY_EPS, ObstacleConstraint, OcpResult,
+                  QuadrotorCostWeights, QuadrotorOcp, relaxation_from_profile, relaxation_profile)
 from .params import QuadrotorParams
 from .quadrotor import QuadrotorModel
 from .warmstart import shifted_warm_start
@@ -170,7 +175,33 @@ class MpcController:
             V = np.zeros_like(P)
         return P, V
 
-    def build_ocp(self, x_start, t, d_hat_B=None) -> QuadrotorOcp:
+    def recovery_profile(self, x_start, t: float, warm: WarmStart | None):
+        """(profile, anchor time) of the infeasible-start relaxation for a solve from ``x_start``
+        at t: the warm start's anchored profile while the vehicle is inside it, a new one
+        (``core.ocp.relaxation_profile``; with the dead time only when there is neither an episode
+        going on nor a previous plan, i.e. the vehicle may still have to tilt) otherwise,
+        None when no constraint is violated."""
+        S = self.settings
+        if not self.obstacles:
+            return None, float("nan")
+        active = warm is not None and warm.recovery is not None
+        flying = warm is not None and warm.plan_X is not None  # a plan exists: the thrust is already pointed
+        fresh = relaxation_profile(x_start, self.obstacles, S.N, S.knot_dt,
+                                   dead_time=0.0 if (active or flying) else RECOVERY_DEAD_TIME)
+        if not np.any(fresh[:, 0] > 0):
+            return None, float("nan")
+        if not active:
+            return fresh, float(t)
+        prof, t0 = warm.recovery.copy(), float(warm.recovery_t0)
+        now = relaxation_from_profile(prof, t - t0, 1, 0.0, True)[0]  # allowed violation now
+        for j in np.flatnonzero(fresh[:, 0] > 0):
+            if prof[j, 1] <= 0.0 or fresh[j, 0] + RECOVERY_EPS > now[j]:
+                prof[j] = fresh[j]  # outside the anchored profile (or a new obstacle): re-anchor it
+                prof[j, 3] += t - t0  # ... at time t, expressed relative to the common anchor t0
+        prof[fresh[:, 0] <= 0] = 0.0  # constraints no longer violated: done
+        return prof, t0
+
+    def build_ocp(self, x_start, t, d_hat_B=None, recovery=None, recovery_t0: float = float("nan")) -> QuadrotorOcp:
         S = self.settings
         P, V = self.horizon_reference(t)
         d_W = None
@@ -178,15 +209,37 @@ class MpcController:
             R = quat_to_rot(np.asarray(x_start[3:7], float))
             d_W = np.concatenate([R @ d_hat_B[:3], R @ d_hat_B[3:]])
         return QuadrotorOcp(x0=x_start, p_ref=P, v_ref=V, N=S.N, dt=S.knot_dt, params=self.params,
-                            weights=S.weights, d_W=d_W, obstacles=self.obstacles, intersample=S.intersample)
+                            weights=S.weights, d_W=d_W, obstacles=self.obstacles, intersample=S.intersample,
+                            relax=None if recovery is None else
+                            relaxation_from_profile(recovery, t - recovery_t0, S.N, S.knot_dt, S.intersample))
 
-    def fallback_input(self, x, t: float) -> np.ndarray:
-        """The closed-loop fallback (``core.fallback.HoverLqr``) at the reference of time t."""
+    def fallback_input(self, x, t: float, warm: WarmStart | None = None) -> np.ndarray:
+        """The closed-loop fallback (``core.fallback.HoverLqr``) towards the last valid plan in
+        ``warm`` at time t, or towards the reference without one (module docstring)."""
+        if warm is not None and warm.plan_X is not None:
+            X = warm.plan_X
+            f = (t - warm.plan_t0) / self.settings.knot_dt
+            N = X.shape[0] - 1
+            if f >= N:
+                return self.fallback.input(x, X[N, :3], np.zeros(3))
+            k = int(np.clip(np.floor(f), 0, N - 1))
+            a = float(np.clip(f - k, 0.0, 1.0))
+            p = (1 - a) * X[k, :3] + a * X[k + 1, :3]
+            v = (1 - a) * (quat_to_rot(X[k, 3:7]) @ X[k, 7:10]) + a * (quat_to_rot(X[k + 1, 3:7]) @ X[k + 1, 7:10])
+            return self.fallback.input(x, p, v)
         p = np.asarray(self.reference.value(t), float)
         v = np.asarray(self.reference.velocity(t), float) if hasattr(self.reference, "velocity") else None
         if not self.settings.preview:
             v = None  # a set point: hold it
         return self.fallback.input(x, p, v)
+
+    def _fallback_warm(self, warm: WarmStart | None, recovery=None, recovery_t0: float = float("nan")) -> WarmStart:
+        """Cold warm start for the next tick that keeps the last valid plan for the fallback."""
+        w = self.initial_warm_start()
+        if warm is not None:
+            w.plan_X, w.plan_t0 = warm.plan_X, warm.plan_t0
+        w.recovery, w.recovery_t0 = recovery, recovery_t0
+        return w
 
     def valid(self, res: OcpResult) -> bool:
         """Whether a solve's plan may be applied (module docstring)."""
@@ -199,7 +252,9 @@ class MpcController:
             return False
         if res.status == "converged":
             return True
-        return res.max_violation <= max(res.initial_violation, 0.0) + 1e-9
+        # at the iteration / time cap: no more violating than the warm start (to the solver's
+        # violation tolerance, 0.1 mm)
+        return res.max_violation <= max(res.initial_violation, 0.0) + self.solver.options.violation_tol
 
     def step(self, x_start, t, warm: WarmStart | None, last_u=None, d_hat_B=None,
              solver: IpddpSolver | None = None, x_meas=None) -> MpcStep:
@@ -213,15 +268,15 @@ class MpcController:
             ok_state = False
         if not ok_state:
             fb_ok = x_fb.shape == (13,) and np.all(np.isfinite(x_fb)) and np.linalg.norm(x_fb[3:7]) > 0.5
-            u = self.fallback_input(x_fb, t) if fb_ok else self.safe_input(last_u)
-            return MpcStep(u=u, x_pred=np.full(13, np.nan), warm=self.initial_warm_start(), status="unsafe_state",
-                           iterations=0, solve_time_s=0.0, cost=np.nan, fallback=fb_ok)
-        ocp = self.build_ocp(x_start, t, d_hat_B)
+            u = self.fallback_input(x_fb, t, warm) if fb_ok else self.safe_input(last_u)
+            return MpcStep(u=u, x_pred=np.full(13, np.nan), warm=self._fallback_warm(warm),
+                           status="unsafe_state", iterations=0, solve_time_s=0.0, cost=np.nan, fallback=fb_ok)
+        recovery, recovery_t0 = self.recovery_profile(x_start, t, warm)
+        ocp = self.build_ocp(x_start, t, d_hat_B, recovery, recovery_t0)
         faulted = S.faulted(t)
         cold = warm is None or warm.s is None or warm.U.shape != (S.N, 4) or warm.s.shape[1] != ocp.nc
-        if cold:
-            warm = self.initial_warm_start()
-        res = self._solve(solver or (self.cold_solver if cold else self.solver), ocp, warm, faulted)
+        res = self._solve(solver or (self.cold_solver if cold else self.solver), ocp,
+                          self.initial_warm_start() if cold else warm, faulted)
         iterations, solve_time = res.iterations, res.solve_time_s
         cold_restart = cold and solver is None
         if not self.valid(res) and not cold:
@@ -231,13 +286,16 @@ class MpcController:
             iterations += res.iterations
             solve_time += res.solve_time_s
         if not self.valid(res):
-            u = self.fallback_input(x_fb, t)
+            u = self.fallback_input(x_fb, t, warm)
             return MpcStep(u=u, x_pred=self.model.step(x_start, u, S.period, d_W=ocp.d_W),
-                           warm=self.initial_warm_start(), status="failed", iterations=iterations,
+                           warm=self._fallback_warm(warm, recovery, recovery_t0), status="failed",
+                           iterations=iterations,
                            solve_time_s=solve_time, cost=res.cost, fallback=True, cold_restart=cold_restart)
         u = np.clip(res.U[0], self.params.u_min, self.params.u_max)
         x_pred = self.model.step(x_start, u, S.period, d_W=ocp.d_W)
         nxt = shifted_warm_start(res, S.period, S.knot_dt, mu_floor=S.mu_floor)
+        nxt.plan_X, nxt.plan_t0 = res.X.copy(), float(t)
+        nxt.recovery, nxt.recovery_t0 = recovery, recovery_t0
         return MpcStep(u=u, x_pred=x_pred, warm=nxt, status=res.status, iterations=iterations,
                        solve_time_s=solve_time, cost=res.cost, X=res.X, cold_restart=cold_restart)
 

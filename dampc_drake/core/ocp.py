@@ -106,36 +106,23 @@ def segment_distance(pa, pb, center, cylinder: bool) -> np.ndarray:
 #: keeps the relaxed constraint strictly feasible at the start.
 RECOVERY_ACCEL = 1.0
 RECOVERY_MIN_TIME = 0.3
-RECOVERY_EPS = 1e-3
+RECOVERY_EPS = 1e-4
 #: Dead time [s] before the relaxation starts to shrink: an underactuated vehicle must first turn
 #: its thrust (a quadrotor tilts in about 0.1 s) before it can accelerate out of the violated set.
+#: Granted only at the first tick of a violation episode: were it granted again at every tick,
+#: the vehicle could coast on into the obstacle for ever (each plan promising to leave later).
 RECOVERY_DEAD_TIME = 0.1
+#: Deceleration [m/s^2] assumed to stop an inward velocity (the braking room v_in^2 / (2 a)).
+RECOVERY_BRAKE_ACCEL = 3.0
 
 
-def start_relaxation(x0, obstacles, N: int, dt: float, intersample: bool) -> np.ndarray:
-    """(N, n_obstacles) [m] amounts subtracted from the obstacle radii when the start state
-    already violates them, so that the problem from an infeasible start is feasible and its plan
-    leaves the violated set.
-
-    For an obstacle violated by v0 = r + margin - dist(p0) > 0, approached at the outward-normal
-    speed -v_in (v_in > 0 moving inward), the vehicle goes on inward for the dead time t_d =
-    ``RECOVERY_DEAD_TIME`` (it must tilt first) and then needs the braking distance v_in^2 /
-    (2 a_rec), with a_rec = ``RECOVERY_ACCEL``: b = v_in t_d + v_in^2 / (2 a_rec). The constraint
-    at time t is relaxed by (v0 + b + eps) s((t - t_d) / T) with the smoothstep
-    s(tau) = 1 - 3 tau^2 + 2 tau^3 (1 for tau <= 0, 0 for tau >= 1): the allowed violation shrinks
-    monotonically from the start's own (plus the braking room) to zero at t_d + T, with zero rate
-    at both ends. s has a peak second derivative of 6 / T^2, so T = sqrt(6 (v0 + b + eps) / a_rec)
-    + 2 v_in / a_rec asks for an outward acceleration of about a_rec after the braking; T is kept
-    within [``RECOVERY_MIN_TIME``, N dt]. Measured on 200 random starts inside the margin of, or
-    inside, random spheres and pillars (``tests/test_safety.py``): with a_rec = 2 m/s^2 and no dead
-    time 21 % of the cold solves failed (the plan cannot tilt fast enough); with these values
-    fewer than 1 %. Constraints not violated at the start are not relaxed. The
-    relaxation is recomputed at every MPC solve from the current start state, so it vanishes as
-    soon as the vehicle is outside the (tightened) obstacle.
-    """
+def relaxation_profile(x0, obstacles, N: int, dt: float, dead_time: float = RECOVERY_DEAD_TIME) -> np.ndarray:
+    """(n_obstacles, 4): violation v0, amplitude amp, duration T [s] and dead time t_d [s] of the
+    infeasible-start relaxation of each obstacle (all 0 where the start does not violate it).
+    See ``start_relaxation``."""
     x0 = np.asarray(x0, float)
     p0 = x0[:3]
-    relax = np.zeros((N, len(obstacles)))
+    out = np.zeros((len(obstacles), 4))
     if x0.shape[0] >= 10:
         v_W = quat_to_rot(x0[3:7] / np.linalg.norm(x0[3:7])) @ x0[7:10]
     else:
@@ -149,13 +136,54 @@ def start_relaxation(x0, obstacles, N: int, dt: float, intersample: bool) -> np.
             n[2] = 0.0
         nn = np.linalg.norm(n)
         v_in = max(0.0, -float(n @ v_W) / nn) if nn > 1e-12 else float(np.linalg.norm(v_W))
-        amp = v0 + v_in * RECOVERY_DEAD_TIME + v_in ** 2 / (2.0 * RECOVERY_ACCEL) + RECOVERY_EPS
+        amp = v0 + v_in * dead_time + v_in ** 2 / (2.0 * RECOVERY_BRAKE_ACCEL) + RECOVERY_EPS
         T = np.sqrt(6.0 * amp / RECOVERY_ACCEL) + 2.0 * v_in / RECOVERY_ACCEL
-        T = float(np.clip(T, RECOVERY_MIN_TIME, N * dt))
-        t = dt * (np.arange(N) + (0.0 if intersample else 1.0))  # the segment's start / the knot
-        tau = np.clip((t - RECOVERY_DEAD_TIME) / T, 0.0, 1.0)
-        relax[:, j] = amp * (1.0 - 3.0 * tau ** 2 + 2.0 * tau ** 3)
+        out[j] = (v0, amp, float(np.clip(T, RECOVERY_MIN_TIME, N * dt)), dead_time)
+    return out
+
+
+def relaxation_from_profile(profile: np.ndarray, t_since_anchor: float, N: int, dt: float,
+                            intersample: bool) -> np.ndarray:
+    """(N, n_obstacles) relaxation of the stages of a horizon that starts ``t_since_anchor`` [s]
+    after the profile (``relaxation_profile``) was anchored."""
+    profile = np.asarray(profile, float).reshape(-1, 4)
+    t = t_since_anchor + dt * (np.arange(N) + (0.0 if intersample else 1.0))  # segment start / knot
+    relax = np.zeros((N, profile.shape[0]))
+    for j, (_, amp, T, td) in enumerate(profile):
+        if amp > 0.0:
+            tau = np.clip((t - td) / T, 0.0, 1.0)
+            relax[:, j] = amp * (1.0 - 3.0 * tau ** 2 + 2.0 * tau ** 3)
     return relax
+
+
+def start_relaxation(x0, obstacles, N: int, dt: float, intersample: bool,
+                     dead_time: float = RECOVERY_DEAD_TIME) -> np.ndarray:
+    """(N, n_obstacles) [m] amounts subtracted from the obstacle radii when the start state
+    already violates them, so that the problem from an infeasible start is feasible and its plan
+    leaves the violated set.
+
+    For an obstacle violated by v0 = r + margin - dist(p0) > 0, approached at the outward-normal
+    speed -v_in (v_in > 0 moving inward), the vehicle goes on inward for the dead time t_d
+    (``dead_time``: ``RECOVERY_DEAD_TIME`` at the first violated tick, 0 afterwards; the MPC
+    tracks this) and then needs the braking distance v_in^2 / (2 a_b), a_b =
+    ``RECOVERY_BRAKE_ACCEL``: b = v_in t_d + v_in^2 / (2 a_b). The constraint
+    at time t is relaxed by (v0 + b + eps) s((t - t_d) / T) with the smoothstep
+    s(tau) = 1 - 3 tau^2 + 2 tau^3 (1 for tau <= 0, 0 for tau >= 1): the allowed violation shrinks
+    monotonically from the start's own (plus the braking room) to zero at t_d + T, with zero rate
+    at both ends. s has a peak second derivative of 6 / T^2, so T = sqrt(6 (v0 + b + eps) / a_rec)
+    + 2 v_in / a_rec asks for an outward acceleration of about a_rec after the braking; T is kept
+    within [``RECOVERY_MIN_TIME``, N dt]. Measured on 200 random starts inside the margin of, or
+    inside, random spheres and pillars (``tests/test_safety.py``): with a_rec = 2 m/s^2 and no dead
+    time 21 % of the cold solves failed (the plan cannot tilt fast enough); with these values
+    fewer than 1 %. Constraints not violated at the start are not relaxed.
+
+    In the closed loop the profile is anchored in time at the first violated tick (``core.mpc``
+    keeps (amp, T, t_d, anchor time) in its warm start, in the Context) and only re-anchored, with
+    no dead time, when the vehicle is found outside it: recomputing it from scratch at every tick
+    would let each plan promise to brake later, and the vehicle coast on into the obstacle
+    (measured in scenario 3 before the anchoring: vanilla MPC 4.8 mm deep instead of 0.7 mm).
+    """
+    return relaxation_from_profile(relaxation_profile(x0, obstacles, N, dt, dead_time), 0.0, N, dt, intersample)
 
 
 def obstacle_array(obstacles) -> np.ndarray:
@@ -254,6 +282,7 @@ class QuadrotorOcp:
     obstacles: tuple = ()
     intersample: bool = False  # obstacle constraints on the segments between knots (module docstring)
     recover: bool = True  # relax constraints the start state violates (``start_relaxation``)
+    relax: np.ndarray | None = None  # (N, n_obstacles) [m] given relaxation; None: ``start_relaxation``
 
     nx = 13
     ndx = 12
@@ -288,8 +317,15 @@ class QuadrotorOcp:
             if not isinstance(o, ObstacleConstraint):
                 raise ValueError(f"obstacles must be ObstacleConstraint, got {o!r}")
         self.intersample = bool(self.intersample)
-        self.relax = (start_relaxation(self.x0, self.obstacles, self.N, self.dt, self.intersample)
-                      if self.recover else np.zeros((self.N, len(self.obstacles))))
+        if not self.recover:
+            self.relax = np.zeros((self.N, len(self.obstacles)))
+        elif self.relax is None:
+            self.relax = start_relaxation(self.x0, self.obstacles, self.N, self.dt, self.intersample)
+        else:
+            self.relax = np.ascontiguousarray(self.relax, dtype=float)
+            if self.relax.shape != (self.N, len(self.obstacles)) or not np.all(np.isfinite(self.relax)) \
+                    or np.any(self.relax < 0):
+                raise ValueError(f"relax must be ({self.N}, {len(self.obstacles)}) finite numbers >= 0")
 
     @staticmethod
     def _traj(name, value, n, m):
