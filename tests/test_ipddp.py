@@ -618,3 +618,17 @@ def test_shifted_warm_start():
     assert np.all(w.U >= 0) and np.all(w.U <= 20), "interpolation of box-feasible inputs stays in the box"
     with pytest.raises(ValueError, match="elapsed time must be >= 0"):
         shifted_warm_start(res, -0.01, 0.05)
+
+
+# ---------------------------------------------------------------- non-finite guard
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("distance", [1e200, 1e120])
+def test_far_reference_fails_instead_of_looping(distance):
+    """A reference so far away that the cost overflows (1e200 m: J = inf) or the barrier/step does
+    (1e120 m) gives status failed after at most one iteration; before the guard the barrier update
+    mu <- min(0.2 mu, mu^1.2) kept mu = inf and the solve never returned."""
+    ocp = QuadrotorOcp(x0=hover_state((0.0, 0.0, 1.0)), p_ref=np.array([distance, 0.0, 1.0]),
+                       obstacles=(SPHERE_B2,))
+    res = IpddpSolver().solve(ocp)
+    assert res.status == "failed", f"distance {distance:g}: status {res.status}"
+    assert res.iterations <= 1 and "finite" in res.message, res.message

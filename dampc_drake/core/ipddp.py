@@ -47,7 +47,8 @@ Stopping (all documented, each tested):
 * ``converged``: ``max(kkt_error, mu) <= tol``, with ``kkt_error`` the optimality error above;
 * ``iteration_cap``: ``max_iter`` iterations done;
 * ``time_cap``: ``time_budget_s`` wall time spent (checked between iterations);
-* ``failed``: regularisation cap reached, non-finite rollout, or the result still violates the
+* ``failed``: regularisation cap reached, non-finite rollout, initial cost, barrier parameter,
+  optimality error or step (an overflowing cost would otherwise keep mu infinite and loop), or the result still violates the
   constraints by more than ``violation_tol`` at the end (the least-violating iterate is
   returned).
 """
@@ -196,6 +197,13 @@ def _make_eval(ocp):
     raise TypeError(f"unsupported OCP type {type(ocp).__name__}")
 
 
+def _all_finite(*values) -> bool:
+    """True when every scalar / array in ``values`` is finite (the solver's guard against overflow:
+    an infinite cost makes the barrier parameter mu = |J| / (N nc) infinite, and mu = min(0.2 mu,
+    mu^1.2) would then never decrease)."""
+    return all(bool(np.all(np.isfinite(v))) for v in values)
+
+
 class IpddpSolver:
     """IP-DDP solver. Stateless between calls: everything a warm start needs is in ``WarmStart``."""
 
@@ -257,6 +265,9 @@ class IpddpSolver:
                                 t_start, "initial rollout is not finite")
         J = ev.cost(X, U)
         c = ev.constraints(X, U)
+        if not (np.isfinite(J) and np.all(np.isfinite(c))):
+            return self._result("failed", ocp, ev, X, U, np.zeros((N, nc)), np.zeros((N, nc)), 0.0, 0, np.inf,
+                                t_start, "initial cost or constraints are not finite")
         y = np.maximum(-c, opt.y0)
         if warm is not None and warm.y is not None and warm.y.shape == (N, nc):
             y[:, nb:] = np.maximum(warm.y[:, nb:], 1e-8)
@@ -291,7 +302,7 @@ class IpddpSolver:
             it += 1
             derivs = ev.derivatives(X, U)
             # backward pass with regularisation; barrier updates re-run it on the same derivatives
-            done = False
+            done = nonfinite = False
             while True:
                 while True:
                     ok, gains_try, dV, err = self._backward(derivs, s, y, mu, rho)
@@ -304,6 +315,9 @@ class IpddpSolver:
                     break
                 gains = gains_try
                 kkt = float(np.max(err)) if nc else float(err[0])
+                if not _all_finite(mu, kkt, dV, gains_try[0], gains_try[2], gains_try[4]):
+                    ok, nonfinite = False, True  # non-finite barrier, residual or step: stop, never loop
+                    break
                 if max(kkt, mu) <= opt.tol:
                     done = True
                     break
@@ -314,7 +328,8 @@ class IpddpSolver:
                     continue
                 break
             if not ok:
-                status, msg = "failed", "regularisation cap reached in the backward pass"
+                status, msg = "failed", ("non-finite barrier, residual or step" if nonfinite
+                                         else "regularisation cap reached in the backward pass")
                 break
             if done:
                 status = "converged"
