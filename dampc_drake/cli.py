@@ -7,9 +7,13 @@
     dampc campaign spec.yaml [--out DIR] [--workers N] [--scheduler ADDRESS] [--serial]
               [--max-tasks N] [--quiet]
 
-Exit codes: 0 success; 2 bad input (unknown scenario or controller, unwritable output
-directory, malformed scenario file) with a one-line message on stderr and nothing written;
-1 the simulation itself failed (one line on stderr; no half-written result directory).
+Exit codes: 0 success; 2 bad input (unknown scenario or controller, unwritable or empty output
+directory, malformed scenario or spec file, a repeated option) with one stderr line of at most
+``MAX_MESSAGE`` characters and nothing written; 1 a run failed: a simulation raised (Drake,
+MuJoCo, the solver; ``SystemExit`` included) or more than ``metrics.SOLVER_FAILED_FRACTION_LIMIT``
+of a controller's MPC solves failed. The result folder is then still written, with the cause
+under ``failed`` in ``metrics.json``, and stderr gets one line per failed scenario. 130 / 143:
+interrupted by SIGINT / SIGTERM (handled alike; temporary folders and worker processes removed).
 """
 from __future__ import annotations
 
@@ -21,6 +25,7 @@ from pathlib import Path
 from dampc_drake import __version__
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+MAX_MESSAGE = 280  # characters of the one stderr line (a message never floods the terminal)
 
 
 class _UsageError(Exception):
@@ -53,6 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--controllers",
         nargs="+",
+        action="append",
         metavar="NAME",
         help=f"controllers to run (space or comma separated; default: the scenario's): {', '.join(CONTROLLERS)}",
     )
@@ -103,10 +109,14 @@ def _cmd_list() -> int:
 def _cmd_run(args) -> int:
     from dampc_drake import runner
 
-    scenarios = resolve_targets(args.target)
+    if not args.out.strip():
+        raise ValueError("--out must name a directory, got an empty string")
     controllers = None
     if args.controllers:
-        controllers = [c for item in args.controllers for c in item.split(",") if c]
+        if len(args.controllers) > 1:
+            raise ValueError("--controllers given more than once; list every controller after one --controllers")
+        controllers = [c for item in args.controllers[0] for c in item.split(",") if c]
+    scenarios = resolve_targets(args.target)
     if args.jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
     if args.plant is not None:
@@ -115,6 +125,7 @@ def _cmd_run(args) -> int:
     out = runner.prepare_out_dir(args.out)
     simulate_fn = runner.default_simulate_fn()
     t0 = time.perf_counter()
+    failed = 0
     for s, ctrls in checked:
         ts = time.perf_counter()
         try:
@@ -122,20 +133,26 @@ def _cmd_run(args) -> int:
                 s, ctrls, out, fast=args.fast, simulate_fn=simulate_fn, jobs=args.jobs, progress=not args.quiet,
                 replay=not args.no_replay,
             )
-        except (KeyboardInterrupt, SystemExit):
+        except KeyboardInterrupt:
             raise
-        except Exception as exc:  # input was checked above: this is a failed run, not bad input
-            raise _RunFailed(f"{s.name}: {type(exc).__name__}: {_one_line(exc)}") from exc
+        except (Exception, SystemExit) as exc:  # input was checked above: this is a failed run, not bad input
+            raise _RunFailed(f"{s.name}: {runner.one_line(exc)}") from exc
         nfig = sum(1 for f in res.files if f.suffix == ".png")
         print(f"{s.name}: wrote {res.out_dir}/ (metrics.json, summary.md, {nfig} figures) in {time.perf_counter() - ts:.1f} s")
+        if res.failures:
+            failed += 1
+            causes = "; ".join(f"{c}: {cause}" for c, cause in res.failures.items())
+            print(_clip(f"dampc: run failed: {s.name}: {causes}"), file=sys.stderr)
     if len(checked) > 1:
         print(f"total wall time {time.perf_counter() - t0:.1f} s")
-    return EXIT_OK
+    return EXIT_FAILED if failed else EXIT_OK
 
 
 def _cmd_campaign(args) -> int:
     from dampc_drake import campaign
 
+    if args.out is not None and not args.out.strip():
+        raise ValueError("--out must name a directory, got an empty string")
     spec = campaign.load_spec(args.spec)
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
@@ -147,9 +164,9 @@ def _cmd_campaign(args) -> int:
     try:
         res = campaign.run_campaign(spec, out, workers=args.workers, scheduler=args.scheduler, serial=args.serial,
                                     progress=not args.quiet, max_tasks=args.max_tasks)
-    except (ValueError, KeyboardInterrupt, SystemExit):
+    except (ValueError, KeyboardInterrupt):
         raise
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:
         raise _RunFailed(f"campaign {spec.name}: {type(exc).__name__}: {_one_line(exc)}") from exc
     print(f"campaign {spec.name}: {res.executed} tasks run, {res.skipped} already done, wrote {res.table} "
           f"in {res.wall_s:.1f} s")
@@ -165,10 +182,27 @@ def _one_line(exc: BaseException) -> str:
     return text[0] if text else type(exc).__name__
 
 
+def _clip(line: str) -> str:
+    return line if len(line) <= MAX_MESSAGE else line[:MAX_MESSAGE - 3] + "..."
+
+
 def main(argv=None) -> int:
+    from dampc_drake.lifecycle import handle_sigterm, restore_sigterm
+
+    previous = handle_sigterm()
+    try:
+        return _main(argv)
+    finally:
+        restore_sigterm(previous)
+
+
+def _main(argv) -> int:
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # --help / --version
+            return exc.code if isinstance(exc.code, int) else EXIT_OK
         if args.command is None:
             parser.print_help()
             return EXIT_USAGE
@@ -178,24 +212,19 @@ def main(argv=None) -> int:
             return _cmd_campaign(args)
         return _cmd_run(args)
     except _RunFailed as exc:
-        print(f"dampc: run failed: {_one_line(exc)}", file=sys.stderr)
+        print(_clip(f"dampc: run failed: {_one_line(exc)}"), file=sys.stderr)
         return EXIT_FAILED
-    except _UsageError as exc:
-        print(f"dampc: error: {_one_line(exc)}", file=sys.stderr)
+    except (_UsageError, ValueError) as exc:
+        print(_clip(f"dampc: error: {_one_line(exc)}"), file=sys.stderr)
         return EXIT_USAGE
-    except ValueError as exc:
-        print(f"dampc: error: {_one_line(exc)}", file=sys.stderr)
-        return EXIT_USAGE
-    except SystemExit as exc:  # --help / --version
-        return exc.code if isinstance(exc.code, int) else EXIT_OK
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         print("dampc: interrupted", file=sys.stderr)
-        return 130
+        return 143 if "signal" in str(exc) else 130
     except ImportError as exc:
-        print(f"dampc: simulation unavailable: {_one_line(exc)}", file=sys.stderr)
+        print(_clip(f"dampc: simulation unavailable: {_one_line(exc)}"), file=sys.stderr)
         return EXIT_FAILED
-    except Exception as exc:  # simulation failures: one line, no traceback
-        print(f"dampc: failed: {type(exc).__name__}: {_one_line(exc)}", file=sys.stderr)
+    except (Exception, SystemExit) as exc:  # simulation failures: one line, no traceback
+        print(_clip(f"dampc: failed: {type(exc).__name__}: {_one_line(exc)}"), file=sys.stderr)
         return EXIT_FAILED
 
 

@@ -38,6 +38,13 @@ LOG_SHAPES = {
 REQUIRED_KEYS = ("t", "x_real", "u", "d_true_world", "p_ref")
 SCALAR_KEYS = ("tightening_m", "wall_time_s")
 STEADY_STATE_WINDOW = 1.0  # s, steady-state error = mean |e| over the last second of an interval
+#: ``solver_status`` codes that count as a failed MPC solve (core/mpc.py STATUS_CODES: 3 = failed,
+#: 4 = unsafe_state); the other codes (converged, iteration or time cap) still give a usable plan.
+SOLVER_FAILED_CODES = (3, 4)
+#: A run whose failed solves exceed this fraction of all solves is itself a failure (exit 1 of
+#: ``dampc run``): 5 % of the solves is 1 in 20 MPC periods without a usable plan, more than the
+#: occasional hard solve at a disturbance step and far less than a vehicle just holding hover.
+SOLVER_FAILED_FRACTION_LIMIT = 0.05
 
 
 def normalize_log(log: dict) -> dict:
@@ -198,4 +205,20 @@ def compute_metrics(scenario, log: dict, params=None) -> dict:
     m["wall_time_s"] = _none_if_nan(log["wall_time_s"])
     m["realtime_factor"] = _none_if_nan(log["wall_time_s"] / sim_s) if sim_s > 0 else None
     m["nominal_params"], m["plant_params"] = parameter_sets(scenario, params)
+    m.update(solver_failure_metrics(log))
     return m
+
+
+def solver_failure_metrics(log: dict, limit: float = SOLVER_FAILED_FRACTION_LIMIT) -> dict:
+    """Failed MPC solves of a log, from its ``solver_status`` codes (one per solve, optional).
+
+    Returns ``solver_solves`` (count), ``solver_failed_count`` (codes in SOLVER_FAILED_CODES),
+    ``solver_failed_fraction`` (None without solves) and ``solver_failed_over_limit`` (fraction >
+    ``limit``, see SOLVER_FAILED_FRACTION_LIMIT).
+    """
+    codes = np.asarray(log.get("solver_status", np.zeros(0)), dtype=float).reshape(-1)
+    codes = codes[np.isfinite(codes)].astype(int)
+    n_fail = int(np.isin(codes, SOLVER_FAILED_CODES).sum())
+    frac = n_fail / codes.size if codes.size else None
+    return {"solver_solves": int(codes.size), "solver_failed_count": n_fail, "solver_failed_fraction": frac,
+            "solver_failed_over_limit": bool(frac is not None and frac > limit)}

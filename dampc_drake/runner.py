@@ -1,9 +1,15 @@
 """One runner for every scenario: simulate each controller, then write logs, metrics, a summary
 and the figures into ``out_dir/<scenario>/``.
 
-Output is written into a temporary directory inside ``out_dir`` and renamed into place only when
-everything succeeded, so an error never leaves a half-written ``out_dir/<scenario>/`` (a previous
-complete result stays until the new one is complete).
+Output is written into a temporary directory inside ``out_dir`` and moved into place by
+``lifecycle.replace_dir`` (the previous result is kept until the new one is in place; leftovers of a
+killed run are recovered or removed at the next start by ``lifecycle.clean_stale``).
+
+Failures are results: a controller whose simulation raises (any ``Exception`` or ``SystemExit``
+from Drake, MuJoCo or the solver, or a malformed log) is recorded under ``failed`` in
+``metrics.json`` and ``summary.md`` with a one-line cause, the other controllers' results are
+written as usual, and ``RunResult.failures`` names it. A run whose failed MPC solves exceed
+``metrics.SOLVER_FAILED_FRACTION_LIMIT`` of its solves is listed there too.
 
 The simulation is a callable ``simulate_fn(scenario, controller, progress_cb) -> dict`` (default
 ``dampc_drake.closed_loop.simulate``); ``progress_cb(t_sim)`` may be called with the simulated
@@ -26,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dampc_drake.metrics import compute_metrics, normalize_log
+from dampc_drake import lifecycle
+from dampc_drake.metrics import SOLVER_FAILED_FRACTION_LIMIT, compute_metrics, normalize_log
 from dampc_drake.scenario import CONTROLLERS, Scenario
 
 PROGRESS_EVERY_S = 2.0  # s of wall time between two progress lines of one run
@@ -65,18 +72,34 @@ def default_simulate_fn():
     return simulate
 
 
+def one_line(exc: BaseException) -> str:
+    """``Type: first line of the message`` of an exception, at most 200 characters."""
+    text = str(exc).strip().splitlines()
+    line = f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+    return line if len(line) <= 200 else line[:197] + "..."
+
+
 def _run_one(simulate_fn, scenario: Scenario, controller: str, progress: bool) -> dict:
-    """Worker: one controller's closed-loop run (also run in a child process)."""
-    if simulate_fn is None:
-        simulate_fn = default_simulate_fn()
-    cb = Progress(scenario.name, controller, scenario.duration, progress)
-    t0 = time.perf_counter()
-    log = dict(simulate_fn(scenario, controller, cb))
-    wall = time.perf_counter() - t0
-    if "wall_time_s" not in log or log["wall_time_s"] is None or not np.isfinite(log["wall_time_s"]):
-        log["wall_time_s"] = wall
-    cb(float(np.asarray(log["t"])[-1]) if "t" in log and len(log["t"]) else 0.0, done=True)
-    return log
+    """Worker: one controller's closed-loop run (also run in a child process).
+
+    Returns the normalised log, or ``{"failed": one-line cause}`` when the simulation raised
+    (``SystemExit`` included: Drake reports some internal failures that way).
+    """
+    lifecycle.silence_mujoco_log()
+    try:
+        if simulate_fn is None:
+            simulate_fn = default_simulate_fn()
+        cb = Progress(scenario.name, controller, scenario.duration, progress)
+        t0 = time.perf_counter()
+        log = dict(simulate_fn(scenario, controller, cb))
+        wall = time.perf_counter() - t0
+        if "wall_time_s" not in log or log["wall_time_s"] is None or not np.isfinite(log["wall_time_s"]):
+            log["wall_time_s"] = wall
+        log = normalize_log(log)
+        cb(float(log["t"][-1]), done=True)
+        return log
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - a failure is a result
+        return {"failed": one_line(exc)}
 
 
 @dataclass(frozen=True)
@@ -85,6 +108,7 @@ class RunResult:
     out_dir: Path  # the final out_dir/<scenario>
     metrics: dict  # controller -> metrics dict
     files: tuple  # every file written (final paths)
+    failures: dict = None  # controller -> one-line cause (simulation raised, or too many failed solves)
 
 
 def check_controllers(scenario: Scenario, controllers) -> tuple:
@@ -120,9 +144,23 @@ def _simulate_all(scenario, controllers, simulate_fn, jobs, progress) -> dict:
     if jobs <= 1 or len(controllers) == 1:
         return {c: _run_one(simulate_fn, scenario, c, progress) for c in controllers}
     ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=min(jobs, len(controllers)), mp_context=ctx) as pool:
+    pool = cf.ProcessPoolExecutor(max_workers=min(jobs, len(controllers)), mp_context=ctx,
+                                  initializer=lifecycle.die_with_parent)
+    try:
         futures = {c: pool.submit(_run_one, simulate_fn, scenario, c, progress) for c in controllers}
-        return {c: f.result() for c, f in futures.items()}
+        out = {}
+        for c, f in futures.items():
+            try:
+                out[c] = f.result()
+            except Exception as exc:  # noqa: BLE001 - a worker died (BrokenProcessPool, ...)
+                out[c] = {"failed": one_line(exc)}
+        pool.shutdown(wait=True)
+        return out
+    except BaseException:  # interrupted: do not wait for running simulations
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
 
 
 def _json_default(o):
@@ -151,7 +189,7 @@ def _fmt(v, spec=".4f"):
     return format(v, spec)
 
 
-def summary_markdown(scenario: Scenario, metrics: dict, figures) -> str:
+def summary_markdown(scenario: Scenario, metrics: dict, figures, failures: dict | None = None) -> str:
     """Human-readable summary.md: scenario, one metrics table, steady-state errors, figures."""
     lines = [f"# {scenario.name}{' (--fast)' if scenario.is_fast else ''}", "", scenario.description, ""]
     lines += [
@@ -177,6 +215,8 @@ def summary_markdown(scenario: Scenario, metrics: dict, figures) -> str:
          if m["solve_time_ms"] else "–"),
         ("wall / simulated time", lambda m: _fmt(m["realtime_factor"], ".2f")),
     ]
+    rows.append(("failed MPC solves (fraction)", lambda m: f"{m['solver_failed_count']} of {m['solver_solves']}"
+                 + ("" if m["solver_failed_fraction"] is None else f" ({m['solver_failed_fraction']:.1%})")))
     for title, fn in rows:
         lines.append(f"| {title} | " + " | ".join(fn(m) for m in metrics.values()) + " |")
     for k, (t0, t1, label) in enumerate(scenario.disturbance_intervals):
@@ -185,7 +225,11 @@ def summary_markdown(scenario: Scenario, metrics: dict, figures) -> str:
             s = m["steady_state_error_m"][k]
             cells.append(" / ".join(_fmt(s[a]) for a in ("x", "y", "z", "norm")))
         lines.append(f"| steady-state error x / y / z / norm [m], {label} ({t0:g}-{t1:g} s) | " + " | ".join(cells) + " |")
-    lines += ["", "Figures: " + ", ".join(sorted({Path(f).name for f in figures})), ""]
+    for c, cause in (failures or {}).items():
+        lines.append(f"\n**{c} failed**: {cause}")
+    lines += ["", f"A run fails when more than {SOLVER_FAILED_FRACTION_LIMIT:.0%} of its MPC solves fail "
+              "(solver status failed or unsafe_state).", ""]
+    lines += ["Figures: " + ", ".join(sorted({Path(f).name for f in figures})), ""]
     return "\n".join(lines)
 
 
@@ -214,63 +258,60 @@ def run_scenario(
     """Simulate ``controllers`` (default: the scenario's) on ``scenario`` and write the results.
 
     Files in ``out_dir/<scenario.name>/``: ``<controller>.npz`` (the log, plus ``scenario_json``),
-    ``metrics.json``, ``summary.md``, figures (PNG + PDF). Raises ValueError for bad input
-    (unknown controller, unwritable out_dir, malformed log) before anything is written.
+    ``metrics.json`` (``controllers``: metrics of the controllers that ran; ``failed``: controller ->
+    one-line cause), ``summary.md``, figures (PNG + PDF) of the controllers that ran. Raises
+    ValueError for bad input (unknown controller, unwritable out_dir) before anything is written.
     """
     if fast:
         scenario = scenario.fast()
     controllers = check_controllers(scenario, controllers)
     out_dir = prepare_out_dir(out_dir)
+    lifecycle.clean_stale(out_dir)
     final = out_dir / scenario.name
-    tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{scenario.name}-", dir=out_dir))
+    tmp = Path(tempfile.mkdtemp(prefix=f"{lifecycle.TMP_PREFIX}{scenario.name}-", dir=out_dir))
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it 0700; the result is an ordinary folder
     try:
         raw = _simulate_all(scenario, controllers, simulate_fn, jobs, progress)
-        logs, metrics = {}, {}
+        logs, metrics, failures = {}, {}, {}
         for c in controllers:
-            try:
-                logs[c] = normalize_log(raw[c])
-            except ValueError as exc:
-                raise ValueError(f"{scenario.name}/{c}: {exc}") from None
+            if "failed" in raw[c]:
+                failures[c] = raw[c]["failed"]
+                continue
+            logs[c] = raw[c]
             metrics[c] = compute_metrics(scenario, logs[c])
+            if metrics[c]["solver_failed_over_limit"]:
+                failures[c] = (f"{metrics[c]['solver_failed_count']} of {metrics[c]['solver_solves']} MPC solves "
+                               f"failed (limit {SOLVER_FAILED_FRACTION_LIMIT:.0%})")
         scen_json = json.dumps(scenario.to_dict())
         files = []
         for c, log in logs.items():
             path = tmp / f"{c}.npz"
             np.savez_compressed(path, **log, controller=c, scenario_json=scen_json)
             files.append(path)
-        from dampc_drake.plotting import make_figures
+        figures = []
+        if logs:
+            from dampc_drake.plotting import make_figures
 
-        figures = make_figures(scenario, logs, tmp)
+            figures = make_figures(scenario, logs, tmp)
         files += figures
-        if replay:
+        if replay and logs:
             files += _write_replays(scenario, logs, tmp)
-        doc = {"scenario": scenario.to_dict(), "controllers": metrics}
+        doc = {"scenario": scenario.to_dict(), "controllers": metrics,
+               "failed": {c: failures[c] for c in controllers if c in failures},
+               "solver_failed_fraction_limit": SOLVER_FAILED_FRACTION_LIMIT}
         (tmp / "metrics.json").write_text(
             json.dumps(_clean_nan(doc), indent=2, default=_json_default, allow_nan=False) + "\n"
         )
-        (tmp / "summary.md").write_text(summary_markdown(scenario, metrics, figures))
+        (tmp / "summary.md").write_text(summary_markdown(scenario, metrics, figures, failures))
         files += [tmp / "metrics.json", tmp / "summary.md"]
-        old = None
-        if final.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".old-{scenario.name}-", dir=out_dir))
-            os.replace(final, old / "previous")
-        try:
-            os.replace(tmp, final)
-        except OSError:
-            if old is not None:  # put the previous complete result back
-                os.replace(old / "previous", final)
-                shutil.rmtree(old, ignore_errors=True)
-            raise
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        lifecycle.replace_dir(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     files = tuple(final / Path(f).name for f in files)
-    return RunResult(scenario=scenario, out_dir=final, metrics=metrics, files=files)
+    return RunResult(scenario=scenario, out_dir=final, metrics=metrics, files=files, failures=failures)
 
 
 def load_log(path) -> dict:

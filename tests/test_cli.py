@@ -81,20 +81,20 @@ def test_runner_process_pool(tmp_path, capfd):
     assert "[scenario1] da-mpc" in err and "wall" in err and "/ 1.20 s" in err, err
 
 
-def test_failing_simulation_leaves_no_partial_result(tmp_path):
-    runner.run_scenario(bs.SCENARIO1, out_dir=tmp_path, fast=True, simulate_fn=fake_sim.fake_simulate, jobs=1,
-                        progress=False)
-    before = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "scenario1").iterdir()}
-    with pytest.raises(RuntimeError, match="synthetic failure"):
-        runner.run_scenario(bs.SCENARIO1, out_dir=tmp_path, fast=True, simulate_fn=fake_sim.failing_simulate,
-                            jobs=1, progress=False)
-    after = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "scenario1").iterdir()}
-    assert after == before, "the previous complete result is untouched"
+def test_failing_simulation_is_a_result(tmp_path):
+    """A controller whose simulation raises (here RuntimeError; SystemExit in test_failures.py) is a
+    ``failed`` entry of metrics.json and summary.md; the other controller's result is complete."""
+    res = runner.run_scenario(bs.SCENARIO1, out_dir=tmp_path, fast=True, simulate_fn=fake_sim.failing_simulate,
+                              jobs=1, progress=False)
+    assert set(res.failures) == {"da-mpc"} and "synthetic failure" in res.failures["da-mpc"]
+    doc = json.loads((tmp_path / "scenario1" / "metrics.json").read_text())
+    assert set(doc["controllers"]) == set(bs.SCENARIO1.controllers) - {"da-mpc"} and "synthetic failure" in doc["failed"]["da-mpc"]
+    assert "da-mpc failed" in (tmp_path / "scenario1" / "summary.md").read_text()
     assert _leftovers(tmp_path) == []
-    with pytest.raises(ValueError, match="scenario2/vanilla-mpc: log 'u' must have shape"):
-        runner.run_scenario(bs.SCENARIO2, out_dir=tmp_path, fast=True, simulate_fn=fake_sim.bad_shape_simulate,
-                            jobs=1, progress=False)
-    assert not (tmp_path / "scenario2").exists() and _leftovers(tmp_path) == []
+    res = runner.run_scenario(bs.SCENARIO2, out_dir=tmp_path, fast=True, simulate_fn=fake_sim.bad_shape_simulate,
+                              jobs=1, progress=False)
+    assert all("log 'u' must have shape" in cause for cause in res.failures.values()), res.failures
+    assert not list((tmp_path / "scenario2").glob("*.npz")) and _leftovers(tmp_path) == []
 
 
 def _main(argv, capsys):
@@ -192,4 +192,5 @@ def test_cli_run_failure_exit_1(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(runner, "default_simulate_fn", lambda: fake_sim.failing_simulate)
     rc, _, err = _main(["run", "scenario3", "--fast", "--out", str(tmp_path), "--jobs", "1", "--quiet"], capsys)
     assert rc == 1 and err.count("\n") == 1 and "synthetic failure" in err, err
-    assert list(tmp_path.iterdir()) == []
+    doc = json.loads((tmp_path / "scenario3" / "metrics.json").read_text())
+    assert "synthetic failure" in doc["failed"]["da-mpc"], doc["failed"]
