@@ -58,7 +58,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dampc_drake.scenario import CONTROLLERS, Scenario, _check_keys
+from dampc_drake import schema
+from dampc_drake.scenario import Scenario
 
 CSV_NAME = "campaign.csv"
 KEY_COLUMNS = ("sample", "controller")
@@ -73,54 +74,11 @@ WALL_COLUMNS = ("solve_time_median_ms", "solve_time_max_ms", "wall_time_s", "rea
 STATUSES = ("ok", "solver_failed", "failed")
 FAILED_SOLVE_CODE = 3  # core.mpc.STATUS_CODES: >= 3 is "failed" / "unsafe_state"
 
-_SPEC_FIELDS = {"name", "base", "scenario", "n_samples", "seed", "controllers", "duration", "fast",
-                "success_rmse_m", "max_solver_failure_frac", "save_logs", "disturbance", "mismatch",
-                "fail_samples"}
-_DIST_FIELDS = {"offset_scale", "amplitude_scale", "random_direction", "omega", "random_phase"}
-_MISMATCH_FIELDS = {"mass_rel", "inertia_rel", "kappa_rel", "thrust_gain", "com_offset_max", "input_delay_s"}
 
 
 # ----------------------------------------------------------------------------------------------
-# Spec
+# Spec (field types and limits: schema.CampaignDoc)
 # ----------------------------------------------------------------------------------------------
-def _num(name, v, lo=None, hi=None, lo_open=False) -> float:
-    if isinstance(v, (bool, str)) or v is None:
-        raise ValueError(f"campaign spec: {name} must be a number, got {v!r}")
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"campaign spec: {name} must be a number, got {v!r}") from None
-    if not math.isfinite(x):
-        raise ValueError(f"campaign spec: {name} must be finite, got {v!r}")
-    if lo is not None and (x < lo or (lo_open and x == lo)):
-        raise ValueError(f"campaign spec: {name} must be {'>' if lo_open else '>='} {lo:g}, got {v!r}")
-    if hi is not None and x > hi:
-        raise ValueError(f"campaign spec: {name} must be <= {hi:g}, got {v!r}")
-    return x
-
-
-def _int(name, v, lo=0) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-        raise ValueError(f"campaign spec: {name} must be an integer >= {lo}, got {v!r}")
-    return int(v)
-
-
-def _bool(name, v) -> bool:
-    if not isinstance(v, bool):
-        raise ValueError(f"campaign spec: {name} must be true or false, got {v!r}")
-    return v
-
-
-def _range(name, v, lo=None, lo_open=False) -> tuple:
-    if not isinstance(v, (list, tuple)) or len(v) != 2:
-        raise ValueError(f"campaign spec: {name} must be a range [lo, hi], got {v!r}")
-    a = _num(f"{name}[0]", v[0], lo, lo_open=lo_open)
-    b = _num(f"{name}[1]", v[1], lo, lo_open=lo_open)
-    if b < a:
-        raise ValueError(f"campaign spec: {name} must have lo <= hi, got {v!r}")
-    return (a, b)
-
-
 @dataclass(frozen=True)
 class CampaignSpec:
     """A validated campaign spec (module docstring); build with ``from_dict`` / ``load_spec``."""
@@ -143,96 +101,62 @@ class CampaignSpec:
         from dampc_drake import builtin_scenarios
 
         if not isinstance(data, dict):
-            raise ValueError(f"campaign spec must be a mapping of fields, got {type(data).__name__}")
-        _check_keys("campaign spec", data, required={"n_samples", "seed"}, allowed=_SPEC_FIELDS)
-        if ("base" in data) == ("scenario" in data):
-            raise ValueError("campaign spec: give exactly one of 'base' (a built-in scenario name) or 'scenario' (inline)")
-        if "base" in data:
-            if not isinstance(data["base"], str):
-                raise ValueError(f"campaign spec: base must be a built-in scenario name, got {data['base']!r}")
-            base = builtin_scenarios.get(data["base"])
+            raise ValueError(f"campaign spec: must be a mapping of fields (got {type(data).__name__})")
+        doc = schema.validate(schema.CampaignDoc, schema.plain(data), "campaign spec")
+        if doc.base is not None:
+            base = builtin_scenarios.get(doc.base)
         else:
             try:
-                base = Scenario.from_dict(data["scenario"])
+                base = Scenario.from_dict(doc.scenario)
             except ValueError as exc:
-                raise ValueError(f"campaign spec: scenario: {exc}") from None
-        name = data.get("name", default_name)
-        if not isinstance(name, str) or not name:
-            raise ValueError(f"campaign spec: name must be a non-empty string, got {name!r}")
-        n = _int("n_samples", data["n_samples"], lo=1)
-        seed = _int("seed", data["seed"], lo=0)
-        fast = _bool("fast", data.get("fast", False))
-        if fast:
+                raise ValueError(f"campaign spec: {exc}") from None
+        name = doc.name or default_name
+        if doc.fast:
             base = base.fast()
-        if "duration" in data:
-            base = with_duration(base, _num("duration", data["duration"], lo=0.0, lo_open=True))
-        ctrls = data.get("controllers", list(base.controllers))
-        if isinstance(ctrls, str):
-            ctrls = [ctrls]
-        if not isinstance(ctrls, (list, tuple)) or not ctrls:
-            raise ValueError(f"campaign spec: controllers must be a list of controller names, got {ctrls!r}")
-        for c in ctrls:
-            if c not in CONTROLLERS:
-                raise ValueError(f"campaign spec: unknown controller {c!r} (known: {', '.join(CONTROLLERS)})")
-        if len(set(ctrls)) != len(ctrls):
-            raise ValueError(f"campaign spec: controllers has duplicates: {ctrls!r}")
-        success = _num("success_rmse_m", data.get("success_rmse_m", 0.15), lo=0.0, lo_open=True)
-        fail_frac = _num("max_solver_failure_frac", data.get("max_solver_failure_frac", 0.1), lo=0.0, hi=1.0)
-        save_logs = _bool("save_logs", data.get("save_logs", False))
-        dist = cls._disturbance(data.get("disturbance") or {}, base)
-        mism = cls._mismatch(data.get("mismatch") or {}, base)
-        fails = data.get("fail_samples", [])
-        if not isinstance(fails, (list, tuple)):
-            raise ValueError(f"campaign spec: fail_samples must be a list of sample indices, got {fails!r}")
-        fails = tuple(sorted({_int("fail_samples item", i) for i in fails}))
-        raw = {"name": name, "base_scenario": base.to_dict(), "seed": seed, "controllers": list(ctrls),
-               "success_rmse_m": success, "max_solver_failure_frac": fail_frac, "save_logs": save_logs,
-               "disturbance": dist, "mismatch": {k: list(v) if isinstance(v, tuple) else v for k, v in mism.items()},
-               "fail_samples": list(fails), "n_samples": n}
-        spec = cls(name=name, base=base, n_samples=n, seed=seed, controllers=tuple(ctrls), success_rmse_m=success,
-                   max_solver_failure_frac=fail_frac, save_logs=save_logs, disturbance=dist, mismatch=mism,
-                   fail_samples=fails, raw=raw)
+        if doc.duration is not None:
+            base = with_duration(base, doc.duration)
+        ctrls = list(doc.controllers) if doc.controllers is not None else list(base.controllers)
+        dist = cls._disturbance(doc.disturbance, base)
+        mism = cls._mismatch(doc.mismatch, base)
+        fails = tuple(sorted(set(doc.fail_samples)))
+        raw = {"name": name, "base_scenario": base.to_dict(), "seed": doc.seed, "controllers": ctrls,
+               "success_rmse_m": doc.success_rmse_m, "max_solver_failure_frac": doc.max_solver_failure_frac,
+               "save_logs": doc.save_logs, "disturbance": dist,
+               "mismatch": {k: list(v) if isinstance(v, tuple) else v for k, v in mism.items()},
+               "fail_samples": list(fails), "n_samples": doc.n_samples}
+        spec = cls(name=name, base=base, n_samples=doc.n_samples, seed=doc.seed, controllers=tuple(ctrls),
+                   success_rmse_m=doc.success_rmse_m, max_solver_failure_frac=doc.max_solver_failure_frac,
+                   save_logs=doc.save_logs, disturbance=dist, mismatch=mism, fail_samples=fails, raw=raw)
         spec.sample_scenario(0)  # a range that makes an invalid scenario fails here, as bad input
         return spec
 
     @staticmethod
     def _disturbance(d, base) -> dict:
-        if not isinstance(d, dict):
-            raise ValueError(f"campaign spec: disturbance must be a mapping, got {d!r}")
-        _check_keys("campaign spec: disturbance", d, required=set(), allowed=_DIST_FIELDS)
-        if not d:
+        if d is None or not d.model_fields_set:
             return {}
         if type(base.disturbance).__name__ != "SinusoidalWrench":
             raise ValueError("campaign spec: disturbance ranges need a SinusoidalWrench base disturbance, got "
                              f"{type(base.disturbance).__name__}")
         return {
-            "offset_scale": list(_range("disturbance.offset_scale", d.get("offset_scale", [1.0, 1.0]), lo=0.0)),
-            "amplitude_scale": list(_range("disturbance.amplitude_scale", d.get("amplitude_scale", [1.0, 1.0]), lo=0.0)),
-            "random_direction": _bool("disturbance.random_direction", d.get("random_direction", False)),
-            "omega": None if d.get("omega") is None else list(_range("disturbance.omega", d["omega"], lo=0.0)),
-            "random_phase": _bool("disturbance.random_phase", d.get("random_phase", False)),
+            "offset_scale": list(d.offset_scale or [1.0, 1.0]),
+            "amplitude_scale": list(d.amplitude_scale or [1.0, 1.0]),
+            "random_direction": d.random_direction,
+            "omega": None if d.omega is None else list(d.omega),
+            "random_phase": d.random_phase,
         }
 
     @staticmethod
     def _mismatch(m, base) -> dict:
-        if not isinstance(m, dict):
-            raise ValueError(f"campaign spec: mismatch must be a mapping, got {m!r}")
-        _check_keys("campaign spec: mismatch", m, required=set(), allowed=_MISMATCH_FIELDS)
+        if m is None:
+            return {}
         out = {}
-        for k in ("mass_rel", "inertia_rel", "kappa_rel"):
-            if k in m:
-                out[k] = _num(f"mismatch.{k}", m[k], lo=0.0)
-                if out[k] >= 1.0:
-                    raise ValueError(f"campaign spec: mismatch.{k} must be < 1 (a relative range), got {m[k]!r}")
-        if "thrust_gain" in m:
-            out["thrust_gain"] = _range("mismatch.thrust_gain", m["thrust_gain"], lo=0.0, lo_open=True)
-        if "com_offset_max" in m:
-            out["com_offset_max"] = _num("mismatch.com_offset_max", m["com_offset_max"], lo=0.0, hi=0.5)
-        if "input_delay_s" in m:
-            ch = m["input_delay_s"]
-            if not isinstance(ch, (list, tuple)) or not ch:
-                raise ValueError(f"campaign spec: mismatch.input_delay_s must be a list of delays [s], got {ch!r}")
-            out["input_delay_s"] = tuple(_num("mismatch.input_delay_s item", v, lo=0.0) for v in ch)
+        for k in ("mass_rel", "inertia_rel", "kappa_rel", "com_offset_max"):
+            if getattr(m, k) is not None:
+                out[k] = float(getattr(m, k))
+        if m.thrust_gain is not None:
+            out["thrust_gain"] = tuple(m.thrust_gain)
+        if m.input_delay_s is not None:
+            out["input_delay_s"] = tuple(m.input_delay_s)
             for v in out["input_delay_s"]:
                 ratio = v / base.plant_dt
                 if abs(ratio - round(ratio)) > 1e-6:
@@ -337,24 +261,16 @@ def with_duration(s: Scenario, duration: float) -> Scenario:
 
 def load_spec(path) -> CampaignSpec:
     """Read and validate a campaign spec file (.yaml/.yml/.json); ValueError with one line otherwise."""
+    from dampc_drake.io_yaml import display_name, load_document
+
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"campaign spec file {str(path)!r} does not exist")
-    text = path.read_text()
-    try:
-        if path.suffix.lower() == ".json":
-            data = json.loads(text)
-        else:
-            import yaml
-
-            data = yaml.safe_load(text)
-    except Exception as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ValueError(f"cannot parse campaign spec {str(path)!r}: {first}") from None
+        raise ValueError(f"campaign spec file {display_name(path)!r} does not exist")
+    data = load_document(path, "campaign spec")
     try:
         return CampaignSpec.from_dict(data, default_name=path.stem)
     except ValueError as exc:
-        raise ValueError(f"{path.name}: {exc}") from None
+        raise ValueError(f"{display_name(path)}: {exc}") from None
 
 
 # ----------------------------------------------------------------------------------------------

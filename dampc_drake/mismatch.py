@@ -27,41 +27,22 @@ Scenario file form (all keys optional)::
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .core.validation import finite_number
-
+from dampc_drake import schema
 from dampc_drake.core.params import QuadrotorParams
 
-MAX_COM_OFFSET_M = 0.5  # m, |com_offset| per axis beyond this is surely a typo
-
-
-def _vector(name, value, shape) -> tuple:
-    owner = "plant_mismatch"
-    if isinstance(value, (str, bool)) or (isinstance(value, (list, tuple)) and any(
-            isinstance(v, (str, bool)) for v in np.ravel(np.asarray(value, dtype=object)))):
-        raise ValueError(f"{owner}.{name} must be {'x'.join(map(str, shape))} numbers, got {value!r}")
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}.{name} must be {'x'.join(map(str, shape))} numbers, got {value!r}") from None
-    if arr.shape != shape:
-        raise ValueError(f"{owner}.{name} must be {'x'.join(map(str, shape))} numbers, got {value!r}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
-    return tuple(map(tuple, arr.tolist())) if arr.ndim == 2 else tuple(arr.tolist())
-
-
-def _scalar(name, value) -> float:
-    return finite_number("plant_mismatch", name, value)
+MAX_COM_OFFSET_M = schema.MAX_COM_OFFSET_M  # m, |com_offset| per axis beyond this is surely a typo
 
 
 @dataclass(frozen=True)
 class PlantMismatch:
-    """Parameters of the reference plant that differ from the nominal model (None = nominal)."""
+    """Parameters of the reference plant that differ from the nominal model (None = nominal).
+
+    Field types and ranges are checked by ``schema.MismatchDoc`` (the limits are documented
+    there); ``__post_init__`` adds the rules that need the physics."""
 
     mass: float | None = None  # kg, > 0
     inertia: tuple | None = None  # kg m^2, 3 diagonal entries about the CoM, > 0
@@ -72,38 +53,22 @@ class PlantMismatch:
     input_delay_s: float | None = None  # s, >= 0, multiple of the plant step
 
     def __post_init__(self):
+        plain = {f.name: schema.plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        doc = schema.validate(schema.MismatchDoc, plain, "plant_mismatch")
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        if self.mass is not None:
-            set_("mass", _scalar("mass", self.mass))
-            if self.mass <= 0:
-                raise ValueError(f"plant_mismatch.mass must be > 0 [kg], got {self.mass!r}")
+        for k in ("mass", "kappa", "input_delay_s"):
+            v = getattr(doc, k)
+            set_(k, None if v is None else float(v))
+        for k in ("inertia", "com_offset", "thrust_gain"):
+            v = getattr(doc, k)
+            set_(k, None if v is None else tuple(float(x) for x in v))
+        if doc.rotor_positions is not None:
+            set_("rotor_positions", tuple(tuple(float(x) for x in r) for r in doc.rotor_positions))
         if self.inertia is not None:
-            set_("inertia", _vector("inertia", self.inertia, (3,)))
-            if min(self.inertia) <= 0:
-                raise ValueError(f"plant_mismatch.inertia must be > 0 [kg m^2], got {list(self.inertia)!r}")
             a, b, c = sorted(self.inertia)
             if a + b < c:  # a rigid body's principal moments satisfy the triangle inequality
-                raise ValueError(f"plant_mismatch.inertia must satisfy J_i + J_j >= J_k (a rigid body), "
-                                 f"got {list(self.inertia)!r}")
-        if self.com_offset is not None:
-            set_("com_offset", _vector("com_offset", self.com_offset, (3,)))
-            if max(abs(c) for c in self.com_offset) > MAX_COM_OFFSET_M:
-                raise ValueError(f"plant_mismatch.com_offset must be within +-{MAX_COM_OFFSET_M} m per axis, "
-                                 f"got {list(self.com_offset)!r}")
-        if self.rotor_positions is not None:
-            set_("rotor_positions", _vector("rotor_positions", self.rotor_positions, (4, 3)))
-        if self.kappa is not None:
-            set_("kappa", _scalar("kappa", self.kappa))
-            if self.kappa <= 0:
-                raise ValueError(f"plant_mismatch.kappa must be > 0 [m], got {self.kappa!r}")
-        if self.thrust_gain is not None:
-            set_("thrust_gain", _vector("thrust_gain", self.thrust_gain, (4,)))
-            if min(self.thrust_gain) <= 0:
-                raise ValueError(f"plant_mismatch.thrust_gain must be > 0, got {list(self.thrust_gain)!r}")
-        if self.input_delay_s is not None:
-            set_("input_delay_s", _scalar("input_delay_s", self.input_delay_s))
-            if self.input_delay_s < 0:
-                raise ValueError(f"plant_mismatch.input_delay_s must be >= 0 [s], got {self.input_delay_s!r}")
+                raise ValueError(f"plant_mismatch.inertia: must satisfy J_i + J_j >= J_k (a rigid body) "
+                                 f"(got {list(self.inertia)!r})")
         try:  # the parameter set itself must be valid (e.g. a singular rotor layout)
             self.plant_params(QuadrotorParams())
         except ValueError as exc:
@@ -161,12 +126,9 @@ class PlantMismatch:
         if isinstance(data, PlantMismatch):
             return data
         if not isinstance(data, dict):
-            raise ValueError(f"plant_mismatch must be a mapping of fields, got {data!r}")
-        allowed = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - allowed)
-        if unknown:
-            raise ValueError(f"plant_mismatch: unknown field {unknown[0]!r} (allowed: {', '.join(sorted(allowed))})")
-        return cls(**data)
+            raise ValueError(f"plant_mismatch: must be a mapping of fields (got {schema.short_repr(data)})")
+        doc = schema.validate(schema.MismatchDoc, schema.plain(data), "plant_mismatch")
+        return cls(**doc.model_dump())
 
 
 def params_dict(params: QuadrotorParams, mismatch: PlantMismatch | None = None) -> dict:

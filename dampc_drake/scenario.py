@@ -13,30 +13,33 @@ NDOB gain gamma^2 of eq. 45. It round-trips through a plain dict (``to_dict`` /
     p0: [0, 0, 2]
     reference: {type: LinearReference, p0: [0, 0, 2], p1: [5, 0, 2], duration: 10.0}
     disturbance: {type: SinusoidalWrench, offset: [0, 0, 0, 0, 0, 0],
-                  amplitude: [0.5, 0.5, -0.5, 0.1, 0.1, 0.1], omega: 0.4488, phase: 0.0}
+                  amplitude: [0.5, 0.5, -0.5, 0.1, 0.1, 0.1],
+                  omega: [0.4488, 0.4488, 0.4488, 0.4488, 0.4488, 0.4488], phase: [0, 0, 0, 0, 0, 0]}
     obstacles: [{kind: sphere, center: [1.5, 0, 1.8], radius: 0.4}]
     controllers: [vanilla-mpc, da-mpc]
     plant_mismatch: {mass: 2.4, thrust_gain: [0.8, 1, 1, 1], input_delay_s: 0.002}
 
 ``plant_mismatch`` (optional; see ``dampc_drake.mismatch.PlantMismatch``) sets the reference
-plant's parameters apart from the controllers' nominal model. Fields not given take the
-defaults below; unknown, missing, mistyped, non-finite or out-of-range fields raise a
-``ValueError`` naming the field.
+plant's parameters apart from the controllers' nominal model. ``vehicle_radius`` (m, optional)
+is the vehicle's collision radius (None: the airframe's bounding sphere); ``intersample``
+(default true) also constrains the obstacle distance between the MPC knots (false: at the knots
+only, as in the paper). Fields not given take the defaults below. Every field's type and range
+is checked by ``schema.ScenarioDoc`` (strict types, no inf / nan, physical limits), for a file,
+``from_dict`` and direct construction alike; a violation is a ``ValueError`` of one line
+``scenario.<field>: what is wrong (got ...)``. Files are read by ``io_yaml.load_document``.
 """
 from __future__ import annotations
 
 import dataclasses
-import json
-import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .core.validation import finite_number
+from . import schema
+from .schema import validate
 
-CONTROLLERS = ("vanilla-mpc", "l1-nmpc", "da-mpc")
+CONTROLLERS = schema.CONTROLLER_NAMES
 PLANTS = ("mujoco", "drake")
 OBSTACLE_KINDS = ("sphere", "cylinder")
 
@@ -46,23 +49,6 @@ MPC_DT_FREE = 2e-3
 #: ``Scenario.fast()``: at most this many simulated seconds, MPC at 100 Hz.
 FAST_DURATION = 1.2
 FAST_MPC_DT = 1e-2
-
-_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
-
-
-def _finite_vector(owner: str, name: str, value, n: int) -> tuple:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}.{name} must be {n} numbers, got {value!r}") from None
-    if arr.shape != (n,):
-        raise ValueError(f"{owner}.{name} must be {n} numbers, got {value!r}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
-    return tuple(float(v) for v in arr)
-
-
-_finite_scalar = finite_number  # shared with mismatch.py (core/validation.py)
 
 
 @dataclass(frozen=True)
@@ -74,10 +60,9 @@ class Obstacle:
     radius: float  # m
 
     def __post_init__(self):
-        if self.kind not in OBSTACLE_KINDS:
-            raise ValueError(f"Obstacle.kind must be one of {OBSTACLE_KINDS}, got {self.kind!r}")
-        object.__setattr__(self, "center", _finite_vector("Obstacle", "center", self.center, 3))
-        object.__setattr__(self, "radius", _finite_scalar("Obstacle", "radius", self.radius, positive=True))
+        doc = validate(schema.ObstacleDoc, schema.plain(self.to_dict()), "obstacle")
+        object.__setattr__(self, "center", tuple(doc.center))
+        object.__setattr__(self, "radius", float(doc.radius))
 
     def signed_distance(self, p) -> np.ndarray:
         """Distance [m] from point(s) p (..., 3) to the surface; negative inside."""
@@ -88,16 +73,15 @@ class Obstacle:
         return np.linalg.norm(d, axis=-1) - self.radius
 
     def to_dict(self) -> dict:
-        return {"kind": self.kind, "center": list(self.center), "radius": self.radius}
+        center = list(self.center) if isinstance(self.center, (list, tuple, np.ndarray)) else self.center
+        return {"kind": self.kind, "center": center, "radius": self.radius}
 
     @classmethod
     def from_dict(cls, data) -> "Obstacle":
         if isinstance(data, Obstacle):
             return data
-        if not isinstance(data, dict):
-            raise ValueError(f"obstacle must be a mapping with kind, center, radius; got {data!r}")
-        _check_keys("obstacle", data, required={"kind", "center", "radius"}, allowed={"kind", "center", "radius"})
-        return cls(kind=data["kind"], center=data["center"], radius=data["radius"])
+        doc = validate(schema.ObstacleDoc, schema.plain(data), "obstacle")
+        return cls(kind=doc.kind, center=tuple(doc.center), radius=doc.radius)
 
 
 # --------------------------------------------------------------------------------------
@@ -133,52 +117,51 @@ def profile_to_dict(profile) -> dict:
     return out
 
 
+_PROFILE_MODELS = {"reference": schema.Reference, "disturbance": schema.Disturbance}
+
+
 def profile_from_dict(role: str, data):
-    """Build the profile object described by ``data`` (see ``profile_to_dict``)."""
-    if not isinstance(data, dict):
-        if dataclasses.is_dataclass(data):
-            return data
-        raise ValueError(f"{role} must be a mapping with a 'type' key, got {data!r}")
-    if "type" not in data:
-        raise ValueError(f"{role} is missing field 'type' (one of {', '.join(PROFILE_TYPES[role])})")
-    kind = data["type"]
-    if kind not in PROFILE_TYPES[role]:
-        raise ValueError(f"{role}.type must be one of {', '.join(PROFILE_TYPES[role])}, got {kind!r}")
+    """Build the profile object described by ``data`` (see ``profile_to_dict``).
+
+    Every field is required in a scenario file, even those with a default in the class: a data
+    file says what it means (``schema.py`` has the profile models and their limits)."""
+    if dataclasses.is_dataclass(data) and not isinstance(data, type):
+        return data
+    from pydantic import TypeAdapter
+
+    adapter = _adapter(role)
+    try:
+        doc = adapter.validate_python(schema.plain(data))
+    except Exception as exc:  # pydantic.ValidationError
+        errors = exc.errors(include_url=False) if hasattr(exc, "errors") else None
+        if not errors:
+            raise ValueError(f"{role}: {exc}") from None
+        err = dict(errors[0])
+        err["loc"] = (role,) + tuple(err.get("loc", ()))
+        raise ValueError(schema.describe(err, "scenario")) from None
+    return _profile_object(doc)
+
+
+_ADAPTERS = {}
+
+
+def _adapter(role):
+    from pydantic import TypeAdapter
+
+    if role not in _ADAPTERS:
+        _ADAPTERS[role] = TypeAdapter(_PROFILE_MODELS[role])
+    return _ADAPTERS[role]
+
+
+def _profile_object(doc):
     from dampc_drake.core import profiles
 
-    cls = getattr(profiles, kind)
-    # Every field is required in a scenario file, even those with a default in the class:
-    # a data file says what it means.
-    names = {f.name for f in dataclasses.fields(cls) if f.init}
-    required = names
-    kwargs = {k: v for k, v in data.items() if k != "type"}
-    _check_keys(f"{role} ({kind})", kwargs, required=required, allowed=names)
-    _check_finite(role, kwargs)
+    fields = doc.model_dump()
+    cls = getattr(profiles, fields.pop("type"))
     try:
-        return cls(**kwargs)
+        return cls(**fields)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{role} ({kind}): {exc}") from None
-
-
-def _check_finite(owner: str, data: dict) -> None:
-    for key, value in data.items():
-        if isinstance(value, (str, bool)) or value is None:
-            continue
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            continue
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{owner}.{key} must be finite, got {value!r}")
-
-
-def _check_keys(owner: str, data: dict, required, allowed) -> None:
-    unknown = sorted(set(data) - set(allowed))
-    if unknown:
-        raise ValueError(f"{owner}: unknown field {unknown[0]!r} (allowed: {', '.join(sorted(allowed))})")
-    missing = sorted(set(required) - set(data))
-    if missing:
-        raise ValueError(f"{owner}: missing field {missing[0]!r}")
+        raise ValueError(f"{type(doc).__name__}: {exc}") from None
 
 
 # --------------------------------------------------------------------------------------
@@ -202,88 +185,61 @@ class Scenario:
     horizon_steps: int = 20  # knots (T = 1 s)
     ndob_gamma2: float = 0.02  # gamma^2 of the NDOB (eq. 45, Fig. 9b)
     bound_dt: float = 5e-3  # s, Delta t of eq. 45 (r_d_bar = max change of ||d|| over bound_dt)
-    body_radius: float = 0.0  # m, radius of the quadrotor's collision sphere in the metrics
+    vehicle_radius: float | None = None  # m, vehicle collision radius; None = the airframe's bounding sphere
+    intersample: bool = True  # obstacle constraints also between knots; False = at the knots only (paper)
     plant: str = "mujoco"  # "mujoco" | "drake": the reference plant
     plant_mismatch: object = None  # PlantMismatch (dampc_drake.mismatch) or None: plant = nominal model
     is_fast: bool = False  # True for the shortened test variant made by fast()
 
     def __post_init__(self):
-        if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
-            raise ValueError(f"Scenario.name must be a non-empty identifier [A-Za-z0-9_.-], got {self.name!r}")
-        if not isinstance(self.description, str):
-            raise ValueError(f"Scenario.description must be a string, got {self.description!r}")
+        """Validate through ``schema.ScenarioDoc`` (the same rules as a file), then store the
+        runtime form: profile objects, ``Obstacle`` objects, ``PlantMismatch``, tuples, floats."""
+        doc = validate(schema.ScenarioDoc, self._plain_fields(), "scenario")
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        set_("duration", _finite_scalar("Scenario", "duration", self.duration, positive=True))
-        set_("p0", _finite_vector("Scenario", "p0", self.p0, 3))
+        for f in ("duration", "plant_dt", "ndob_dt", "horizon_dt", "ndob_gamma2", "bound_dt"):
+            set_(f, float(getattr(doc, f)))
+        set_("p0", tuple(doc.p0))
         for role in ("reference", "disturbance"):
-            value = getattr(self, role)
-            if isinstance(value, dict):
-                value = profile_from_dict(role, value)
-                set_(role, value)
-            if not hasattr(value, "value"):
-                raise ValueError(f"Scenario.{role} must be a profile object with value(t), got {value!r}")
-        obstacles = self.obstacles
-        if isinstance(obstacles, (Obstacle, dict)) or not hasattr(obstacles, "__iter__"):
-            raise ValueError(f"Scenario.obstacles must be a sequence of obstacles, got {obstacles!r}")
-        set_("obstacles", tuple(Obstacle.from_dict(o) for o in obstacles))
-        ctrls = (self.controllers,) if isinstance(self.controllers, str) else tuple(self.controllers)
-        if not ctrls:
-            raise ValueError("Scenario.controllers must name at least one controller")
-        for c in ctrls:
-            if c not in CONTROLLERS:
-                raise ValueError(f"Scenario.controllers: unknown controller {c!r} (known: {', '.join(CONTROLLERS)})")
-        if len(set(ctrls)) != len(ctrls):
-            raise ValueError(f"Scenario.controllers has duplicates: {ctrls!r}")
-        set_("controllers", ctrls)
-        set_("disturbance_intervals", self._validated_intervals())
-        for k in ("plant_dt", "ndob_dt", "horizon_dt", "ndob_gamma2", "bound_dt"):
-            set_(k, _finite_scalar("Scenario", k, getattr(self, k), positive=True))
-        if self.mpc_dt is None:
-            set_("mpc_dt", MPC_DT_OBSTACLES if self.obstacles else MPC_DT_FREE)
-        set_("mpc_dt", _finite_scalar("Scenario", "mpc_dt", self.mpc_dt, positive=True))
-        if isinstance(self.horizon_steps, bool) or int(self.horizon_steps) != self.horizon_steps or self.horizon_steps < 1:
-            raise ValueError(f"Scenario.horizon_steps must be a positive integer, got {self.horizon_steps!r}")
-        set_("horizon_steps", int(self.horizon_steps))
-        body_radius = _finite_scalar("Scenario", "body_radius", self.body_radius)
-        if body_radius < 0:
-            raise ValueError(f"Scenario.body_radius must be >= 0 [m], got {self.body_radius!r}")
-        set_("body_radius", body_radius)
-        for k in ("ndob_dt", "mpc_dt"):
-            ratio = getattr(self, k) / self.plant_dt
-            if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
-                raise ValueError(f"Scenario.{k} = {getattr(self, k)!r} must be a multiple of plant_dt = {self.plant_dt!r}")
-        if self.plant not in PLANTS:
-            raise ValueError(f"Scenario.plant must be one of {PLANTS}, got {self.plant!r}")
+            if not (dataclasses.is_dataclass(getattr(self, role)) and hasattr(getattr(self, role), "value")):
+                set_(role, _profile_object(getattr(doc, role)))
+        set_("obstacles", tuple(o if isinstance(o, Obstacle) else Obstacle.from_dict(o) for o in self.obstacles))
+        set_("controllers", tuple(doc.controllers))
+        set_("disturbance_intervals", tuple((iv.t0, iv.t1, iv.label) for iv in doc.disturbance_intervals))
+        set_("mpc_dt", float(doc.mpc_dt) if doc.mpc_dt is not None else
+             (MPC_DT_OBSTACLES if self.obstacles else MPC_DT_FREE))
+        if doc.mpc_dt is None:
+            schema._multiple("mpc_dt", self.mpc_dt, self.plant_dt)
+        set_("horizon_steps", int(doc.horizon_steps))
+        set_("vehicle_radius", None if doc.vehicle_radius is None else float(doc.vehicle_radius))
         if self.plant_mismatch is not None:
             from dampc_drake.mismatch import PlantMismatch
 
-            pm = self.plant_mismatch
-            if isinstance(pm, dict):
-                pm = PlantMismatch.from_dict(pm)
-            if not isinstance(pm, PlantMismatch):
-                raise ValueError(f"Scenario.plant_mismatch must be a mapping of mismatch fields or None, got {pm!r}")
-            pm.delay_steps(self.plant_dt)  # multiple of plant_dt, else ValueError
-            set_("plant_mismatch", pm)
-        if not isinstance(self.is_fast, bool):
-            raise ValueError(f"Scenario.is_fast must be true or false, got {self.is_fast!r}")
+            if not isinstance(self.plant_mismatch, PlantMismatch):
+                set_("plant_mismatch", PlantMismatch.from_dict(doc.plant_mismatch.model_dump(exclude_none=True)))
 
-    def _validated_intervals(self) -> tuple:
-        out = []
-        for item in self.disturbance_intervals:
-            if isinstance(item, dict):
-                _check_keys("disturbance_intervals item", item, {"t0", "t1"}, {"t0", "t1", "label"})
-                item = (item["t0"], item["t1"], item.get("label", ""))
-            if not isinstance(item, (tuple, list)) or len(item) not in (2, 3):
-                raise ValueError(f"Scenario.disturbance_intervals items must be (t0, t1, label), got {item!r}")
-            t0 = _finite_scalar("Scenario", "disturbance_intervals t0", item[0])
-            t1 = _finite_scalar("Scenario", "disturbance_intervals t1", item[1])
-            label = str(item[2]) if len(item) == 3 else f"{t0:g}-{t1:g} s"
-            if not (0.0 <= t0 < t1 <= self.duration + 1e-9):
-                raise ValueError(
-                    f"Scenario.disturbance_intervals: need 0 <= t0 < t1 <= duration ({self.duration:g} s), got {item!r}"
-                )
-            out.append((t0, t1, label))
-        return tuple(out)
+    def _plain_fields(self) -> dict:
+        """The fields as plain data (what a file would hold), for validation."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name in ("reference", "disturbance") and dataclasses.is_dataclass(v) and not isinstance(v, type):
+                v = profile_to_dict(v)
+            elif f.name == "obstacles" and isinstance(v, (list, tuple)):
+                v = [o.to_dict() if isinstance(o, Obstacle) else o for o in v]
+            elif f.name == "controllers" and isinstance(v, tuple):
+                v = list(v)
+            elif f.name == "disturbance_intervals" and isinstance(v, (list, tuple)):
+                v = [_interval_dict(item) for item in v]
+            elif f.name == "plant_mismatch" and hasattr(v, "to_dict"):
+                v = v.to_dict()
+            out[f.name] = schema.plain(v)
+        return out
+
+    @property
+    def body_radius(self) -> float:
+        """Vehicle radius [m] for the clearance metric and the obstacle margin: ``vehicle_radius``,
+        0 (a point) while it is None (the airframe's bounding sphere is resolved by the caller)."""
+        return 0.0 if self.vehicle_radius is None else self.vehicle_radius
 
     # ----------------------------------------------------------------------------------
     @property
@@ -330,42 +286,35 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, data) -> "Scenario":
-        """Validated construction from plain data; unknown/missing/non-finite fields -> ValueError."""
+        """Validated construction from plain data (``schema.ScenarioDoc``); ValueError, one line."""
         if not isinstance(data, dict):
-            raise ValueError(f"a scenario must be a mapping of fields, got {type(data).__name__}")
-        fields = {f.name: f for f in dataclasses.fields(cls)}
-        required = {n for n, f in fields.items() if f.default is dataclasses.MISSING}
-        _check_keys("scenario", data, required=required, allowed=set(fields))
-        kwargs = dict(data)
-        kwargs["reference"] = profile_from_dict("reference", data["reference"])
-        kwargs["disturbance"] = profile_from_dict("disturbance", data["disturbance"])
-        for key in ("obstacles", "controllers", "disturbance_intervals"):
-            if key in kwargs:
-                if kwargs[key] is None:
-                    kwargs[key] = ()
-                elif isinstance(kwargs[key], (list, tuple)):
-                    kwargs[key] = tuple(kwargs[key])
-        return cls(**kwargs)
+            raise ValueError(f"scenario: must be a mapping of fields (got {type(data).__name__})")
+        doc = validate(schema.ScenarioDoc, schema.plain(data), "scenario")
+        return cls(**doc.model_dump())
+
+
+def _interval_dict(item):
+    """(t0, t1[, label]) or {t0, t1[, label]} as a mapping (label "t0-t1 s" when a tuple has none)."""
+    if isinstance(item, (list, tuple)) and len(item) in (2, 3):
+        t0, t1 = item[0], item[1]
+        if len(item) == 3:
+            label = item[2]
+        elif all(isinstance(t, (int, float)) and not isinstance(t, bool) for t in (t0, t1)):
+            label = f"{t0:g}-{t1:g} s"
+        else:
+            label = ""
+        return {"t0": t0, "t1": t1, "label": label}
+    return item
 
 
 def load_scenario_file(path) -> Scenario:
-    """Read a scenario from a .yaml/.yml or .json file (see the module docstring)."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ValueError(f"cannot read scenario file {str(path)!r}: {exc.strerror}") from None
-    try:
-        if path.suffix.lower() == ".json":
-            data = json.loads(text)
-        else:
-            import yaml
+    """Read a scenario from a .yaml/.yml or .json file (see the module docstring); ValueError
+    ``<file>: scenario.<field>: what is wrong (got ...)`` (reading rules: ``io_yaml.py``)."""
+    from dampc_drake.io_yaml import display_name, load_document
 
-            data = yaml.safe_load(text)
-    except Exception as exc:  # parse errors of either format
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ValueError(f"cannot parse scenario file {str(path)!r}: {first}") from None
+    path = Path(path)
+    data = load_document(path, "scenario file")
     try:
         return Scenario.from_dict(data)
     except ValueError as exc:
-        raise ValueError(f"{path.name}: {exc}") from None
+        raise ValueError(f"{display_name(path)}: {exc}") from None

@@ -155,8 +155,8 @@ def test_unwritable_out_dir(tmp_path, capsys, monkeypatch):
     "edit, match",
     [
         (lambda d: d.pop("p0"), "missing field 'p0'"),
-        (lambda d: d.update(duration=float("inf")), "duration must be finite"),
-        (lambda d: d["reference"].update(duration=float("nan")), "reference.duration must be finite"),
+        (lambda d: d.update(duration=float("inf")), "scenario.duration: must be finite"),
+        (lambda d: d["reference"].update(duration=float("nan")), "scenario.reference.duration: must be finite"),
         (lambda d: d.update(wind=1.0), "unknown field 'wind'"),
     ],
 )

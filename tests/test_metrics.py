@@ -62,7 +62,7 @@ def test_clearance_and_collision_in_metrics():
     assert m["first_collision_s"] == pytest.approx((3.2 - np.sqrt(0.4**2 - 0.3**2)) / 0.5, abs=0.02)
     m = compute_metrics(s, _log(s, offset=(0.0, 0.0, 0.7)))  # z = 2.7: 0.5 m above B's centre
     assert m["collided"] is False and m["min_obstacle_clearance_m"] == pytest.approx(0.1, abs=1e-3)
-    m = compute_metrics(s.replace(body_radius=0.15), _log(s, offset=(0.0, 0.0, 0.7)))
+    m = compute_metrics(s.replace(vehicle_radius=0.15), _log(s, offset=(0.0, 0.0, 0.7)))
     assert m["collided"] is True and m["min_obstacle_clearance_m"] == pytest.approx(-0.05, abs=1e-3)
 
 

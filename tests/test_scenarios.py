@@ -110,20 +110,20 @@ def _base():
         (lambda d: d.pop("duration"), "missing field 'duration'"),
         (lambda d: d.pop("reference"), "missing field 'reference'"),
         (lambda d: d.update(speed=3), "unknown field 'speed'"),
-        (lambda d: d.update(duration=float("nan")), "duration must be finite"),
-        (lambda d: d.update(duration=-1.0), "duration must be > 0"),
-        (lambda d: d.update(p0=[0, float("inf"), 2]), "p0 must be finite"),
-        (lambda d: d.update(p0=[0, 0]), "p0 must be 3 numbers"),
-        (lambda d: d["obstacles"][0].update(radius=float("nan")), "radius must be finite"),
-        (lambda d: d["obstacles"][0].update(kind="cube"), "kind must be one of"),
+        (lambda d: d.update(duration=float("nan")), "scenario.duration: must be finite"),
+        (lambda d: d.update(duration=-1.0), "scenario.duration: must be > 0"),
+        (lambda d: d.update(p0=[0, float("inf"), 2]), r"scenario.p0\[1\]: must be finite"),
+        (lambda d: d.update(p0=[0, 0]), "scenario.p0: must be 3 numbers"),
+        (lambda d: d["obstacles"][0].update(radius=float("nan")), r"obstacles\[0\].radius: must be finite"),
+        (lambda d: d["obstacles"][0].update(kind="cube"), r"obstacles\[0\].kind: must be one of"),
         (lambda d: d["obstacles"][0].pop("center"), "missing field 'center'"),
-        (lambda d: d["reference"].update(p1=[5, 0, float("nan")]), "reference.p1 must be finite"),
-        (lambda d: d["reference"].pop("duration"), r"reference \(LinearReference\): missing field 'duration'"),
-        (lambda d: d["disturbance"].update(type="Gust"), "disturbance.type must be one of"),
-        (lambda d: d.update(controllers=["pid"]), "unknown controller 'pid'"),
+        (lambda d: d["reference"].update(p1=[5, 0, float("nan")]), r"reference.p1\[2\]: must be finite"),
+        (lambda d: d["reference"].pop("duration"), "scenario.reference: missing field 'duration'"),
+        (lambda d: d["disturbance"].update(type="Gust"), "disturbance: type must be one of"),
+        (lambda d: d.update(controllers=["pid"]), r"controllers\[0\]: must be one of .*\(got 'pid'\)"),
         (lambda d: d.update(disturbance_intervals=[{"t0": 3, "t1": 99}]), "disturbance_intervals"),
         (lambda d: d.update(mpc_dt=0.0025), "mpc_dt"),
-        (lambda d: d.update(plant="bullet"), "plant must be one of"),
+        (lambda d: d.update(plant="bullet"), "scenario.plant: must be one of"),
     ],
 )
 def test_validation_errors_name_the_field(mutate, match):
@@ -137,7 +137,7 @@ def test_validation_errors_name_the_field(mutate, match):
 def test_yaml_file_errors(tmp_path):
     p = tmp_path / "bad.yaml"
     p.write_text(yaml.safe_dump(_base()).replace("duration: 10.0\n", "duration: .nan\n", 1))
-    with pytest.raises(ValueError, match="bad.yaml: .*duration must be finite"):
+    with pytest.raises(ValueError, match="bad.yaml: scenario.duration: must be finite"):
         load_scenario_file(p)
     p.write_text("name: [unclosed\n")
     with pytest.raises(ValueError, match="cannot parse"):
@@ -152,7 +152,7 @@ def test_obstacle_distance():
     np.testing.assert_allclose(s.signed_distance([1, 2, 5]), 1.5, err_msg="sphere, 2 m above centre")
     np.testing.assert_allclose(c.signed_distance([1, 2, 50]), -0.5, err_msg="cylinder is infinite in z")
     np.testing.assert_allclose(c.signed_distance([4, 6, -7]), 4.5, err_msg="cylinder: horizontal distance")
-    with pytest.raises(ValueError, match="radius must be > 0"):
+    with pytest.raises(ValueError, match="radius: must be > 0"):
         Obstacle("sphere", (0, 0, 0), 0.0)
 
 

@@ -1,8 +1,6 @@
 """Input validation shared by the core and the systems: one clear ValueError naming the value."""
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 
@@ -15,18 +13,3 @@ def finite_vector(name: str, value, n: int) -> np.ndarray:
         raise ValueError(f"{name} has non-finite entries at indices "
                          f"{np.flatnonzero(~np.isfinite(arr)).tolist()}: {arr}")
     return arr
-
-
-def finite_number(owner: str, name: str, value, positive: bool = False) -> float:
-    """``value`` as a finite float (not a bool or a string), else ValueError naming owner.name."""
-    if isinstance(value, (bool, str)) or value is None:
-        raise ValueError(f"{owner}.{name} must be a number, got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}.{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
-    if positive and v <= 0:
-        raise ValueError(f"{owner}.{name} must be > 0, got {value!r}")
-    return v

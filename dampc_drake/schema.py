@@ -1,0 +1,453 @@
+"""One schema for every input document: scenarios, plant mismatch, campaign specs (pydantic v2).
+
+Choice: pydantic v2 rather than Drake's ``yaml_load_typed``. Both check field names and types,
+but pydantic also gives strict scalar types (a string is never a bool, a bool is never a number),
+``allow_inf_nan=False``, range constraints on each field, discriminated unions on the profile
+``type`` and a structured error (location, kind, input) from which one line is built; and it does
+not pull Drake into input checking. The models here only *validate plain data*; the runtime
+objects stay the frozen dataclasses of ``scenario.py``, ``mismatch.py`` and
+``core/profiles.py``, whose ``__post_init__`` sends their own plain form (``to_dict()``) through
+these models. So a file, ``Scenario.from_dict`` and a direct ``Scenario(...)`` / ``replace`` obey
+the same rules, and the numeric core keeps no pydantic dependency.
+
+Every model is frozen, ``extra="forbid"`` and strict. ``validate(model, data, owner)`` returns
+the model or raises ``ValueError`` with one line ``owner.field: what is wrong (got value)``, the
+value cut to ``MAX_VALUE_CHARS`` characters.
+
+Physical sanity limits are the module constants below, each with its reason: each bounds a
+run's cost (so nothing valid runs for ever) or rejects an input no quadrotor experiment can mean.
+The paper's scenarios (Sec. V) use at most 20 s, 1 kHz plant steps, a 20-knot 1 s horizon,
+metre-scale positions and disturbances of a few newtons.
+"""
+from __future__ import annotations
+
+import math
+import reprlib
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+
+CONTROLLER_NAMES = ("vanilla-mpc", "l1-nmpc", "da-mpc")
+
+MAX_DURATION_S = 600.0  #: s, simulated time of one run (30x the paper's longest, 20 s)
+MIN_PLANT_DT_S = 1e-4  #: s, plant step; 0.1 ms is already 10^4 plant steps per simulated second
+MAX_PLANT_DT_S = 1e-2  #: s, above 10 ms the explicit rigid-body step misses the rotor dynamics
+MAX_RATE_DT_S = 0.1  #: s, NDOB / MPC period; slower than 10 Hz does not stabilise a quadrotor
+MIN_HORIZON_DT_S = 1e-3  #: s, knot spacing (one plant step at 1 kHz)
+MAX_HORIZON_DT_S = 1.0  #: s, knot spacing
+MAX_HORIZON_STEPS = 200  #: knots: the solve is O(N); 10x the paper's 20
+MAX_HORIZON_S = 10.0  #: s, horizon length horizon_dt * horizon_steps
+MAX_PLANT_STEPS = 2_000_000  #: duration / plant_dt: about an hour of wall time per controller
+MAX_POSITION_M = 1e4  #: m, any position, centre or reference point (10 km; far beyond any room)
+MAX_RADIUS_M = 1e3  #: m, obstacle / circle radius
+MAX_VEHICLE_RADIUS_M = 10.0  #: m, collision radius of the vehicle itself
+MAX_FORCE_N = 1e3  #: N, disturbance force component (500x the 2 kg vehicle's weight / 10)
+MAX_TORQUE_NM = 1e2  #: N m, disturbance torque component
+MAX_OMEGA = 1e3  #: rad/s, disturbance frequency (below the 1 kHz plant's Nyquist, 3142 rad/s)
+MAX_PHASE = 1e3  #: rad
+MAX_TIME_S = 1e5  #: s, a profile's time points and durations
+MIN_PERIOD_S = 0.1  #: s, circle period: faster than 10 turns a second is no flight
+MAX_PIECES = 1000  #: pieces of a piecewise-constant profile
+MAX_INTERVALS = 100  #: shaded disturbance intervals
+MAX_OBSTACLES = 100  #: obstacles (the MPC has one constraint row per obstacle and knot)
+MAX_NAME = 64  #: characters of a name (it becomes a folder name)
+MAX_TEXT = 1000  #: characters of a description or label
+MAX_GAMMA2 = 1e3  #: NDOB gamma^2 (eq. 45); the paper uses 0.02
+MAX_MASS_KG = 100.0  #: kg, plant mass
+MAX_INERTIA = 10.0  #: kg m^2, principal moment
+MAX_COM_OFFSET_M = 0.5  #: m per axis, beyond this is surely a typo (the arms are 0.16 m)
+MAX_ROTOR_POS_M = 5.0  #: m, rotor position component
+MAX_KAPPA_M = 1.0  #: m, torque / thrust ratio (nominal 0.016)
+MAX_THRUST_GAIN = 10.0  #: -, per-rotor thrust multiplier
+MAX_DELAY_S = 1.0  #: s, input delay (a delay line of delay / plant_dt states; 1e6 s broke Drake)
+MAX_SAMPLES = 100_000  #: campaign samples (n_samples x controllers tasks)
+MAX_SEED = 2**64 - 1  #: campaign seed (numpy SeedSequence entropy)
+MAX_SCALE = 100.0  #: campaign disturbance scale factor
+MAX_DELAY_CHOICES = 20  #: campaign input-delay choices
+MAX_VALUE_CHARS = 80  #: characters of an offending value quoted in an error
+
+STRICT = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf_nan=False)
+
+
+def _length(n: int):
+    def check(v):
+        if not isinstance(v, list) or len(v) != n:
+            raise ValueError(f"must be {n} numbers")
+        return v
+    return BeforeValidator(check)
+
+
+def _num(lo: float, hi: float, gt: bool = False):
+    return Annotated[float, Field(gt=lo) if gt else Field(ge=lo), Field(le=hi)]
+
+
+def _vec(n: int, bound: float):
+    return Annotated[list[_num(-bound, bound)], _length(n)]
+
+
+Position = _vec(3, MAX_POSITION_M)
+Wrench = Annotated[list[float], _length(6)]  # components bounded per axis in _check_wrench
+TimeS = _num(0.0, MAX_TIME_S)
+Name = Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")]
+Text = Annotated[str, Field(max_length=MAX_TEXT)]
+
+
+def _check_wrench(name: str, w: list) -> None:
+    for k, v in enumerate(w):
+        bound = MAX_FORCE_N if k < 3 else MAX_TORQUE_NM
+        if abs(v) > bound:
+            unit = "N" if k < 3 else "N m"
+            raise ValueError(f"{name}[{k}] must be within +-{bound:g} {unit}, got {v!r}")
+
+
+def _increasing(times: list) -> None:
+    if any(b <= a for a, b in zip(times, times[1:])):
+        raise ValueError(f"times must be strictly increasing, got {times!r}")
+
+
+# ----------------------------------------------------------------------------------- profiles
+class PiecewiseConstantReferenceDoc(BaseModel):
+    model_config = STRICT
+    type: Literal["PiecewiseConstantReference"]
+    times: Annotated[list[TimeS], Field(min_length=1, max_length=MAX_PIECES)]
+    positions: Annotated[list[Position], Field(min_length=1, max_length=MAX_PIECES)]
+
+    @model_validator(mode="after")
+    def _shape(self):
+        _increasing(self.times)
+        if len(self.positions) != len(self.times):
+            raise ValueError(f"positions must have one row per time ({len(self.times)}), got {len(self.positions)}")
+        return self
+
+
+class CircleReferenceDoc(BaseModel):
+    model_config = STRICT
+    type: Literal["CircleReference"]
+    center: _vec(2, MAX_POSITION_M)
+    radius: _num(0.0, MAX_RADIUS_M, gt=True)
+    period: _num(MIN_PERIOD_S, MAX_TIME_S)
+    z: _num(-MAX_POSITION_M, MAX_POSITION_M)
+    ccw: bool
+
+
+class LinearReferenceDoc(BaseModel):
+    model_config = STRICT
+    type: Literal["LinearReference"]
+    p0: Position
+    p1: Position
+    duration: _num(0.0, MAX_TIME_S, gt=True)
+
+
+class PiecewiseConstantWrenchDoc(BaseModel):
+    model_config = STRICT
+    type: Literal["PiecewiseConstantWrench"]
+    times: Annotated[list[TimeS], Field(min_length=1, max_length=MAX_PIECES)]
+    wrenches: Annotated[list[Wrench], Field(min_length=1, max_length=MAX_PIECES)]
+
+    @model_validator(mode="after")
+    def _shape(self):
+        _increasing(self.times)
+        if len(self.wrenches) != len(self.times):
+            raise ValueError(f"wrenches must have one row per time ({len(self.times)}), got {len(self.wrenches)}")
+        for i, w in enumerate(self.wrenches):
+            _check_wrench(f"wrenches[{i}]", w)
+        return self
+
+
+class SinusoidalWrenchDoc(BaseModel):
+    model_config = STRICT
+    type: Literal["SinusoidalWrench"]
+    offset: Wrench
+    amplitude: Wrench
+    omega: Annotated[list[_num(0.0, MAX_OMEGA)], _length(6)]
+    phase: _vec(6, MAX_PHASE)
+
+    @model_validator(mode="after")
+    def _bounds(self):
+        _check_wrench("offset", self.offset)
+        _check_wrench("amplitude", self.amplitude)
+        return self
+
+
+Reference = Annotated[Union[PiecewiseConstantReferenceDoc, CircleReferenceDoc, LinearReferenceDoc],
+                      Field(discriminator="type")]
+Disturbance = Annotated[Union[PiecewiseConstantWrenchDoc, SinusoidalWrenchDoc], Field(discriminator="type")]
+PROFILE_TAGS = {"PiecewiseConstantReference", "CircleReference", "LinearReference", "PiecewiseConstantWrench",
+                "SinusoidalWrench"}
+
+
+# ----------------------------------------------------------------------------------- scenario
+class ObstacleDoc(BaseModel):
+    model_config = STRICT
+    kind: Literal["sphere", "cylinder"]
+    center: Position
+    radius: _num(0.0, MAX_RADIUS_M, gt=True)
+
+
+class IntervalDoc(BaseModel):
+    model_config = STRICT
+    t0: _num(0.0, MAX_DURATION_S)
+    t1: _num(0.0, MAX_DURATION_S)
+    label: Text = ""
+
+
+class MismatchDoc(BaseModel):
+    """Plant parameters apart from the nominal model (``mismatch.py``); None = nominal."""
+
+    model_config = STRICT
+    mass: _num(0.0, MAX_MASS_KG, gt=True) | None = None
+    inertia: Annotated[list[_num(0.0, MAX_INERTIA, gt=True)], _length(3)] | None = None
+    com_offset: _vec(3, MAX_COM_OFFSET_M) | None = None
+    rotor_positions: Annotated[list[_vec(3, MAX_ROTOR_POS_M)], Field(min_length=4, max_length=4)] | None = None
+    kappa: _num(0.0, MAX_KAPPA_M, gt=True) | None = None
+    thrust_gain: Annotated[list[_num(0.0, MAX_THRUST_GAIN, gt=True)], _length(4)] | None = None
+    input_delay_s: _num(0.0, MAX_DELAY_S) | None = None
+
+
+def _not_mapping(field: str):
+    """Reject ``controllers: {name: config}`` (a later long form) with a clear message."""
+    def check(v):
+        if isinstance(v, dict):
+            raise ValueError(f"must be a list of controller names such as [vanilla-mpc, da-mpc]; the mapping "
+                             f"form {{name: settings}} is not supported")
+        if isinstance(v, str):
+            return [v]
+        return v
+    return BeforeValidator(check)
+
+
+Controllers = Annotated[list[Literal[CONTROLLER_NAMES]], Field(min_length=1, max_length=len(CONTROLLER_NAMES)),
+                        _not_mapping("controllers")]
+
+
+def _multiple(name: str, value: float, step: float) -> None:
+    ratio = value / step
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        raise ValueError(f"{name} = {value!r} must be a multiple of plant_dt = {step!r}")
+
+
+class ScenarioDoc(BaseModel):
+    """A scenario file (``scenario.py``). Cross-field rules: rates are multiples of ``plant_dt``,
+    intervals lie in [0, duration], at most MAX_PLANT_STEPS plant steps."""
+
+    model_config = STRICT
+    name: Name
+    description: Text
+    duration: _num(0.0, MAX_DURATION_S, gt=True)
+    p0: Position
+    reference: Reference
+    disturbance: Disturbance
+    obstacles: Annotated[list[ObstacleDoc], Field(max_length=MAX_OBSTACLES)] = []
+    controllers: Controllers = list(CONTROLLER_NAMES)
+    disturbance_intervals: Annotated[list[IntervalDoc], Field(max_length=MAX_INTERVALS)] = []
+    plant_dt: _num(MIN_PLANT_DT_S, MAX_PLANT_DT_S) = 1e-3
+    ndob_dt: _num(MIN_PLANT_DT_S, MAX_RATE_DT_S) = 1e-3
+    mpc_dt: _num(MIN_PLANT_DT_S, MAX_RATE_DT_S) | None = None
+    horizon_dt: _num(MIN_HORIZON_DT_S, MAX_HORIZON_DT_S) = 0.05
+    horizon_steps: Annotated[int, Field(ge=1, le=MAX_HORIZON_STEPS)] = 20
+    ndob_gamma2: _num(0.0, MAX_GAMMA2, gt=True) = 0.02
+    bound_dt: _num(MIN_PLANT_DT_S, MAX_RATE_DT_S) = 5e-3
+    vehicle_radius: _num(0.0, MAX_VEHICLE_RADIUS_M) | None = None
+    intersample: bool = True
+    plant: Literal["mujoco", "drake"] = "mujoco"
+    plant_mismatch: MismatchDoc | None = None
+    is_fast: bool = False
+
+    @model_validator(mode="after")
+    def _cross(self):
+        if len(set(self.controllers)) != len(self.controllers):
+            raise ValueError(f"controllers has duplicates: {self.controllers!r}")
+        for k in ("ndob_dt", "mpc_dt"):
+            if getattr(self, k) is not None:
+                _multiple(k, getattr(self, k), self.plant_dt)
+        if self.plant_mismatch is not None and self.plant_mismatch.input_delay_s:
+            ratio = self.plant_mismatch.input_delay_s / self.plant_dt
+            if abs(ratio - round(ratio)) > 1e-6:
+                raise ValueError(f"plant_mismatch.input_delay_s = {self.plant_mismatch.input_delay_s!r} must be "
+                                 f"a multiple of plant_dt = {self.plant_dt!r}")
+        if self.horizon_dt * self.horizon_steps > MAX_HORIZON_S + 1e-9:
+            raise ValueError(f"horizon_dt * horizon_steps must be <= {MAX_HORIZON_S:g} s, "
+                             f"got {self.horizon_dt * self.horizon_steps:g}")
+        if self.duration / self.plant_dt > MAX_PLANT_STEPS:
+            raise ValueError(f"duration / plant_dt must be <= {MAX_PLANT_STEPS} plant steps, "
+                             f"got {self.duration / self.plant_dt:.3g}")
+        for iv in self.disturbance_intervals:
+            if not (0.0 <= iv.t0 < iv.t1 <= self.duration + 1e-9):
+                raise ValueError(f"disturbance_intervals: need 0 <= t0 < t1 <= duration ({self.duration:g} s), "
+                                 f"got t0 = {iv.t0:g}, t1 = {iv.t1:g}")
+        return self
+
+
+# ----------------------------------------------------------------------------------- campaign
+Range = Annotated[list[_num(0.0, MAX_SCALE)], _length(2)]
+
+
+def _ordered(name: str, r: list | None) -> None:
+    if r is not None and r[1] < r[0]:
+        raise ValueError(f"{name} must have lo <= hi, got {r!r}")
+
+
+class CampaignDisturbanceDoc(BaseModel):
+    model_config = STRICT
+    offset_scale: Range | None = None
+    amplitude_scale: Range | None = None
+    random_direction: bool = False
+    omega: Annotated[list[_num(0.0, MAX_OMEGA)], _length(2)] | None = None
+    random_phase: bool = False
+
+    @model_validator(mode="after")
+    def _lo_hi(self):
+        for k in ("offset_scale", "amplitude_scale", "omega"):
+            _ordered(k, getattr(self, k))
+        return self
+
+
+class CampaignMismatchDoc(BaseModel):
+    model_config = STRICT
+    mass_rel: Annotated[float, Field(ge=0.0, lt=1.0)] | None = None
+    inertia_rel: Annotated[float, Field(ge=0.0, lt=1.0)] | None = None
+    kappa_rel: Annotated[float, Field(ge=0.0, lt=1.0)] | None = None
+    thrust_gain: Annotated[list[_num(0.0, MAX_THRUST_GAIN, gt=True)], _length(2)] | None = None
+    com_offset_max: _num(0.0, MAX_COM_OFFSET_M) | None = None
+    input_delay_s: Annotated[list[_num(0.0, MAX_DELAY_S)], Field(min_length=1, max_length=MAX_DELAY_CHOICES)] | None = None
+
+    @model_validator(mode="after")
+    def _lo_hi(self):
+        _ordered("thrust_gain", self.thrust_gain)
+        return self
+
+
+class CampaignDoc(BaseModel):
+    """A campaign spec (``campaign.py``): exactly one of ``base`` (a built-in name) or ``scenario``."""
+
+    model_config = STRICT
+    name: Name | None = None
+    base: Name | None = None
+    scenario: dict | None = None  # validated as a ScenarioDoc by Scenario.from_dict (owner "scenario")
+    n_samples: Annotated[int, Field(ge=1, le=MAX_SAMPLES)]
+    seed: Annotated[int, Field(ge=0, le=MAX_SEED)]
+    controllers: Controllers | None = None
+    duration: _num(0.0, MAX_DURATION_S, gt=True) | None = None
+    fast: bool = False
+    success_rmse_m: _num(0.0, MAX_RADIUS_M, gt=True) = 0.15
+    max_solver_failure_frac: _num(0.0, 1.0) = 0.1
+    save_logs: bool = False
+    disturbance: CampaignDisturbanceDoc | None = None
+    mismatch: CampaignMismatchDoc | None = None
+    fail_samples: Annotated[list[Annotated[int, Field(ge=0, le=MAX_SAMPLES)]], Field(max_length=MAX_SAMPLES)] = []
+
+    @model_validator(mode="after")
+    def _one_base(self):
+        if (self.base is None) == (self.scenario is None):
+            raise ValueError("give exactly one of 'base' (a built-in scenario name) or 'scenario' (inline)")
+        if self.controllers is not None and len(set(self.controllers)) != len(self.controllers):
+            raise ValueError(f"controllers has duplicates: {self.controllers!r}")
+        return self
+
+
+# ----------------------------------------------------------------------------------- errors
+_REPR = reprlib.Repr()
+_REPR.maxstring, _REPR.maxother, _REPR.maxlist, _REPR.maxdict, _REPR.maxlevel = 90, 90, 8, 8, 3
+_REPR.maxlong = 90
+
+
+def short_repr(value) -> str:
+    """``repr`` of ``value`` cut to MAX_VALUE_CHARS characters (safe on huge or deep values)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 256:
+        text = f"<integer of {len(str(abs(value)))} digits>" if value.bit_length() < 20000 else "<huge integer>"
+    elif isinstance(value, float) and not math.isfinite(value):
+        text = repr(value)
+    else:
+        text = _REPR.repr(value)
+    text = " ".join(text.split())
+    return text if len(text) <= MAX_VALUE_CHARS else text[:MAX_VALUE_CHARS - 3] + "..."
+
+
+_BOUNDS = {"greater_than": ("gt", ">"), "greater_than_equal": ("ge", ">="), "less_than": ("lt", "<"),
+           "less_than_equal": ("le", "<=")}
+_KINDS = {"float_type": "must be a number", "int_type": "must be an integer", "bool_type": "must be true or false",
+          "string_type": "must be a string", "list_type": "must be a list", "dict_type": "must be a mapping",
+          "model_type": "must be a mapping", "finite_number": "must be finite", "int_from_float": "must be an integer",
+          "model_attributes_type": "must be a mapping", "none_required": "must be empty"}
+
+
+def _where(loc) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in PROFILE_TAGS or part.startswith("function-") or part in ("list[...]",):
+            continue  # discriminated-union tags and validator wrappers are not fields
+        else:
+            out += f".{part}" if out else str(part)
+    return out
+
+
+def describe(err: dict, owner: str) -> str:
+    """One line for one pydantic error dict: ``owner.field: what is wrong (got value)``."""
+    kind, loc, ctx = err["type"], tuple(err.get("loc", ())), err.get("ctx") or {}
+    where = _where(loc)
+    if kind == "missing":
+        parent = _where(loc[:-1])
+        return f"{owner}{'.' + parent if parent else ''}: missing field {loc[-1]!r}"
+    if kind == "extra_forbidden":
+        parent = _where(loc[:-1])
+        return f"{owner}{'.' + parent if parent else ''}: unknown field {loc[-1]!r}"
+    if kind in _BOUNDS:
+        key, sym = _BOUNDS[kind]
+        bound = ctx.get(key)
+        what = f"must be {sym} {bound:g}" if isinstance(bound, (int, float)) else f"must be {sym} {bound}"
+    elif kind in _KINDS:
+        what = _KINDS[kind]
+    elif kind == "literal_error":
+        what = f"must be one of {ctx.get('expected', '')}"
+    elif kind == "union_tag_not_found":
+        role = loc[-1] if loc else ""
+        tags = [t for t in sorted(PROFILE_TAGS) if t.endswith("Wrench") == (role == "disturbance")]
+        return f"{owner}{'.' + where if where else ''}: missing field 'type' (one of {', '.join(tags)})"
+    elif kind == "union_tag_invalid":
+        what = f"type must be one of {ctx.get('expected_tags', '')}"
+        return f"{owner}.{where}: {what} (got {short_repr(ctx.get('tag'))})"
+    elif kind in ("too_short", "too_long"):
+        n = ctx.get("min_length") if kind == "too_short" else ctx.get("max_length")
+        what = f"must have {'at least' if kind == 'too_short' else 'at most'} {n} items"
+    elif kind in ("string_too_long", "string_too_short"):
+        n = ctx.get("max_length") if kind == "string_too_long" else ctx.get("min_length")
+        what = f"must have {'at most' if kind == 'string_too_long' else 'at least'} {n} characters"
+    elif kind == "string_pattern_mismatch":
+        what = "must be an identifier [A-Za-z0-9_.-] starting with a letter or digit"
+    elif kind == "value_error":
+        what = " ".join(str(err.get("msg", "")).removeprefix("Value error, ").split())
+        if "got" in what or not loc:  # the message quotes the value, or the input is the whole document
+            return f"{owner}{'.' + where if where else ''}: {what}"
+    else:
+        what = str(err.get("msg", kind)).replace("Input should be", "must be")
+    got = "" if "input" not in err else f" (got {short_repr(err['input'])})"
+    return f"{owner}{'.' + where if where else ''}: {what}{got}"
+
+
+def validate(model, data, owner: str):
+    """``model.model_validate(data)``, or ValueError with one line describing the first error."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        errors = exc.errors(include_url=False)
+        raise ValueError(describe(errors[0], owner)) from None
+
+
+def plain(value):
+    """Tuples (and numpy scalars / arrays) of Python-built objects as lists / floats, so that the
+    strict models accept Python-built data as they accept parsed YAML / JSON."""
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return plain(value.tolist())
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    return value
