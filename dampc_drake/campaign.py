@@ -42,12 +42,17 @@ appended and flushed as tasks finish, rewritten sorted at the end; ``spec.json``
 spec); ``summary.json`` / ``summary.md``; figures ``campaign_rmse``, ``campaign_clearance`` (with
 obstacles), ``campaign_success`` (PNG + PDF). Re-running resumes: (sample, controller) rows already
 in campaign.csv are not recomputed (a different spec in the same DIR is an error; a larger
-``n_samples`` extends the campaign). A task that raises is recorded with status ``failed`` and its
+``n_samples`` extends the campaign). Each row carries ``input_hash``, a hash of the spec (without
+``n_samples``), the sample's index and parameters and the controller: a row that does not match
+the spec being run refuses the resume (exit 2), even when ``spec.json`` is gone. Corrupt lines
+(an interrupted write, a damaged cell) are reported by line number on stderr and redone. The
+summary and figures are rewritten only once the table is complete and consistent. A task that raises is recorded with status ``failed`` and its
 error; the campaign goes on.
 """
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 import os
@@ -63,6 +68,9 @@ from dampc_drake.scenario import Scenario
 
 CSV_NAME = "campaign.csv"
 KEY_COLUMNS = ("sample", "controller")
+#: per row: hash of the spec (without n_samples), the sample index and its parameters and the
+#: controller; resume refuses a table whose rows do not match the spec being run
+HASH_COLUMN = "input_hash"
 RESULT_COLUMNS = ("status", "error")
 METRIC_COLUMNS = (
     "success", "position_rmse_m", "position_rmse_x_m", "position_rmse_y_m", "position_rmse_z_m",
@@ -222,7 +230,19 @@ class CampaignSpec:
         return tuple(self.sample_params(0))
 
     def columns(self) -> tuple:
-        return KEY_COLUMNS + self.param_columns() + RESULT_COLUMNS + METRIC_COLUMNS
+        return KEY_COLUMNS + self.param_columns() + (HASH_COLUMN,) + RESULT_COLUMNS + METRIC_COLUMNS
+
+    def spec_hash(self) -> str:
+        """Hash of the resolved spec without ``n_samples`` (a larger n_samples extends a campaign)."""
+        mine = {k: v for k, v in self.raw.items() if k != "n_samples"}
+        return hashlib.sha256(json.dumps(mine, sort_keys=True).encode()).hexdigest()[:16]
+
+    def row_hash(self, i: int, controller: str, params: dict | None = None) -> str:
+        """Hash of (spec, sample i, its parameters, controller): the ``input_hash`` column."""
+        params = self.sample_params(i) if params is None else params
+        text = json.dumps([self.spec_hash(), int(i), controller, {k: _cell(v) for k, v in params.items()}],
+                          sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def sample_scenario(self, i: int) -> Scenario:
         """Sample ``i``'s scenario: the base with its random disturbance and plant mismatch."""
@@ -284,6 +304,9 @@ def run_task(task: dict) -> dict:
     """
     row = {"status": "failed", "error": ""}
     try:
+        from dampc_drake.lifecycle import silence_mujoco_log
+
+        silence_mujoco_log()  # no MUJOCO_LOG.TXT in the worker's working directory
         if task.get("fail"):
             raise RuntimeError(f"injected failure (fail_samples) in sample {task['sample']}")
         from dampc_drake.closed_loop import simulate
@@ -319,7 +342,7 @@ def run_task(task: dict) -> dict:
             tmp = path.with_name(path.name + ".tmp.npz")
             np.savez_compressed(tmp, **log, controller=task["controller"], scenario_json=json.dumps(task["scenario"]))
             os.replace(tmp, path)
-    except Exception as exc:  # recorded, the campaign goes on
+    except (Exception, SystemExit) as exc:  # recorded, the campaign goes on (SystemExit: Drake internals)
         text = str(exc).strip().splitlines()
         row["status"] = "failed"
         row["error"] = f"{type(exc).__name__}: {text[0] if text else ''}".strip()
@@ -343,18 +366,69 @@ def _cell(v) -> str:
 
 
 def read_table(path) -> list:
-    """Rows (dicts of strings) of a campaign.csv; incomplete lines (an interrupted write) are dropped."""
+    """Rows (dicts of strings) of a campaign.csv; incomplete or corrupt lines are dropped
+    (``check_table`` reports them by line number)."""
+    return check_table(path)[0]
+
+
+def check_table(path, spec: "CampaignSpec | None" = None) -> tuple:
+    """(rows, problems) of a campaign.csv: ``problems`` lists ``"line N: reason"`` for each line
+    dropped (wrong cell count, bad sample / controller / status / number). With ``spec``, a row
+    whose ``input_hash`` differs from the spec's raises ValueError (the table is another campaign's).
+    """
     path = Path(path)
     if not path.exists():
-        return []
-    with path.open(newline="") as f:
+        return [], []
+    with path.open(newline="", errors="replace") as f:
         reader = csv.reader(f)
         try:
             header = next(reader)
-        except StopIteration:
-            return []
-        rows = [dict(zip(header, r)) for r in reader if len(r) == len(header)]
-    return [r for r in rows if r.get("status") in STATUSES]
+        except (StopIteration, csv.Error):
+            return [], []
+        rows, problems = [], []
+        while True:
+            try:
+                r = next(reader)
+            except StopIteration:
+                break
+            except csv.Error as exc:
+                problems.append(f"line {reader.line_num}: {exc}")
+                continue
+            line = reader.line_num
+            if len(r) != len(header):
+                problems.append(f"line {line}: {len(r)} cells, expected {len(header)}")
+                continue
+            row = dict(zip(header, r))
+            why = _row_problem(row, spec)
+            if why:
+                problems.append(f"line {line}: {why}")
+                continue
+            if spec is not None and HASH_COLUMN in row:
+                i, c = int(row["sample"]), row["controller"]
+                if i < spec.n_samples and row[HASH_COLUMN] != spec.row_hash(i, c):
+                    raise ValueError(f"{path.name} line {line} was made by a different spec, seed or sample "
+                                     f"(input_hash differs); use another --out to start a new campaign")
+            rows.append(row)
+    return rows, problems
+
+
+def _row_problem(row: dict, spec) -> str:
+    if not row.get("sample", "").isdigit():
+        return f"bad sample {schema.short_repr(row.get('sample'))}"
+    if row.get("status") not in STATUSES:
+        return f"bad status {schema.short_repr(row.get('status'))}"
+    if spec is not None and row.get("controller") not in spec.controllers:
+        return f"bad controller {schema.short_repr(row.get('controller'))}"
+    for k in ("position_rmse_m", "min_obstacle_clearance_m", "wall_time_s"):
+        v = row.get(k, "")
+        if v != "":
+            try:
+                float(v)
+            except ValueError:
+                return f"bad number in {k} ({schema.short_repr(v)})"
+    if row.get("success") not in ("true", "false") or row.get("collided", "") not in ("true", "false", ""):
+        return "bad success / collided flag"
+    return ""
 
 
 def _write_table(path: Path, columns, rows) -> None:
@@ -466,14 +540,14 @@ def _check_out_dir(spec: CampaignSpec, out: Path) -> None:
     mine = {k: v for k, v in spec.raw.items() if k != "n_samples"}
     if saved.exists():
         try:
-            theirs = {k: v for k, v in json.loads(saved.read_text()).items() if k != "n_samples"}
+            theirs = json.loads(saved.read_text())
+            theirs = {k: v for k, v in theirs.items() if k != "n_samples"} if isinstance(theirs, dict) else None
         except (OSError, ValueError):
             theirs = None
         if theirs is not None and json.loads(json.dumps(mine)) != theirs:
             diff = sorted(k for k in set(mine) | set(theirs) if json.loads(json.dumps(mine.get(k))) != theirs.get(k))
             raise ValueError(f"{out} holds a campaign with a different spec (field {diff[0]!r} differs); "
                              "use another --out to start a new one")
-    saved.write_text(json.dumps(spec.raw, indent=2) + "\n")
 
 
 def run_campaign(spec: CampaignSpec, out_dir, workers: int | None = None, scheduler: str | None = None,
@@ -491,11 +565,20 @@ def run_campaign(spec: CampaignSpec, out_dir, workers: int | None = None, schedu
     _check_out_dir(spec, out)
     table = out / CSV_NAME
     columns = spec.columns()
-    existing = read_table(table)
-    if existing and list(existing[0].keys()) != list(columns):
-        raise ValueError(f"{table} has other columns than this spec's; use another --out")
-    done = {(int(r["sample"]), r["controller"]): r for r in existing}
-    _write_table(table, columns, existing)  # drops a partial last line before appending
+    if table.exists():
+        with table.open(newline="", errors="replace") as fh:
+            header = next(csv.reader(fh), None)
+        if header is not None and header != list(columns):
+            raise ValueError(f"{table.name} in {out} has other columns than this spec's (another campaign); "
+                             "use another --out")
+    existing, problems = check_table(table, spec)  # ValueError (bad input) before anything is written
+    for problem in problems:
+        print(f"dampc: warning: {table.name} {problem}; the row is redone", file=sys.stderr)
+    (out / "spec.json").write_text(json.dumps(spec.raw, indent=2) + "\n")
+    done = {}
+    for r in existing:
+        done.setdefault((int(r["sample"]), r["controller"]), r)
+    _write_table(table, columns, list(done.values()))  # drops partial / corrupt lines before appending
     todo = [(i, c) for i in range(spec.n_samples) for c in spec.controllers if (i, c) not in done]
     skipped = spec.n_samples * len(spec.controllers) - len(todo)
     if max_tasks is not None:
@@ -521,6 +604,7 @@ def run_campaign(spec: CampaignSpec, out_dir, workers: int | None = None, schedu
 
     def record(i, c, result):
         row = {"sample": str(i), "controller": c, **{k: _cell(v) for k, v in params[i].items()},
+               HASH_COLUMN: spec.row_hash(i, c, params[i]),
                **{k: _cell(result.get(k)) for k in RESULT_COLUMNS + METRIC_COLUMNS}}
         writer.writerow([row.get(k, "") for k in columns])
         f.flush()

@@ -64,17 +64,13 @@ def die_with_parent() -> None:
         pass
 
 
-def _drop(_msg: str) -> None:
-    return None
-
-
 def silence_mujoco_log() -> None:
-    """Install a MuJoCo warning handler so that no MUJOCO_LOG.TXT is ever written."""
+    """No MUJOCO_LOG.TXT is ever written (``core/mjcf.py``: ``silence_warning_log``)."""
     try:
-        import mujoco
+        from dampc_drake.core.mjcf import silence_warning_log
     except ImportError:
         return
-    mujoco.set_mju_user_warning(_drop)
+    silence_warning_log()
 
 
 def clean_stale(out_dir) -> list:

@@ -49,3 +49,25 @@ def bad_shape_simulate(scenario, controller, progress_cb):
     out = fake_simulate(scenario, controller, progress_cb)
     out["u"] = out["u"][:, :3]
     return out
+
+
+def sysexit_simulate(scenario, controller, progress_cb):
+    """Drake reports some internal failures by raising SystemExit (e.g. a 1e6 s input delay)."""
+    raise SystemExit("drake: internal failure (synthetic)")
+
+
+def solver_failing_simulate(scenario, controller, progress_cb):
+    """Every MPC solve of da-mpc failed (status 3), as when the vehicle just holds hover."""
+    out = fake_simulate(scenario, controller, progress_cb)
+    n = out["solve_time_s"].size
+    out["solver_status"] = np.full(n, 3 if controller == "da-mpc" else 0, dtype=int)
+    return out
+
+
+def few_solver_failures_simulate(scenario, controller, progress_cb):
+    """2 % of the solves failed (one in 50): below the limit."""
+    out = fake_simulate(scenario, controller, progress_cb)
+    st = np.zeros(out["solve_time_s"].size, dtype=int)
+    st[::50] = 3
+    out["solver_status"] = st
+    return out

@@ -115,3 +115,14 @@ def load_model(params: QuadrotorParams | None = None, time_step: float = 1e-3,
                integrator: str = "RK4", com_offset=None, thrust_gain=None) -> mujoco.MjModel:
     """Compiled ``MjModel`` of :func:`quadrotor_mjcf`."""
     return mujoco.MjModel.from_xml_string(quadrotor_mjcf(params, time_step, integrator, com_offset, thrust_gain))
+
+
+def _drop_warning(_msg: str) -> None:
+    return None
+
+
+def silence_warning_log() -> None:
+    """Install a MuJoCo user warning handler: without one, MuJoCo's C library appends each warning
+    to ``MUJOCO_LOG.TXT`` in the working directory. The plant (``systems/mujoco_plant.py``) already
+    turns any warning into a ``RuntimeError`` through the ``MjData.warning`` counters."""
+    mujoco.set_mju_user_warning(_drop_warning)
