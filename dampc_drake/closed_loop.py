@@ -235,12 +235,12 @@ def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float, params: Quadrotor
     x_pred[valid] = xpr[idx[valid] - nper][:, :13]
     out["x_pred"] = x_pred
     _, st = get("solver_stats")
-    solved = (st[:, 0] >= 0) & (st[:, 0] <= 3)  # solves only (not unsafe-state holds)
-    out["solve_time_s"] = st[solved, 2]
-    out["solver_status"] = st[solved, 0].astype(int)
-    out["solver_iterations"] = st[solved, 1].astype(int)
-    out["fallback"] = st[solved | (st[:, 0] == 4), 4].astype(bool)  # per MPC tick: fallback applied
-    out["cold_restart"] = st[solved, 5].astype(bool)
+    ticks = st[:, 0] >= 0  # every MPC tick (status -1: the sample before the first tick)
+    out["solve_time_s"] = st[ticks, 2]  # 0 at unsafe-state ticks (no solve)
+    out["solver_status"] = st[ticks, 0].astype(int)
+    out["solver_iterations"] = st[ticks, 1].astype(int)
+    out["fallback"] = st[ticks, 4].astype(bool)  # per MPC tick: fallback applied
+    out["cold_restart"] = st[ticks, 5].astype(bool)
     out["vehicle_radius_m"] = float(vehicle_radius(scenario, params or QuadrotorParams()))
     out["p_ref"] = np.asarray(scenario.reference.values(t), float)
     out["bound_eq45"] = np.full(n, loop.bound)

@@ -20,7 +20,8 @@ Conventions:
   [max(t0, t1 - 1 s), t1) (the sample at t1 already belongs to the next interval);
 - recovery (``core.mpc``): ``fallback_fraction`` = fraction of MPC ticks at which the closed-loop
   fallback was applied, ``cold_restarts`` = ticks that solved cold after discarding the warm
-  start, ``solver_failed_count`` = ticks whose solve was invalid (status failed);
+  start; ``solver_failed_count`` / ``solver_failed_fraction`` = MPC ticks without a valid plan
+  (status failed or unsafe_state, see ``solver_failure_metrics``);
 - ||x_r - x_p|| is the norm of the 12-D tangent difference ``lie.state_difference(x_p, x_r)``
   (position [m], rotation [rad], body velocities [m/s, rad/s] mixed, as in eq. 45);
 - estimate error: force part (first 3 components) of d_hat_world - d_true_world.
@@ -47,6 +48,13 @@ LOG_SHAPES = {
 REQUIRED_KEYS = ("t", "x_real", "u", "d_true_world", "p_ref")
 SCALAR_KEYS = ("tightening_m", "wall_time_s")
 STEADY_STATE_WINDOW = 1.0  # s, steady-state error = mean |e| over the last second of an interval
+#: ``solver_status`` codes that count as a failed MPC solve (core/mpc.py STATUS_CODES: 3 = failed,
+#: 4 = unsafe_state); the other codes (converged, iteration or time cap) still give a usable plan.
+SOLVER_FAILED_CODES = (3, 4)
+#: A run whose failed solves exceed this fraction of all solves is itself a failure (exit 1 of
+#: ``dampc run``): 5 % of the solves is 1 in 20 MPC periods without a usable plan, more than the
+#: occasional hard solve at a disturbance step and far less than a vehicle just holding hover.
+SOLVER_FAILED_FRACTION_LIMIT = 0.05
 
 
 def normalize_log(log: dict) -> dict:
@@ -129,13 +137,13 @@ def steady_state_errors(t, p, p_ref, intervals, window: float = STEADY_STATE_WIN
     return out
 
 
-def clearance(p, obstacles, body_radius: float = 0.0) -> np.ndarray:
-    """(T,) smallest distance [m] from positions p (T, 3) to any obstacle surface, minus body_radius."""
+def clearance(p, obstacles, vehicle_radius: float = 0.0) -> np.ndarray:
+    """(T,) smallest distance [m] from positions p (T, 3) to any obstacle surface, minus vehicle_radius."""
     p = np.atleast_2d(np.asarray(p, dtype=float))
     if not obstacles:
         return np.full(p.shape[0], np.inf)
     d = np.min([ob.signed_distance(p) for ob in obstacles], axis=0)
-    return d - body_radius
+    return d - vehicle_radius
 
 
 def tangent_error_norm(x_real, x_pred) -> np.ndarray:
@@ -198,8 +206,7 @@ def compute_metrics(scenario, log: dict, params=None) -> dict:
     fb = np.asarray(log.get("fallback", np.zeros(0)), float).reshape(-1)
     m["fallback_fraction"] = float(np.mean(fb)) if fb.size else 0.0
     m["cold_restarts"] = int(np.sum(np.asarray(log.get("cold_restart", np.zeros(0)), float)))
-    status = np.asarray(log.get("solver_status", np.zeros(0)), float).reshape(-1)
-    m["solver_failed_count"] = int(np.sum(status == 3))
+
 
     err = tangent_error_norm(x, log["x_pred"])
     bound = log["bound_eq45"]
@@ -211,7 +218,11 @@ def compute_metrics(scenario, log: dict, params=None) -> dict:
     okf = np.all(np.isfinite(f_err), axis=1)
     m["estimate_rmse_N"] = float(np.sqrt(np.mean(np.sum(f_err[okf] ** 2, axis=1)))) if np.any(okf) else None
 
-    st = log["solve_time_s"][np.isfinite(log["solve_time_s"])] * 1e3
+    st = np.asarray(log["solve_time_s"], float).reshape(-1)
+    codes = np.asarray(log.get("solver_status", np.zeros(0)), float).reshape(-1)
+    if codes.shape == st.shape:
+        st = st[codes != 4]  # unsafe-state ticks ran no solve
+    st = st[np.isfinite(st)] * 1e3
     if st.size:
         m["solve_time_ms"] = {
             "median": float(np.median(st)),
@@ -224,4 +235,20 @@ def compute_metrics(scenario, log: dict, params=None) -> dict:
     m["wall_time_s"] = _none_if_nan(log["wall_time_s"])
     m["realtime_factor"] = _none_if_nan(log["wall_time_s"] / sim_s) if sim_s > 0 else None
     m["nominal_params"], m["plant_params"] = parameter_sets(scenario, params)
+    m.update(solver_failure_metrics(log))
     return m
+
+
+def solver_failure_metrics(log: dict, limit: float = SOLVER_FAILED_FRACTION_LIMIT) -> dict:
+    """Failed MPC solves of a log, from its ``solver_status`` codes (one per solve, optional).
+
+    Returns ``solver_solves`` (count), ``solver_failed_count`` (codes in SOLVER_FAILED_CODES),
+    ``solver_failed_fraction`` (None without solves) and ``solver_failed_over_limit`` (fraction >
+    ``limit``, see SOLVER_FAILED_FRACTION_LIMIT).
+    """
+    codes = np.asarray(log.get("solver_status", np.zeros(0)), dtype=float).reshape(-1)
+    codes = codes[np.isfinite(codes)].astype(int)
+    n_fail = int(np.isin(codes, SOLVER_FAILED_CODES).sum())
+    frac = n_fail / codes.size if codes.size else None
+    return {"solver_solves": int(codes.size), "solver_failed_count": n_fail, "solver_failed_fraction": frac,
+            "solver_failed_over_limit": bool(frac is not None and frac > limit)}

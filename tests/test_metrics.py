@@ -53,7 +53,7 @@ def test_clearance_sphere_and_cylinder():
     np.testing.assert_allclose(clearance(P, [sph]), [0.5, np.sqrt(4 + 4 + 64) - 0.5, -0.4], atol=1e-12)
     np.testing.assert_allclose(clearance(P, [cyl]), [np.sqrt(4 + 1) - 0.25, 0.75, np.sqrt(5) - 0.25], atol=1e-12,
                                err_msg="cylinder distance is horizontal")
-    np.testing.assert_allclose(clearance(P, [sph, cyl], body_radius=0.1), [0.4, 0.65, -0.5], atol=1e-12)
+    np.testing.assert_allclose(clearance(P, [sph, cyl], vehicle_radius=0.1), [0.4, 0.65, -0.5], atol=1e-12)
 
 
 def test_clearance_and_collision_in_metrics():
