@@ -83,6 +83,7 @@ class IpddpOptions:
     rho_min: float = 1e-9
     rho_max: float = 1e8
     violation_tol: float = 1e-4  # a final max(c) above this is reported as failed
+    fail_on_violation: bool = True  # False: a capped solve that violates keeps its cap status (the MPC judges it)
     reference: bool = False  # use the readable numpy backward pass (slow)
     verbose: bool = False  # print one line per iteration
     central_start: bool = True  # cold start: box duals s = mu / y (else s0 everywhere, as the reference code)
@@ -427,7 +428,10 @@ class IpddpSolver:
         c = ev.constraints(X, U) if ev.nc else np.zeros((ev.N, 0))
         viol = float(max(0.0, np.max(c))) if c.size else 0.0
         if status != "failed" and viol > self.options.violation_tol and status != "converged":
-            status, msg = "failed", f"constraints violated by {viol:.3g} at exit"
+            if self.options.fail_on_violation:
+                status, msg = "failed", f"constraints violated by {viol:.3g} at exit"
+            else:
+                msg = f"constraints violated by {viol:.3g} at exit"
         J = float(ev.cost(X, U))
         return OcpResult(status=status, X=X, U=U, s=s, y=y, mu=float(mu), cost=J, max_violation=viol,
                          iterations=int(it), kkt_error=float(kkt), solve_time_s=time.perf_counter() - t_start,

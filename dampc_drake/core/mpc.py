@@ -101,7 +101,8 @@ class MpcSettings:
 
     @property
     def solver_options(self) -> IpddpOptions:
-        return IpddpOptions(tol=self.tol, max_iter=self.max_iter, time_budget_s=self.time_budget_s)
+        return IpddpOptions(tol=self.tol, max_iter=self.max_iter, time_budget_s=self.time_budget_s,
+                            fail_on_violation=False)
 
     def faulted(self, t: float) -> bool:
         return any(t0 <= t < t1 for t0, t1 in self.fault_windows)
@@ -136,7 +137,7 @@ class MpcController:
         self.model = QuadrotorModel(self.params)
         self.solver = IpddpSolver(settings.solver_options)
         self.cold_solver = IpddpSolver(IpddpOptions(tol=settings.tol, max_iter=settings.cold_max_iter,
-                                                    time_budget_s=settings.time_budget_s))
+                                                    time_budget_s=settings.time_budget_s, fail_on_violation=False))
         self.fallback = HoverLqr(self.params, settings.weights, settings.period)
         # the margin is whatever the settings say: the eq. 45 radius for DA-MPC, 0 for Problem 1
         # unless a caller deliberately gives it one (benchmarks/ablation_tightening.py)

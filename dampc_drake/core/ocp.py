@@ -138,7 +138,8 @@ def relaxation_profile(x0, obstacles, N: int, dt: float, dead_time: float = RECO
         v_in = max(0.0, -float(n @ v_W) / nn) if nn > 1e-12 else float(np.linalg.norm(v_W))
         amp = v0 + v_in * dead_time + v_in ** 2 / (2.0 * RECOVERY_BRAKE_ACCEL) + RECOVERY_EPS
         T = np.sqrt(6.0 * amp / RECOVERY_ACCEL) + 2.0 * v_in / RECOVERY_ACCEL
-        out[j] = (v0, amp, float(np.clip(T, RECOVERY_MIN_TIME, N * dt)), dead_time)
+        T_max = max(RECOVERY_MIN_TIME, (N - 1) * dt - dead_time)  # out before the last segment starts
+        out[j] = (v0, amp, float(np.clip(T, RECOVERY_MIN_TIME, T_max)), dead_time)
     return out
 
 
@@ -172,7 +173,8 @@ def start_relaxation(x0, obstacles, N: int, dt: float, intersample: bool,
     monotonically from the start's own (plus the braking room) to zero at t_d + T, with zero rate
     at both ends. s has a peak second derivative of 6 / T^2, so T = sqrt(6 (v0 + b + eps) / a_rec)
     + 2 v_in / a_rec asks for an outward acceleration of about a_rec after the braking; T is kept
-    within [``RECOVERY_MIN_TIME``, N dt]. Measured on 200 random starts inside the margin of, or
+    within [``RECOVERY_MIN_TIME``, (N - 1) dt - t_d], so that the plan is out of the violated set
+    before its last segment. Measured on 200 random starts inside the margin of, or
     inside, random spheres and pillars (``tests/test_safety.py``): with a_rec = 2 m/s^2 and no dead
     time 21 % of the cold solves failed (the plan cannot tilt fast enough); with these values
     fewer than 1 %. Constraints not violated at the start are not relaxed.
