@@ -29,6 +29,13 @@ Spec (YAML or JSON; unknown, mistyped, non-finite or out-of-range fields are one
       thrust_gain: [0.8, 1.0]    # each rotor's gain ~ U(lo, hi), independently
       com_offset_max: 0.01       # m, each axis of the CoM offset ~ U(-c, c)
       input_delay_s: [0.0, 0.002]# s, one of these (uniformly), multiples of plant_dt
+    obstacle_field:              # random obstacles along a LinearReference base (e.g. scenario3); all keys optional
+      n_spheres: [2, 4]          # number of spheres ~ uniform integer in [lo, hi]
+      n_pillars: [0, 2]          # number of vertical pillars (cylinders) ~ uniform integer in [lo, hi]
+      radius: [0.2, 0.5]         # m, each radius ~ U(lo, hi)
+      along: [0.2, 0.8]          # each centre at the fraction U(lo, hi) of the line from p0 to p1 ...
+      lateral: 0.3               # ... plus U(-l, l) [m] in y (and in z for a sphere)
+      start_clearance: 0.1       # m; an obstacle closer than radius + vehicle radius + this to p(0) is dropped
     fail_samples: []             # testing aid: the tasks of these samples raise (recorded as failed)
 
 Determinism: sample i's random numbers come from ``default_rng(SeedSequence(seed, spawn_key=(i,)))``
@@ -76,6 +83,7 @@ METRIC_COLUMNS = (
     "success", "position_rmse_m", "position_rmse_x_m", "position_rmse_y_m", "position_rmse_z_m",
     "min_obstacle_clearance_m", "collided", "estimate_rmse_N", "mean_total_thrust_N", "bound_max_ratio",
     "solves", "solver_failures", "solve_time_median_ms", "solve_time_max_ms", "wall_time_s", "realtime_factor",
+    "fallback_fraction", "cold_restarts", "time_inside_margin_s", "vehicle_radius_m",
 )
 #: columns that depend on the machine's speed (excluded when comparing tables)
 WALL_COLUMNS = ("solve_time_median_ms", "solve_time_max_ms", "wall_time_s", "realtime_factor")
@@ -103,6 +111,7 @@ class CampaignSpec:
     mismatch: dict  # normalised ranges, {} = no mismatch
     fail_samples: tuple
     raw: dict  # the resolved spec as plain data (spec.json)
+    obstacle_field: dict | None = None  # normalised ranges (module docstring), None = the base's obstacles
 
     @classmethod
     def from_dict(cls, data, default_name: str = "campaign") -> "CampaignSpec":
@@ -127,14 +136,23 @@ class CampaignSpec:
         dist = cls._disturbance(doc.disturbance, base)
         mism = cls._mismatch(doc.mismatch, base)
         fails = tuple(sorted(set(doc.fail_samples)))
+        field = None
+        if doc.obstacle_field is not None:
+            if type(base.reference).__name__ != "LinearReference":
+                raise ValueError("campaign spec: obstacle_field needs a LinearReference base reference, got "
+                                 f"{type(base.reference).__name__}")
+            field = doc.obstacle_field.model_dump()
         raw = {"name": name, "base_scenario": base.to_dict(), "seed": doc.seed, "controllers": ctrls,
                "success_rmse_m": doc.success_rmse_m, "max_solver_failure_frac": doc.max_solver_failure_frac,
                "save_logs": doc.save_logs, "disturbance": dist,
                "mismatch": {k: list(v) if isinstance(v, tuple) else v for k, v in mism.items()},
                "fail_samples": list(fails), "n_samples": doc.n_samples}
+        if field is not None:  # only when given, so that older campaigns keep their spec hash
+            raw["obstacle_field"] = field
         spec = cls(name=name, base=base, n_samples=doc.n_samples, seed=doc.seed, controllers=tuple(ctrls),
                    success_rmse_m=doc.success_rmse_m, max_solver_failure_frac=doc.max_solver_failure_frac,
-                   save_logs=doc.save_logs, disturbance=dist, mismatch=mism, fail_samples=fails, raw=raw)
+                   save_logs=doc.save_logs, disturbance=dist, mismatch=mism, fail_samples=fails, raw=raw,
+                   obstacle_field=field)
         spec.sample_scenario(0)  # a range that makes an invalid scenario fails here, as bad input
         return spec
 
@@ -224,7 +242,41 @@ class CampaignSpec:
             for name, v in (("offset", off), ("amplitude", amp), ("omega", omega), ("phase", phase)):
                 for k, a in enumerate(("fx", "fy", "fz", "tx", "ty", "tz")):
                     out[f"dist_{name}_{a}"] = float(v[k])
+        f = self.obstacle_field
+        if f:  # drawn after everything else, so campaigns without a field keep their samples
+            out.update(self._field_params(f, rng))
         return {k: float(v) for k, v in out.items()}
+
+    def _field_params(self, f: dict, rng) -> dict:
+        """Obstacle columns ``obs{k}_kind`` (1 sphere, 2 pillar, 0 none), ``obs{k}_x/_y/_z/_r``, for
+        k < n_spheres max + n_pillars max; an obstacle too close to p(0) is dropped (kind 0)."""
+        ref = self.base.reference
+        p0, p1 = np.asarray(ref.p0, float), np.asarray(ref.p1, float)
+        n_max = f["n_spheres"][1] + f["n_pillars"][1]
+        ns = int(rng.integers(f["n_spheres"][0], f["n_spheres"][1] + 1))
+        npil = int(rng.integers(f["n_pillars"][0], f["n_pillars"][1] + 1))
+        u = rng.uniform(0.0, 1.0, (n_max, 4))  # always n_max draws: the table keeps its columns
+        rv = self.base.resolved_vehicle_radius(_nominal())
+        start = np.asarray(self.base.p0, float)
+        out = {}
+        for k in range(n_max):
+            if k < f["n_spheres"][1]:  # sphere slots first, then pillar slots
+                kind = 1 if k < ns else 0
+            else:
+                kind = 2 if k - f["n_spheres"][1] < npil else 0
+            s = f["along"][0] + (f["along"][1] - f["along"][0]) * u[k, 0]
+            c = p0 + s * (p1 - p0)
+            c[1] += f["lateral"] * (2.0 * u[k, 1] - 1.0)
+            if kind == 1:
+                c[2] += f["lateral"] * (2.0 * u[k, 2] - 1.0)
+            r = f["radius"][0] + (f["radius"][1] - f["radius"][0]) * u[k, 3]
+            d = start - c
+            dist = np.linalg.norm(d[:2]) if kind == 2 else np.linalg.norm(d)
+            if kind and dist < r + rv + f["start_clearance"]:
+                kind = 0
+            out.update({f"obs{k}_kind": kind, f"obs{k}_x": c[0], f"obs{k}_y": c[1], f"obs{k}_z": c[2],
+                        f"obs{k}_r": r})
+        return out
 
     def param_columns(self) -> tuple:
         return tuple(self.sample_params(0))
@@ -258,6 +310,14 @@ class CampaignSpec:
                 com_offset=tuple(p[f"com_offset_{a}_m"] for a in "xyz"),
                 input_delay_s=p["input_delay_s"])
             changes["plant_mismatch"] = mm
+        if self.obstacle_field:
+            from dampc_drake.scenario import Obstacle
+
+            n_max = self.obstacle_field["n_spheres"][1] + self.obstacle_field["n_pillars"][1]
+            changes["obstacles"] = tuple(
+                Obstacle("sphere" if p[f"obs{k}_kind"] == 1 else "cylinder",
+                         (p[f"obs{k}_x"], p[f"obs{k}_y"], p[f"obs{k}_z"]), p[f"obs{k}_r"])
+                for k in range(n_max) if p[f"obs{k}_kind"] > 0)
         if self.disturbance:
             ax = ("fx", "fy", "fz", "tx", "ty", "tz")
             changes["disturbance"] = profiles.SinusoidalWrench(
@@ -329,7 +389,9 @@ def run_task(task: dict) -> dict:
             "mean_total_thrust_N": m["mean_total_thrust_N"], "bound_max_ratio": m["bound_max_ratio"],
             "solves": int(codes.size), "solver_failures": nfail, "solve_time_median_ms": st.get("median"),
             "solve_time_max_ms": st.get("max"), "wall_time_s": m["wall_time_s"],
-            "realtime_factor": m["realtime_factor"],
+            "realtime_factor": m["realtime_factor"], "fallback_fraction": m.get("fallback_fraction"),
+            "cold_restarts": m.get("cold_restarts"), "time_inside_margin_s": m.get("time_inside_margin_s"),
+            "vehicle_radius_m": m.get("vehicle_radius_m"),
         })
         if codes.size and nfail / codes.size > task["max_solver_failure_frac"]:
             row["status"] = "solver_failed"

@@ -317,6 +317,29 @@ class CampaignMismatchDoc(BaseModel):
         return self
 
 
+MAX_FIELD_OBSTACLES = 30  #: obstacles of a random campaign obstacle field (per kind)
+
+
+class CampaignObstacleFieldDoc(BaseModel):
+    """Random obstacles along the base scenario's straight-line reference (``campaign.py``)."""
+
+    model_config = STRICT
+    n_spheres: Annotated[list[Annotated[int, Field(ge=0, le=MAX_FIELD_OBSTACLES)]], _length(2)] = [2, 4]
+    n_pillars: Annotated[list[Annotated[int, Field(ge=0, le=MAX_FIELD_OBSTACLES)]], _length(2)] = [0, 2]
+    radius: Annotated[list[_num(0.0, MAX_RADIUS_M, gt=True)], _length(2)] = [0.2, 0.5]
+    along: Annotated[list[_num(0.0, 1.0)], _length(2)] = [0.2, 0.8]
+    lateral: _num(0.0, MAX_RADIUS_M) = 0.3
+    start_clearance: _num(0.0, MAX_RADIUS_M) = 0.1
+
+    @model_validator(mode="after")
+    def _lo_hi(self):
+        for k in ("n_spheres", "n_pillars", "radius", "along"):
+            _ordered(k, getattr(self, k))
+        if self.n_spheres[1] + self.n_pillars[1] == 0:
+            raise ValueError("an obstacle field needs n_spheres or n_pillars above 0")
+        return self
+
+
 class CampaignDoc(BaseModel):
     """A campaign spec (``campaign.py``): exactly one of ``base`` (a built-in name) or ``scenario``."""
 
@@ -334,6 +357,7 @@ class CampaignDoc(BaseModel):
     save_logs: bool = False
     disturbance: CampaignDisturbanceDoc | None = None
     mismatch: CampaignMismatchDoc | None = None
+    obstacle_field: CampaignObstacleFieldDoc | None = None
     fail_samples: Annotated[list[Annotated[int, Field(ge=0, le=MAX_SAMPLES)]], Field(max_length=MAX_SAMPLES)] = []
 
     @model_validator(mode="after")
