@@ -3,7 +3,7 @@
     dampc list
     dampc run scenario1|scenario2|scenario3|scenario4|all|path/to/file.yaml
               [--controllers vanilla-mpc,da-mpc] [--out DIR] [--fast] [--jobs N]
-              [--plant mujoco|drake] [--quiet]
+              [--plant mujoco|drake] [--realistic] [--quiet]
     dampc campaign spec.yaml [--out DIR] [--workers N] [--scheduler ADDRESS] [--serial]
               [--max-tasks N] [--quiet]
 
@@ -60,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--fast", action="store_true", help="short runs at a lower MPC rate (for tests)")
     r.add_argument("--jobs", type=int, default=2, help="parallel controller runs (default: 2)")
     r.add_argument("--plant", choices=PLANTS, default=None, help="reference plant (default: the scenario's, mujoco)")
+    r.add_argument("--realistic", action="store_true",
+                   help="realistic loop: sensors, state estimator, rotor lag, latency (dampc_drake/realism.py); "
+                        "a scenario's own realism block is kept")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.add_argument("--no-replay", action="store_true", help="skip the Meshcat HTML replays")
     c = sub.add_parser("campaign", help="Monte Carlo campaign of a scenario family on Dask (see dampc_drake/campaign.py)")
@@ -111,6 +114,10 @@ def _cmd_run(args) -> int:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
     if args.plant is not None:
         scenarios = [s.replace(plant=args.plant) for s in scenarios]
+    if args.realistic:
+        from dampc_drake.realism import REALISTIC
+
+        scenarios = [s if s.realism is not None else s.replace(realism=REALISTIC) for s in scenarios]
     checked = [(s, runner.check_controllers(s, controllers)) for s in scenarios]
     out = runner.prepare_out_dir(args.out)
     simulate_fn = runner.default_simulate_fn()

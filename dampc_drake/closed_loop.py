@@ -35,7 +35,11 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import DiscreteTimeDelay, LogVectorOutput
 
+from functools import lru_cache
+
 from .core import bounds
+from .core import estimation as est_core
+from .core.ndob import design_gains
 from .core.l1 import L1Params
 from .core.mpc import MpcController, MpcSettings
 from .core.ndob import NdobParams
@@ -46,12 +50,70 @@ from .systems.l1_system import L1AugmentationSystem
 from .systems.mpc_system import MpcSystem
 from .systems.ndob_system import NdobSystem
 from .systems.plants import make_plant, set_plant_state
+from .systems.realism_systems import ImuSensor, LatencyBuffer, MocapSensor, RotorLag, StateEstimatorSystem
 from .systems.sources import DisturbanceSource
 
 CONTROLLERS = ("vanilla-mpc", "l1-nmpc", "da-mpc")
 
 
-def ndob_params_for(scenario) -> NdobParams:
+def realism_of(scenario):
+    """The scenario's ``realism`` block (``dampc_drake.realism.Realism``) or None (ideal loop)."""
+    return getattr(scenario, "realism", None)
+
+
+def sensor_figures(realism) -> dict:
+    """Sensor noise figures of a realism block in SI units, scaled by ``noise_scale``."""
+    k = float(realism.noise_scale)
+    m, i = realism.mocap, realism.imu
+    return {
+        "mocap_period": 1.0 / m.rate_hz,
+        "position_std": k * m.position_std_m,
+        "attitude_std": k * float(np.deg2rad(m.attitude_std_deg)),
+        "gyro_noise_density": k * i.gyro_noise_density, "gyro_bias_std": k * i.gyro_bias_std,
+        "gyro_bias_walk": k * i.gyro_bias_walk, "accel_noise_density": k * i.accel_noise_density,
+        "accel_bias_std": k * i.accel_bias_std, "accel_bias_walk": k * i.accel_bias_walk,
+    }
+
+
+def make_estimator(realism, plant_dt: float, params: QuadrotorParams) -> est_core.StateEstimator:
+    f = sensor_figures(realism)
+    return est_core.StateEstimator(plant_dt, f["mocap_period"], f["position_std"], f["accel_noise_density"],
+                                   f["accel_bias_walk"], realism.estimator.attitude_rate, params.gravity,
+                                   f["accel_bias_std"], attitude_std=f["attitude_std"])
+
+
+@lru_cache(maxsize=32)
+def _gain_design(realism, plant_dt: float, ndob_dt: float, params: QuadrotorParams):
+    """``core.ndob.design_gains`` for the sensors of ``realism``: translational channels see the
+    Kalman velocity's increments, rotational ones the gyro's white noise (exact estimator: none)."""
+    f = sensor_figures(realism)
+    M = np.diag(params.mass_matrix)
+    if realism.estimator.kind == "exact":
+        level, incr = np.zeros(6), np.zeros(6)
+    else:
+        dv = make_estimator(realism, plant_dt, params).steady_velocity_increment_std()
+        level = np.r_[np.zeros(3), np.full(3, f["gyro_noise_density"] / np.sqrt(plant_dt))]
+        incr = np.r_[np.full(3, dv), np.zeros(3)]
+    ob = realism.observer
+    bw = np.r_[np.full(3, ob.bandwidth_hz[0]), np.full(3, ob.bandwidth_hz[1])]
+    budget = np.r_[np.full(3, ob.force_noise_budget_N), np.full(3, ob.torque_noise_budget_Nm)]
+    return design_gains(M, ndob_dt, bw, level, incr, budget)
+
+
+def gain_design_for(scenario, params: QuadrotorParams | None = None):
+    """The observer gain design of a realistic scenario (None for the ideal loop / ``gains: paper``)."""
+    r = realism_of(scenario)
+    if r is None or r.observer.gains != "rule":
+        return None
+    return _gain_design(r, float(scenario.plant_dt), float(scenario.ndob_dt), params or QuadrotorParams())
+
+
+def ndob_params_for(scenario, params: QuadrotorParams | None = None) -> NdobParams:
+    """Ideal loop: the documented gains of ``core.ndob`` with the scenario's gamma^2. Realistic loop
+    with ``observer.gains: rule``: K, kp and gamma^2 from ``core.ndob.design_gains``."""
+    design = gain_design_for(scenario, params)
+    if design is not None:
+        return design.ndob
     return NdobParams(gamma2=scenario.ndob_gamma2, dt=scenario.ndob_dt)
 
 
@@ -73,11 +135,46 @@ def bound_period(scenario) -> float:
     return max(float(scenario.bound_dt), float(scenario.mpc_dt))
 
 
+def modelling_error_terms(scenario, params: QuadrotorParams) -> dict:
+    """||w_me|| contributions of eq. 17/26 [N, N m] that the scenario declares:
+
+    * ``plant_mismatch``: ``core.bounds.modelling_error_bound`` of the plant's mass matrix and
+      allocation (thrust gains folded into B_r) against the nominal ones, with the external d_bar;
+    * rotor lag (time constant tau): the lagged thrust trails the command by at most rho tau per
+      rotor for commands changing at most rho N/s (``realism.rotor.assumed_thrust_rate_N_per_s``),
+      so ||B (u - T)|| <= sigma_max(B) 2 rho tau (2: the four rotors, ||(1,1,1,1)|| = 2);
+    * sensor noise: 3 x the norm of the estimate-noise std predicted by the gain rule
+      (``core.ndob.estimate_noise_std``), the part of d_hat that is noise, not disturbance.
+
+    Compute latency adds no term: the NDOB reads the input actually applied (after the latency)."""
+    d_bar, _ = disturbance_bound_terms(scenario)
+    out = {}
+    mm = getattr(scenario, "plant_mismatch", None)
+    if mm is not None and not mm.is_identity:
+        pp = mm.plant_params(params)
+        Br = pp.allocation * (np.ones(4) if mm.gain is None else mm.gain)[None, :]
+        out["plant_mismatch"] = bounds.modelling_error_bound(params.mass_matrix, params.allocation, pp.mass_matrix,
+                                                             Br, params.u_min, params.u_max, d_bar)
+    r = realism_of(scenario)
+    if r is not None:
+        if r.has_rotor_lag:
+            sB = float(np.linalg.norm(params.allocation, 2))
+            out["rotor_lag"] = sB * 2.0 * r.rotor.assumed_thrust_rate_N_per_s * r.rotor.time_constant_s
+        design = gain_design_for(scenario, params)
+        if r.has_noise and design is not None:
+            out["sensor_noise"] = 3.0 * float(np.linalg.norm(design.noise_std))
+    return out
+
+
 def eq45_bound(scenario, params: QuadrotorParams) -> float:
+    """Eq. 45 radius with d_bar of eq. 26: sqrt(||d||^2 + ||w_me||^2), w_me from
+    :func:`modelling_error_terms` (zero in the ideal loop, which then gives the paper's bound)."""
     d_bar, r_d_bar = disturbance_bound_terms(scenario)
-    if d_bar <= 0:
+    w = modelling_error_terms(scenario, params)
+    d_eff = bounds.effective_disturbance_bound(d_bar, *w.values()) if w else d_bar
+    if d_eff <= 0:
         return 0.0
-    return bounds.tightening_radius(ndob_params_for(scenario), params.mass_matrix, d_bar, max(r_d_bar, 0.0),
+    return bounds.tightening_radius(ndob_params_for(scenario, params), params.mass_matrix, d_eff, max(r_d_bar, 0.0),
                                     bound_period(scenario))
 
 
@@ -97,8 +194,10 @@ def mpc_settings_for(scenario, controller: str, params: QuadrotorParams, tighten
     # Set points (piecewise-constant references) are not previewed: the paper's p_des changes at
     # t = 4 s without warning. Trajectories (circle, line) are previewed over the horizon.
     preview = not isinstance(scenario.reference, PiecewiseConstantReference)
+    r = realism_of(scenario)
+    held = "world" if r is None else r.held_estimate_frame
     return MpcSettings(mode=mode, period=scenario.mpc_dt, N=scenario.horizon_steps, knot_dt=scenario.horizon_dt,
-                       obstacles=obstacles, tightening=tight, preview=preview)
+                       obstacles=obstacles, tightening=tight, preview=preview, held_frame=held)
 
 
 @dataclass
@@ -118,6 +217,7 @@ def build_diagram(scenario, controller: str, params: QuadrotorParams | None = No
     dtp = scenario.plant_dt
     b = DiagramBuilder()
     x0 = hover_state(scenario.p0)
+    realism = realism_of(scenario)
     # Model mismatch (issue 7): only the plant gets the mismatched parameters; the controllers
     # below keep the nominal ``params``. An input delay sits between the controller's command and
     # the plant's rotor_thrust input (``u`` is logged before the delay: the commanded thrust).
@@ -132,33 +232,72 @@ def build_diagram(scenario, controller: str, params: QuadrotorParams | None = No
         delay = b.AddNamedSystem("input_delay", DiscreteTimeDelay(dtp, n_delay, 4))
         b.Connect(delay.get_output_port(), plant_u)
         plant_u = delay.get_input_port()
+    logs = {}
+    thrust_port = None  # the rotors' actual thrust when it differs from the command (rotor lag)
+    # Realistic loop, plant side: rotor-thrust lag with saturation (realism_systems.RotorLag).
+    if realism is not None and realism.has_rotor_lag:
+        lag = b.AddNamedSystem("rotor_lag", RotorLag(realism.rotor.time_constant_s, dtp, params.u_min,
+                                                     min(params.u_max, realism.rotor.thrust_max_N),
+                                                     np.full(4, params.hover_thrust), offset=0.9 * dtp))
+        b.Connect(lag.GetOutputPort("thrust"), plant_u)
+        logs["thrust_applied"] = LogVectorOutput(lag.GetOutputPort("thrust"), b, dtp)
+        plant_u = lag.GetInputPort("u_cmd")
+        thrust_port = lag.GetOutputPort("thrust")
     dist = b.AddNamedSystem("disturbance", DisturbanceSource(scenario.disturbance))
     b.Connect(dist.get_output_port(0), plant.GetInputPort("disturbance_wrench"))
+    # Realistic loop, sensor side: every controller reads the same state estimate.
+    measured = plant.GetOutputPort("state")
+    if realism is not None and realism.estimator.kind == "kalman":
+        f = sensor_figures(realism)
+        mocap = b.AddNamedSystem("mocap", MocapSensor(realism.seed, f["mocap_period"], f["position_std"],
+                                                      f["attitude_std"], offset=0.05 * dtp))
+        imu = b.AddNamedSystem("imu", ImuSensor(realism.seed, dtp, f, params.gravity, offset=0.05 * dtp))
+        estimator = b.AddNamedSystem("estimator", StateEstimatorSystem(make_estimator(realism, dtp, params),
+                                                                       offset=0.1 * dtp))
+        b.Connect(plant.GetOutputPort("state"), mocap.GetInputPort("plant_state"))
+        b.Connect(plant.GetOutputPort("state"), imu.GetInputPort("plant_state"))
+        b.Connect(imu.GetOutputPort("imu"), estimator.GetInputPort("imu"))
+        b.Connect(mocap.GetOutputPort("pose"), estimator.GetInputPort("pose"))
+        measured = estimator.GetOutputPort("state_estimate")
+        logs["x_est"] = LogVectorOutput(measured, b, dtp)
     mpc = b.AddNamedSystem("mpc", MpcSystem(MpcController(settings, scenario.reference, params),
                                                  offset=0.5 * dtp, state_time_shift=0.5 * dtp))
-    b.Connect(plant.GetOutputPort("state"), mpc.GetInputPort("plant_state"))
-    logs = {}
+    b.Connect(measured, mpc.GetInputPort("plant_state"))
+    # Compute latency between the MPC and whatever consumes its input (plant, NDOB, L1). No
+    # controller predicts forward over the latency: each plans from the state it was given.
+    mpc_u = mpc.GetOutputPort("rotor_thrust")
+    n_lat = 0 if realism is None else realism.latency_steps(dtp)
+    if realism is not None and (n_lat or realism.latency.mode == "measured"):
+        nper = int(round(scenario.mpc_dt / dtp))
+        lat = b.AddNamedSystem("latency", LatencyBuffer(dtp, nper, n_lat, realism.latency.mode == "measured",
+                                                        u0=np.full(4, params.hover_thrust), offset=0.6 * dtp))
+        b.Connect(mpc.GetOutputPort("rotor_thrust"), lat.GetInputPort("u_in"))
+        b.Connect(mpc.GetOutputPort("solver_stats"), lat.GetInputPort("solver_stats"))
+        mpc_u = lat.GetOutputPort("u")
     ndob = None
     if controller == "da-mpc":
-        ndob = b.AddNamedSystem("ndob", NdobSystem(params, ndob_params_for(scenario), offset=0.25 * dtp))
-        b.Connect(plant.GetOutputPort("state"), ndob.GetInputPort("plant_state"))
-        b.Connect(mpc.GetOutputPort("rotor_thrust"), ndob.GetInputPort("applied_input"))
+        ndob = b.AddNamedSystem("ndob", NdobSystem(params, ndob_params_for(scenario, params), offset=0.25 * dtp))
+        b.Connect(measured, ndob.GetInputPort("plant_state"))
+        # The NDOB needs the input actually applied over its last step: after the latency, and with a
+        # rotor lag the rotors' thrust, as a vehicle measures it from its ESCs' rotor-speed
+        # telemetry (thrust = c_f omega^2). The MPC still plans with instantaneous thrust.
+        b.Connect(mpc_u if thrust_port is None else thrust_port, ndob.GetInputPort("applied_input"))
         b.Connect(ndob.GetOutputPort("nominal_state"), mpc.GetInputPort("nominal_state"))
         b.Connect(ndob.GetOutputPort("disturbance_estimate"), mpc.GetInputPort("disturbance_estimate"))
-        b.Connect(mpc.GetOutputPort("rotor_thrust"), plant_u)
+        b.Connect(mpc_u, plant_u)
         logs["x_nominal"] = LogVectorOutput(ndob.GetOutputPort("nominal_state"), b, dtp)
         logs["d_hat_world"] = LogVectorOutput(ndob.GetOutputPort("disturbance_estimate_world"), b, dtp)
-        u_port = mpc.GetOutputPort("rotor_thrust")
+        u_port = mpc_u
     elif controller == "l1-nmpc":
         l1sys = b.AddNamedSystem("l1", L1AugmentationSystem(params, l1 or L1Params(), initial_state=x0,
                                                             offset=0.75 * dtp))
-        b.Connect(plant.GetOutputPort("state"), l1sys.GetInputPort("plant_state"))
-        b.Connect(mpc.GetOutputPort("rotor_thrust"), l1sys.GetInputPort("mpc_input"))
+        b.Connect(measured, l1sys.GetInputPort("plant_state"))
+        b.Connect(mpc_u, l1sys.GetInputPort("mpc_input"))
         b.Connect(l1sys.GetOutputPort("rotor_thrust"), plant_u)
         u_port = l1sys.GetOutputPort("rotor_thrust")
     else:
-        b.Connect(mpc.GetOutputPort("rotor_thrust"), plant_u)
-        u_port = mpc.GetOutputPort("rotor_thrust")
+        b.Connect(mpc_u, plant_u)
+        u_port = mpc_u
     logs["x_real"] = LogVectorOutput(plant.GetOutputPort("state"), b, dtp)
     logs["u"] = LogVectorOutput(u_port, b, dtp)
     logs["d_true_world"] = LogVectorOutput(dist.get_output_port(0), b, dtp)
@@ -167,6 +306,18 @@ def build_diagram(scenario, controller: str, params: QuadrotorParams | None = No
     diagram = b.Build()
     bound = eq45_bound(scenario, params) if controller == "da-mpc" else float("nan")
     return ClosedLoop(diagram, plant, logs, controller, settings, bound)
+
+
+def initialize_realism(loop: ClosedLoop, ctx, x0) -> None:
+    """Sensor and estimator states at rest on x0 before ``Simulator.Initialize`` (the pose and IMU
+    samples number 0; the estimator starts from them with zero velocity and biases), so the MPC's
+    initial plan and the NDOB's initialisation already read the estimate, as on a vehicle."""
+    d = loop.diagram
+    if not d.HasSubsystemNamed("estimator"):
+        return
+    pose = d.GetSubsystemByName("mocap").set_initial(ctx, x0)
+    imu = d.GetSubsystemByName("imu").set_initial(ctx, x0)
+    d.GetSubsystemByName("estimator").set_initial(ctx, pose, imu)
 
 
 def simulate(scenario, controller: str, progress_cb=None, params: QuadrotorParams | None = None,
@@ -181,6 +332,7 @@ def simulate(scenario, controller: str, progress_cb=None, params: QuadrotorParam
         dctx = delay.GetMyMutableContextFromRoot(ctx)
         n = dctx.get_discrete_state(0).size()
         dctx.SetDiscreteState(0, np.full(n, (params or QuadrotorParams()).hover_thrust))
+    initialize_realism(loop, ctx, hover_state(scenario.p0))
     wall0 = time.perf_counter()
     sim.Initialize()
     T = float(scenario.duration)
@@ -205,6 +357,9 @@ def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float) -> dict:
     for key in ("u", "d_true_world"):
         tt, v = get(key)
         out[key] = v[:n]
+    for key in ("x_est", "thrust_applied"):  # realistic loop only
+        if key in loop.loggers:
+            out[key] = get(key)[1][:n]
     for key, width in (("x_nominal", 13), ("d_hat_world", 6)):
         if key in loop.loggers:
             out[key] = get(key)[1][:n]

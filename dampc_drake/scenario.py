@@ -19,7 +19,8 @@ NDOB gain gamma^2 of eq. 45. It round-trips through a plain dict (``to_dict`` /
     plant_mismatch: {mass: 2.4, thrust_gain: [0.8, 1, 1, 1], input_delay_s: 0.002}
 
 ``plant_mismatch`` (optional; see ``dampc_drake.mismatch.PlantMismatch``) sets the reference
-plant's parameters apart from the controllers' nominal model. Fields not given take the
+plant's parameters apart from the controllers' nominal model. ``realism`` (optional; see
+``dampc_drake.realism``) adds sensors, a state estimator, rotor dynamics and compute latency. Fields not given take the
 defaults below; unknown, missing, mistyped, non-finite or out-of-range fields raise a
 ``ValueError`` naming the field.
 """
@@ -205,6 +206,7 @@ class Scenario:
     body_radius: float = 0.0  # m, radius of the quadrotor's collision sphere in the metrics
     plant: str = "mujoco"  # "mujoco" | "drake": the reference plant
     plant_mismatch: object = None  # PlantMismatch (dampc_drake.mismatch) or None: plant = nominal model
+    realism: object = None  # Realism (dampc_drake.realism) or None: the paper's ideal loop
     is_fast: bool = False  # True for the shortened test variant made by fast()
 
     def __post_init__(self):
@@ -264,6 +266,16 @@ class Scenario:
                 raise ValueError(f"Scenario.plant_mismatch must be a mapping of mismatch fields or None, got {pm!r}")
             pm.delay_steps(self.plant_dt)  # multiple of plant_dt, else ValueError
             set_("plant_mismatch", pm)
+        if self.realism is not None:
+            from dampc_drake.realism import Realism
+
+            rl = self.realism
+            if isinstance(rl, dict):
+                rl = Realism.from_dict(rl)
+            if not isinstance(rl, Realism):
+                raise ValueError(f"Scenario.realism must be a mapping of realism fields or None, got {rl!r}")
+            rl.latency_steps(self.plant_dt)  # multiple of plant_dt, else ValueError
+            set_("realism", rl)
         if not isinstance(self.is_fast, bool):
             raise ValueError(f"Scenario.is_fast must be true or false, got {self.is_fast!r}")
 
@@ -321,7 +333,7 @@ class Scenario:
                 v = [o.to_dict() for o in v]
             elif f.name == "disturbance_intervals":
                 v = [{"t0": t0, "t1": t1, "label": lab} for t0, t1, lab in v]
-            elif f.name == "plant_mismatch":
+            elif f.name in ("plant_mismatch", "realism"):
                 v = None if v is None else v.to_dict()
             else:
                 v = _jsonable(v)

@@ -199,3 +199,30 @@ def disturbance_bounds(profile_fn, t_grid, dt: float = 0.005, mode: str = "norm"
     else:
         raise ValueError(f"mode must be 'norm' or 'vector', got {mode!r}")
     return d_bar, r
+
+
+def modelling_error_bound(M_n, B_n, M_r, B_r, u_min: float, u_max: float, d_bar: float) -> float:
+    """Bound on ||w_me|| of eq. 17 for a plant (M_r, B_r) that differs from the nominal (M_n, B_n).
+
+    Terms kept: (M_n M_r^-1 B_r - B_n) u, maximised over the corners of the input box (a convex
+    function of u peaks at a corner), and ||M_n M_r^-1 - I|| d_bar. For the quadrotor the gravity
+    term vanishes (the body-frame gravity force is m R^T g in both models, and M_n M_r^-1 scales
+    it back) and the Coriolis term (C_n - M_n M_r^-1 C_r) q_dot is neglected (it is second order
+    in the body rates, which stay below ~1 rad/s in the scenarios). ``B_*`` (6 x 4) map the rotor
+    thrusts to the body-frame generalised force (eq. 47)."""
+    Mn, Mr = np.asarray(M_n, float), np.asarray(M_r, float)
+    Bn, Br = np.asarray(B_n, float), np.asarray(B_r, float)
+    A = Mn @ np.linalg.inv(Mr)
+    G = A @ Br - Bn
+    nu = Bn.shape[1]
+    corners = np.array([[u_max if (i >> j) & 1 else u_min for j in range(nu)] for i in range(2 ** nu)])
+    w_u = float(np.max(np.linalg.norm(corners @ G.T, axis=1)))
+    w_d = float(np.linalg.norm(A - np.eye(A.shape[0]), 2)) * _check_pos("d_bar", d_bar)
+    return w_u + w_d
+
+
+def effective_disturbance_bound(d_bar: float, *w_terms) -> float:
+    """Eq. 26: d_bar_eff = sqrt(||d||^2 + ||w_me||^2), with ||w_me|| bounded by the sum of the
+    given modelling-error terms (plant mismatch, rotor lag, estimate noise; triangle inequality)."""
+    w = sum(_check_pos("w_me term", float(t)) for t in w_terms)
+    return float(np.sqrt(_check_pos("d_bar", d_bar) ** 2 + w ** 2))

@@ -124,7 +124,7 @@ class _QuadrotorEval:
         self.arr = model_arrays(ocp.params)
         self.obs = obstacle_array(ocp.obstacles)
         self.W = ocp.weights.packed()
-        self.dB = np.zeros(6)
+        self.dB = np.asarray(ocp.d_B, float)
         P = ocp.params
         self.umin, self.umax = float(P.u_min), float(P.u_max)
         N, nc = self.N, self.nc
@@ -161,7 +161,7 @@ class _QuadrotorEval:
         Xn = np.empty_like(X); Un = np.empty_like(U); sn = np.empty_like(s); yn = np.empty_like(y)
         cn = np.empty_like(s)
         ok = kern.quad_forward(o.x0, X, U, s, y, k, K, ks, Ks, ky, Ky, alpha, self.n_box, self.obs,
-                               self.umin, self.umax, o.d_W, o.dt, *self.arr, Xn, Un, sn, yn, cn)
+                               self.umin, self.umax, o.d_W, self.dB, o.dt, *self.arr, Xn, Un, sn, yn, cn)
         return ok, Xn, Un, sn, yn, cn
 
 

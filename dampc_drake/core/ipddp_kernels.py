@@ -376,7 +376,7 @@ def quad_constraints(X, U, A, B, obs, umin, umax, c, cx, cu, with_jac):
 
 @njit(cache=True, fastmath=FASTMATH)
 def quad_forward(x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, n_box, obs, umin, umax,
-                 dW, dt, m, g, J, Jinv, Bal, Xn, Un, sn, yn, cn):
+                 dW, dB, dt, m, g, J, Jinv, Bal, Xn, Un, sn, yn, cn):
     """Forward pass at step alpha: new trajectory, duals, slacks and constraint values.
 
     Box rows (the first n_box) use the feasible variant, y = -c. Returns False on a non-finite
@@ -384,7 +384,6 @@ def quad_forward(x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, n_box, obs, umin
     """
     N, nu = U.shape
     nc = s.shape[1]
-    dB = np.zeros(6)
     w = np.empty((5, 13))
     Xn[0] = x0
     for k in range(N):

@@ -5,10 +5,12 @@ disturbance. Problem 2 (DA-MPC, eq. 37): the OCP starts from the NDOB's nominal 
 (eq. 37c), its model includes the current estimate d_hat (eq. 37b) and obstacle constraints are
 tightened by the radius of the set S of eq. 45 (eq. 37e).
 
-The estimate is the body-frame generalized force of eq. 46; the OCP holds it constant over the
-horizon *in the world frame*, rotated with the attitude of the OCP's start state (a wind-like
-disturbance does not turn with the body; for the paper's near-level flight the two choices
-differ by the tilt angle).
+The estimate is the body-frame generalized force of eq. 46. ``MpcSettings.held_frame`` says how
+the OCP holds it over the horizon: ``"body"`` holds the generalised force itself (eq. 37b, the
+paper; it turns with the predicted attitude), ``"world"`` rotates it once with the attitude of the
+OCP's start state and holds that world wrench (a wind-like disturbance does not turn with the
+body). The ideal loop keeps ``world`` (its published numbers); the realistic preset uses ``body``
+(``dampc_drake/realism.py``).
 
 Safe behaviour (documented, tested): if the start state is not finite, or the solve fails, the
 controller holds the last good input (the shifted previous solution's first input), or hover
@@ -29,6 +31,7 @@ from .quadrotor import QuadrotorModel
 from .warmstart import shifted_warm_start
 
 MODES = ("vanilla", "da")
+HELD_FRAMES = ("world", "body")
 STATUS_CODES = {"converged": 0, "iteration_cap": 1, "time_cap": 2, "failed": 3, "unsafe_state": 4}
 
 # The MPC cost used by every controller in the scenarios: written once, here.
@@ -53,10 +56,13 @@ class MpcSettings:
     obstacles: tuple = ()  # ObstacleConstraint, un-tightened
     tightening: float = 0.0  # m, added to every obstacle radius (DA-MPC: eq. 45 radius)
     preview: bool = True  # False: hold the current reference over the horizon (set-point regulation)
+    held_frame: str = "world"  # frame in which DA-MPC holds d_hat over the horizon: "world" | "body" (eq. 37b)
 
     def __post_init__(self):
         if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 1:
             raise ValueError(f"MPC horizon N must be a positive integer, got {self.N!r}")
+        if self.held_frame not in HELD_FRAMES:
+            raise ValueError(f"held_frame must be one of {HELD_FRAMES}, got {self.held_frame!r}")
         if self.mode not in MODES:
             raise ValueError(f"MPC mode must be one of {MODES}, got {self.mode!r}")
         if not (np.isfinite(self.period) and self.period > 0):
@@ -140,12 +146,15 @@ class MpcController:
     def build_ocp(self, x_start, t, d_hat_B=None) -> QuadrotorOcp:
         S = self.settings
         P, V = self.horizon_reference(t)
-        d_W = None
+        d_W = d_B = None
         if S.mode == "da" and d_hat_B is not None:
-            R = quat_to_rot(np.asarray(x_start[3:7], float))
-            d_W = np.concatenate([R @ d_hat_B[:3], R @ d_hat_B[3:]])
+            if S.held_frame == "body":  # eq. 37b: the generalised (body-frame) force is held
+                d_B = np.asarray(d_hat_B, float)
+            else:  # world: rotated once with the start attitude, then held in the world frame
+                R = quat_to_rot(np.asarray(x_start[3:7], float))
+                d_W = np.concatenate([R @ d_hat_B[:3], R @ d_hat_B[3:]])
         return QuadrotorOcp(x0=x_start, p_ref=P, v_ref=V, N=S.N, dt=S.knot_dt, params=self.params,
-                            weights=S.weights, d_W=d_W, obstacles=self.obstacles)
+                            weights=S.weights, d_W=d_W, obstacles=self.obstacles, d_B=d_B)
 
     def step(self, x_start, t, warm: WarmStart | None, last_u=None, d_hat_B=None,
              solver: IpddpSolver | None = None) -> MpcStep:
@@ -169,11 +178,11 @@ class MpcController:
             finite = np.all(np.isfinite(res.U)) and np.all(np.isfinite(res.s)) and np.all(np.isfinite(res.y))
             nxt = (shifted_warm_start(res, S.period, S.knot_dt, mu_floor=S.mu_floor) if finite
                    else self.initial_warm_start())
-            return MpcStep(u=u, x_pred=self.model.step(x_start, u, S.period, d_W=ocp.d_W),
+            return MpcStep(u=u, x_pred=self.model.step(x_start, u, S.period, d_W=ocp.d_W, d_B=ocp.d_B),
                            warm=nxt, status="failed", iterations=res.iterations,
                            solve_time_s=res.solve_time_s, cost=res.cost)
         u = np.clip(res.U[0], self.params.u_min, self.params.u_max)
-        x_pred = self.model.step(x_start, u, S.period, d_W=ocp.d_W)
+        x_pred = self.model.step(x_start, u, S.period, d_W=ocp.d_W, d_B=ocp.d_B)
         nxt = shifted_warm_start(res, S.period, S.knot_dt, mu_floor=S.mu_floor)
         return MpcStep(u=u, x_pred=x_pred, warm=nxt, status=res.status, iterations=res.iterations,
                        solve_time_s=res.solve_time_s, cost=res.cost, X=res.X)

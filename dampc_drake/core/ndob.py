@@ -259,3 +259,99 @@ class QuadrotorNdob:
         """d_hat expressed in the world frame with the nominal attitude."""
         x_n = _check_state("x_n", x_n)
         return body_to_world(d_hat, x_n[3:7])
+
+
+# --- observer gain design -------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class GainDesign:
+    """Result of :func:`design_gains` (per channel arrays of 6: forces x, y, z, torques x, y, z)."""
+
+    ndob: NdobParams
+    one_step_gain: np.ndarray  # g_i = dt (K_i + 1/gamma^2) / M_i, <= 1 by construction
+    bandwidth_hz: np.ndarray  # -ln(1 - g_i) / (2 pi dt): the estimate's first-order bandwidth
+    noise_std: np.ndarray  # predicted std of the estimate's noise [N, N m]
+
+
+def one_step_gain(ndob: NdobParams, M_diag) -> np.ndarray:
+    """g_i = dt (K_i + 1/gamma^2) / M_i: the fraction of a disturbance step the estimate takes in
+    one observer step (per channel, C = 0). g > 1 overshoots and alternates in sign (g = 1.40 for
+    the ideal loop's K = 3000 on the 2.18 kg body); g <= 1 approaches monotonically."""
+    return ndob.dt * ndob.K_gamma / np.asarray(M_diag, float)
+
+
+def estimate_noise_std(g, M_i, dt, level_std, increment_std):
+    """Predicted std of the estimate noise for one channel of gain ``g``.
+
+    Per channel (C = 0) eq. 14/18 with the measured velocity v_m = v + n give
+    d_hat(k) = (1 - g) d_hat(k-1) + g d + Kg (n(k) - n(k-1)),  Kg = g M / dt.
+    For white n of std ``level_std`` (the gyro) the variance is Kg^2 level^2 2 / (2 - g); for white
+    increments n(k) - n(k-1) of std ``increment_std`` (the Kalman velocity: accelerometer noise plus
+    the capture corrections, ``StateEstimator.steady_velocity_increment_std``) it is
+    Kg^2 increment^2 / (g (2 - g)). Both grow monotonically with g."""
+    g = np.asarray(g, float)
+    Kg = g * M_i / dt
+    var = Kg ** 2 * (level_std ** 2 * 2.0 / (2.0 - g) + increment_std ** 2 / np.maximum(g * (2.0 - g), 1e-300))
+    return np.sqrt(var)
+
+
+def design_gains(M_diag, dt: float, bandwidth_hz, level_std, increment_std, noise_budget,
+                 kp_max: float = 3.0, gamma_split: float = 0.5) -> GainDesign:
+    """Observer gains (K, kp, gamma^2 of eq. 18) from a requested bandwidth and the sensor noise.
+
+    Rule, per channel i (M_i = M_n diagonal, C = 0):
+
+    1. one-step gain from the bandwidth f_i: g_bw = 1 - exp(-2 pi f_i dt) (the discrete pole of a
+       first-order estimate of bandwidth f_i; always < 1, so never the alternating overshoot of
+       g > 1);
+    2. noise limit: the largest g whose predicted estimate noise (:func:`estimate_noise_std`) stays
+       within ``noise_budget[i]``; g_i = min(g_bw, g_noise, 1);
+    3. K_i + 1/gamma^2 = g_i M_i / dt;
+    4. gamma (the paper's gamma of eq. 18/45): 1/gamma^2 = ``gamma_split`` min_i (K_i + 1/gamma^2).
+       K_i > 0 requires 1/gamma^2 below the smallest total gain; the split 1/2 maximises
+       (1/gamma^2) lambda_min(K), i.e. minimises the Theorem 2 / eq. 45 factor
+       sqrt(3 gamma^2 / lambda_min(K)) (= 2 sqrt(3) / min_i Kg_i for kp = 1);
+    5. kp (the slow mode, eq. 18) = min(kp_max, fast rate / 10), fast rate = -ln(1 - g_min) / dt,
+       keeping the slow tail kp M / Kg of the estimate small (module docstring).
+
+    ``bandwidth_hz``, ``level_std``, ``increment_std``, ``noise_budget``: scalars or 6-vectors.
+    With zero noise the bandwidth alone sets the gain. Raises ValueError for non-positive inputs.
+    """
+    M = np.asarray(M_diag, float).reshape(-1)
+    n = M.size
+    f = np.broadcast_to(np.asarray(bandwidth_hz, float), (n,)).copy()
+    lv = np.broadcast_to(np.asarray(level_std, float), (n,)).copy()
+    iv = np.broadcast_to(np.asarray(increment_std, float), (n,)).copy()
+    bud = np.broadcast_to(np.asarray(noise_budget, float), (n,)).copy()
+    for name, v in (("bandwidth_hz", f), ("noise_budget", bud)):
+        if not np.all(np.isfinite(v)) or np.any(v <= 0):
+            raise ValueError(f"{name} must be > 0, got {v.tolist()}")
+    for name, v in (("level_std", lv), ("increment_std", iv)):
+        if not np.all(np.isfinite(v)) or np.any(v < 0):
+            raise ValueError(f"{name} must be >= 0, got {v.tolist()}")
+    if not (np.isfinite(dt) and dt > 0) or not (0 < gamma_split < 1):
+        raise ValueError(f"need dt > 0 and 0 < gamma_split < 1, got {dt!r}, {gamma_split!r}")
+    g = 1.0 - np.exp(-2.0 * np.pi * f * dt)
+    for i in range(n):
+        if estimate_noise_std(g[i], M[i], dt, lv[i], iv[i]) > bud[i]:
+            lo, hi = 0.0, g[i]
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                if estimate_noise_std(mid, M[i], dt, lv[i], iv[i]) > bud[i]:
+                    hi = mid
+                else:
+                    lo = mid
+            g[i] = lo
+    g = np.minimum(g, 1.0)
+    if np.any(g <= 0):
+        raise ValueError(f"noise budget {bud.tolist()} leaves no observer gain (one-step gains {g.tolist()})")
+    Kg = g * M / dt
+    inv_g2 = gamma_split * float(np.min(Kg))
+    K = Kg - inv_g2
+    fast = float(-np.log(max(1.0 - float(np.min(g)), 1e-300)) / dt)
+    kp = float(min(kp_max, fast / 10.0))
+    ndob = NdobParams(K=tuple(K.tolist()), kp=kp, gamma2=1.0 / inv_g2, dt=float(dt))
+    g_chk = one_step_gain(ndob, M)
+    return GainDesign(ndob=ndob, one_step_gain=g_chk,
+                      bandwidth_hz=-np.log(np.maximum(1.0 - g_chk, 1e-300)) / (2 * np.pi * dt),
+                      noise_std=estimate_noise_std(g_chk, M, dt, lv, iv))

@@ -164,6 +164,7 @@ class QuadrotorOcp:
     u_ref: np.ndarray | None = None
     d_W: np.ndarray | None = None
     obstacles: tuple = ()
+    d_B: np.ndarray | None = None  # (6,) body-frame wrench held over the horizon (eq. 37b); None = 0
 
     nx = 13
     ndx = 12
@@ -193,6 +194,10 @@ class QuadrotorOcp:
         if d.shape != (6,) or not np.all(np.isfinite(d)):
             raise ValueError(f"d_W must be 6 finite numbers, got {self.d_W!r}")
         self.d_W = d
+        dB = np.zeros(6) if self.d_B is None else np.asarray(self.d_B, float)
+        if dB.shape != (6,) or not np.all(np.isfinite(dB)):
+            raise ValueError(f"d_B must be 6 finite numbers, got {self.d_B!r}")
+        self.d_B = dB
         self.obstacles = tuple(self.obstacles)
         for o in self.obstacles:
             if not isinstance(o, ObstacleConstraint):
@@ -246,7 +251,7 @@ class QuadrotorOcp:
         return float(sum(self.stage_cost(k, X[k], U[k]) for k in range(self.N)) + self.terminal_cost(X[self.N]))
 
     def rollout(self, U) -> np.ndarray:
-        return self.model().rollout(self.x0, U, self.dt, d_W=self.d_W)
+        return self.model().rollout(self.x0, U, self.dt, d_W=self.d_W, d_B=self.d_B)
 
     def constraint_values(self, X, U) -> np.ndarray:
         """c (N, nc): box rows [u - u_hi, u_lo - u], then one row per obstacle on x_{k+1}."""

@@ -1,0 +1,209 @@
+"""Sensors, state estimator, compute latency and rotor dynamics of the realistic loop as thin Drake
+LeafSystems around ``dampc_drake.core.estimation`` (configuration: ``dampc_drake/realism.py``).
+
+Event offsets inside a plant step (the plant steps at integer multiples of dt; Drake events at one
+time read the pre-tick Context; see ``dampc_drake/closed_loop.py``)::
+
+    +0.05 dt  MocapSensor, ImuSensor   read the plant state of (k + 1) dt
+    +0.10 dt  StateEstimatorSystem     fuses the samples of (k + 1) dt
+    +0.25 dt  NDOB, +0.5 dt MPC, +0.75 dt L1 (read the estimate of (k + 1) dt)
+    +0.60 dt  LatencyBuffer            releases the MPC input whose latency has elapsed
+    +0.90 dt  RotorLag                 thrust the plant integrates over [(k + 1) dt, (k + 2) dt]
+
+Every random number is ``core.estimation.normals(seed, stream, sample index)``: a pure function of
+the Context's sample counters, so a cloned Context re-simulates identically.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from ..core import estimation as est
+from ..core.params import QuadrotorParams
+from ._context import own_context
+
+
+class MocapSensor(LeafSystem):
+    """Motion-capture pose: input ``plant_state`` (13); output ``pose`` (8) = [p (3), q (4), sample
+    number (1)], held between samples (period ``1 / rate``)."""
+
+    def __init__(self, seed: int, period: float, position_std: float, attitude_std: float, offset: float):
+        super().__init__()
+        self.seed, self.period = int(seed), float(period)
+        self.position_std, self.attitude_std = float(position_std), float(attitude_std)
+        self.DeclareVectorInputPort("plant_state", 13)
+        self._i = self.DeclareDiscreteState(np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+        self.DeclareStateOutputPort("pose", self._i)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, float(offset), self._update)
+
+    def measure(self, x, seq: int) -> np.ndarray:
+        p, q = est.mocap_measure(x, self.position_std, self.attitude_std,
+                                 est.normals(self.seed, est.STREAM_MOCAP, seq, 6))
+        return np.concatenate([p, q, [float(seq)]])
+
+    def _update(self, context, discrete_state):
+        seq = int(context.get_discrete_state(self._i).get_value()[7]) + 1
+        x = np.asarray(self.get_input_port(0).Eval(context), float)
+        discrete_state.get_mutable_vector(self._i).SetFromVector(self.measure(x, seq))
+
+    def set_initial(self, context, x0) -> np.ndarray:
+        """Sample number 0 of the initial state (the pose the vehicle sees before it starts)."""
+        m = self.measure(np.asarray(x0, float), 0)
+        own_context(self, context, True).SetDiscreteState(self._i, m)
+        return m
+
+
+class ImuSensor(LeafSystem):
+    """IMU at period ``dt``: input ``plant_state`` (13); output ``imu`` (6) = [gyro (3) rad/s,
+    accelerometer (3) m/s^2, body axes]. State: previous plant state (13), gyro and accelerometer
+    biases (3 + 3, random walks), last sample (6), sample number (1)."""
+
+    def __init__(self, seed: int, dt: float, s, gravity: float, offset: float):
+        super().__init__()
+        self.seed, self.dt, self.g = int(seed), float(dt), float(gravity)
+        self.gyro_std = s["gyro_noise_density"] / math.sqrt(dt)
+        self.accel_std = s["accel_noise_density"] / math.sqrt(dt)
+        self.gwalk = s["gyro_bias_walk"] * math.sqrt(dt)
+        self.awalk = s["accel_bias_walk"] * math.sqrt(dt)
+        self.gbias0, self.abias0 = s["gyro_bias_std"], s["accel_bias_std"]
+        self.DeclareVectorInputPort("plant_state", 13)
+        self._i = self.DeclareDiscreteState(np.zeros(13 + 6 + 6 + 1))
+        self.DeclareVectorOutputPort("imu", 6, self._calc, prerequisites_of_calc={self.xd_ticket()})
+        self.DeclarePeriodicDiscreteUpdateEvent(self.dt, float(offset), self._update)
+
+    def _calc(self, context, output: BasicVector):
+        output.SetFromVector(context.get_discrete_state(self._i).get_value()[19:25])
+
+    def _update(self, context, discrete_state):
+        s = np.array(context.get_discrete_state(self._i).get_value())
+        x = np.asarray(self.get_input_port(0).Eval(context), float)
+        tick = int(s[25]) + 1
+        n = est.normals(self.seed, est.STREAM_IMU, tick, 12)
+        bg = s[13:16] + self.gwalk * n[6:9]
+        ba = s[16:19] + self.awalk * n[9:12]
+        gyro, acc = est.imu_measure(s[0:13], x, self.dt, self.g, bg, ba, self.gyro_std, self.accel_std, n[0:6])
+        discrete_state.get_mutable_vector(self._i).SetFromVector(np.concatenate([x, bg, ba, gyro, acc, [tick]]))
+
+    def set_initial(self, context, x0) -> np.ndarray:
+        """At rest on x0 with the turn-on biases; returns the first sample (6)."""
+        x0 = np.asarray(x0, float)
+        b = est.normals(self.seed, est.STREAM_BIAS, 0, 6)
+        bg, ba = self.gbias0 * b[0:3], self.abias0 * b[3:6]
+        gyro, acc = est.imu_measure(x0, x0, self.dt, self.g, bg, ba, self.gyro_std, self.accel_std,
+                                    est.normals(self.seed, est.STREAM_IMU, 0, 12)[0:6])
+        s = np.concatenate([x0, bg, ba, gyro, acc, [0.0]])
+        own_context(self, context, True).SetDiscreteState(self._i, s)
+        return s[19:25]
+
+
+class StateEstimatorSystem(LeafSystem):
+    """Inputs ``imu`` (6), ``pose`` (8); output ``state_estimate`` (13) = [p_W, q_WB, v_B, w_B];
+    state: the ``core.estimation.StateEstimator`` vector, one update per IMU period."""
+
+    def __init__(self, estimator: est.StateEstimator, offset: float):
+        super().__init__()
+        self.estimator = estimator
+        self.DeclareVectorInputPort("imu", 6)
+        self.DeclareVectorInputPort("pose", 8)
+        self._i = self.DeclareDiscreteState(np.zeros(est.EST_SIZE))
+        self.DeclareVectorOutputPort("state_estimate", 13, self._calc, prerequisites_of_calc={self.xd_ticket()})
+        self.DeclarePeriodicDiscreteUpdateEvent(estimator.dt, float(offset), self._update)
+
+    def _calc(self, context, output: BasicVector):
+        output.SetFromVector(self.estimator.estimate(context.get_discrete_state(self._i).get_value()))
+
+    def _update(self, context, discrete_state):
+        s = context.get_discrete_state(self._i).get_value()
+        imu = self.get_input_port(0).Eval(context)
+        pose = self.get_input_port(1).Eval(context)
+        s1 = self.estimator.update(s, imu[0:3], imu[3:6], pose[0:3], pose[3:7], pose[7])
+        if np.all(np.isfinite(s1)):
+            discrete_state.get_mutable_vector(self._i).SetFromVector(s1)
+
+    def set_initial(self, context, pose, imu) -> None:
+        s = self.estimator.initial(pose[0:3], pose[3:7], imu[0:3])
+        s[est.ISEQ] = pose[7]
+        own_context(self, context, True).SetDiscreteState(self._i, s)
+
+    def get_estimator_state(self, context) -> np.ndarray:
+        return np.array(own_context(self, context).get_discrete_state(self._i).get_value())
+
+
+class LatencyBuffer(LeafSystem):
+    """Compute latency: input ``u`` (4, the MPC output) and ``solver_stats`` (4); output ``u`` (4).
+
+    The MPC solves at plant steps k = 0, nper, 2 nper, ... (period nper dt) from the state of
+    (k + 1) dt. Without latency the plant applies that input from (k + 1) dt on. Here it is applied
+    from (k + 1 + n) dt: n = ``fixed_steps``, or (``measured``) n = ceil(solve wall time / dt), the
+    solve's own measured time rounded up to the plant step. The released input is the newest one
+    whose latency has elapsed (an older, slower solve never overrides a newer one). Until the first
+    release the output is ``u0`` (hover thrust). State: output (4), then ``capacity`` slots of
+    (compute step, release step, u (4)); compute step -1 = empty."""
+
+    def __init__(self, dt: float, nper: int, fixed_steps: int = 0, measured: bool = False,
+                 u0=None, offset: float = 0.0, capacity: int = 64):
+        super().__init__()
+        self.dt, self.nper, self.n, self.measured, self.cap = float(dt), int(nper), int(fixed_steps), bool(measured), int(capacity)
+        self.DeclareVectorInputPort("u_in", 4)
+        self.DeclareVectorInputPort("solver_stats", 4)
+        init = np.full(4 + 6 * self.cap, -1.0)
+        init[0:4] = np.zeros(4) if u0 is None else np.asarray(u0, float)
+        self._i = self.DeclareDiscreteState(init)
+        self.DeclareVectorOutputPort("u", 4, self._calc, prerequisites_of_calc={self.xd_ticket()})
+        self.DeclarePeriodicDiscreteUpdateEvent(self.dt, float(offset), self._update)
+
+    def _calc(self, context, output: BasicVector):
+        output.SetFromVector(context.get_discrete_state(self._i).get_value()[0:4])
+
+    def delay_steps(self, solve_time_s: float) -> int:
+        if not self.measured:
+            return self.n
+        return max(0, int(math.ceil(float(solve_time_s) / self.dt - 1e-9)))
+
+    def _update(self, context, discrete_state):
+        s = np.array(context.get_discrete_state(self._i).get_value())
+        k = int(round(context.get_time() / self.dt - 0.5))  # plant step of this event (offset < dt)
+        slots = s[4:].reshape(self.cap, 6)
+        if k % self.nper == 0:
+            n = self.delay_steps(self.get_input_port(1).Eval(context)[2])
+            free = np.flatnonzero(slots[:, 0] < 0)
+            j = int(free[0]) if free.size else int(np.argmin(slots[:, 0]))
+            slots[j, 0], slots[j, 1] = k, k + n
+            slots[j, 2:6] = self.get_input_port(0).Eval(context)
+        due = np.flatnonzero((slots[:, 0] >= 0) & (slots[:, 1] <= k))
+        if due.size:
+            j = int(due[np.argmax(slots[due, 0])])
+            s[0:4] = slots[j, 2:6]
+            slots[slots[:, 0] <= slots[j, 0]] = -1.0
+        s[4:] = slots.ravel()
+        discrete_state.get_mutable_vector(self._i).SetFromVector(s)
+
+
+class RotorLag(LeafSystem):
+    """First-order rotor-thrust lag with saturation, applied in the plant: input ``u_cmd`` (4),
+    output ``thrust`` (4). Per plant step: T <- T + (1 - exp(-dt / tau)) (clip(u, u_min, u_max) - T),
+    the exact zero-order-hold discretisation of tau T' = sat(u) - T; the plant integrates the new T
+    over its next step. State: T (4), starting at ``u0`` (hover)."""
+
+    def __init__(self, tau: float, dt: float, u_min: float, u_max: float, u0, offset: float):
+        super().__init__()
+        if not (np.isfinite(tau) and tau > 0):
+            raise ValueError(f"rotor time constant must be > 0 [s], got {tau!r}")
+        self.tau, self.dt = float(tau), float(dt)
+        self.alpha = 1.0 - math.exp(-self.dt / self.tau)
+        self.u_min, self.u_max = float(u_min), float(u_max)
+        self.DeclareVectorInputPort("u_cmd", 4)
+        self._i = self.DeclareDiscreteState(np.asarray(u0, float))
+        self.DeclareStateOutputPort("thrust", self._i)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.dt, float(offset), self._update)
+
+    def _update(self, context, discrete_state):
+        T = context.get_discrete_state(self._i).get_value()
+        u = np.clip(self.get_input_port(0).Eval(context), self.u_min, self.u_max)
+        discrete_state.get_mutable_vector(self._i).SetFromVector(T + self.alpha * (u - T))
+
+
+def hover(params: QuadrotorParams) -> np.ndarray:
+    return np.full(4, params.hover_thrust)
