@@ -10,7 +10,12 @@ controller and reports:
 * ``framework``: the rest (Drake event dispatch, port evaluation, the MPC system's Python code
   around the solve, logging).
 
-Usage: python benchmarks/closed_loop.py [--duration S] [--json PATH]
+With ``--realistic`` every run uses the realistic loop (``dampc_drake/realism.py`` defaults:
+sensors, Kalman estimator, rotor lag, 2 ms latency) and the table gains an ``estimator`` column:
+motion capture + IMU + state estimator alone (constant plant state) at the same rates, also given
+per estimator tick in microseconds.
+
+Usage: python benchmarks/closed_loop.py [--duration S] [--realistic] [--json PATH]
 """
 from __future__ import annotations
 
@@ -32,6 +37,7 @@ from dampc_drake.builtin_scenarios import SCENARIO1  # noqa: E402
 from dampc_drake.closed_loop import ndob_params_for, simulate  # noqa: E402
 from dampc_drake.core.l1 import L1Params  # noqa: E402
 from dampc_drake.core.params import QuadrotorParams, hover_state  # noqa: E402
+from dampc_drake.realism import REALISTIC  # noqa: E402
 from dampc_drake.systems.l1_system import L1AugmentationSystem  # noqa: E402
 from dampc_drake.systems.mujoco_plant import MujocoQuadrotor  # noqa: E402
 from dampc_drake.systems.ndob_system import NdobSystem  # noqa: E402
@@ -55,26 +61,63 @@ def _alone_once(system_factory, inputs, duration):
     return time.perf_counter() - t0
 
 
+def _estimation_alone(sc, P, x0, duration):
+    """Wall time of the sensors and the estimator alone on a constant plant state."""
+    from dampc_drake.closed_loop import make_estimator, sensor_figures
+    from dampc_drake.systems.realism_systems import ImuSensor, MocapSensor, StateEstimatorSystem
+
+    def once(T):
+        r, dt = sc.realism, sc.plant_dt
+        f = sensor_figures(r)
+        b = DiagramBuilder()
+        src = b.AddSystem(ConstantVectorSource(np.asarray(x0, float)))
+        mocap = b.AddSystem(MocapSensor(r.seed, f["mocap_period"], f["position_std"], f["attitude_std"], 0.05 * dt))
+        imu = b.AddSystem(ImuSensor(r.seed, dt, f, P.gravity, 0.05 * dt))
+        est = b.AddSystem(StateEstimatorSystem(make_estimator(r, dt, P), 0.1 * dt))
+        b.Connect(src.get_output_port(0), mocap.GetInputPort("plant_state"))
+        b.Connect(src.get_output_port(0), imu.GetInputPort("plant_state"))
+        b.Connect(imu.GetOutputPort("imu"), est.GetInputPort("imu"))
+        b.Connect(mocap.GetOutputPort("pose"), est.GetInputPort("pose"))
+        d = b.Build()
+        sim = Simulator(d)
+        ctx = sim.get_mutable_context()
+        pose = mocap.set_initial(mocap.GetMyMutableContextFromRoot(ctx), x0)
+        first = imu.set_initial(imu.GetMyMutableContextFromRoot(ctx), x0)
+        est.set_initial(est.GetMyMutableContextFromRoot(ctx), pose, first)
+        sim.Initialize()
+        t0 = time.perf_counter()
+        sim.AdvanceTo(T)
+        return time.perf_counter() - t0
+
+    once(0.02)
+    return once(duration)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--duration", type=float, default=8.0, help="simulated seconds per run (default 8)")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--realistic", action="store_true", help="realistic loop (sensors, estimator, lag, latency)")
     args = ap.parse_args(argv)
     if not (np.isfinite(args.duration) and args.duration > 0):
         print(f"closed_loop.py: --duration must be > 0, got {args.duration}", file=sys.stderr)
         return 2
     D = args.duration
     sc = SCENARIO1.with_duration(D)
+    if args.realistic:
+        sc = sc.replace(realism=REALISTIC)
     P = QuadrotorParams()
     x0 = hover_state(sc.p0)
     hover = np.full(4, P.hover_thrust)
     plant_s = _alone(lambda: MujocoQuadrotor(P, sc.plant_dt, x0), {"rotor_thrust": hover, "disturbance_wrench": np.zeros(6)}, D)
+    est_s = _estimation_alone(sc, P, x0, D) if args.realistic else 0.0
     ndob_s = _alone(lambda: NdobSystem(P, ndob_params_for(sc), initialize_from_plant=True, offset=0.25 * sc.plant_dt),
                     {"plant_state": x0, "applied_input": hover}, D)
     l1_s = _alone(lambda: L1AugmentationSystem(P, L1Params(), initial_state=x0, offset=0.75 * sc.plant_dt),
                   {"plant_state": x0, "mpc_input": hover}, D)
     simulate(sc.replace(duration=0.05, disturbance_intervals=()), "da-mpc")  # warm numba caches
-    report = {"scenario": sc.name, "simulated_s": D, "rates_hz": {"plant": 1 / sc.plant_dt, "ndob": 1 / sc.ndob_dt,
+    report = {"scenario": sc.name, "realistic": bool(args.realistic), "simulated_s": D,
+              "estimator_us_per_tick": est_s / (D / sc.plant_dt) * 1e6, "rates_hz": {"plant": 1 / sc.plant_dt, "ndob": 1 / sc.ndob_dt,
                                                                   "mpc": 1 / sc.mpc_dt}, "controllers": {}}
     print(f"{'controller':12s} {'wall/sim':>9s} {'solver':>8s} {'plant':>8s} {'observer':>9s} {'L1':>7s} "
           f"{'framework':>10s}   solve ms median/p95/max")
@@ -84,11 +127,11 @@ def main(argv=None):
         solver = float(np.sum(log["solve_time_s"]))
         obs = ndob_s if ctrl == "da-mpc" else 0.0
         l1 = l1_s if ctrl == "l1-nmpc" else 0.0
-        frame = wall - solver - plant_s - obs - l1
+        frame = wall - solver - plant_s - obs - l1 - est_s
         st = np.asarray(log["solve_time_s"]) * 1e3
         row = {"rtf": wall / D, "wall_s": wall,
                "split_wall_per_sim_s": {"solver": solver / D, "plant": plant_s / D, "observer": obs / D,
-                                        "l1": l1 / D, "framework": frame / D},
+                                        "l1": l1 / D, "estimator": est_s / D, "framework": frame / D},
                "solve_time_ms": {"median": float(np.median(st)), "p95": float(np.percentile(st, 95)),
                                  "max": float(np.max(st))},
                "solves": int(st.size)}
@@ -97,6 +140,9 @@ def main(argv=None):
         print(f"{ctrl:12s} {row['rtf']:9.3f} {sp['solver']:8.3f} {sp['plant']:8.3f} {sp['observer']:9.3f} "
               f"{sp['l1']:7.3f} {sp['framework']:10.3f}   {row['solve_time_ms']['median']:.2f}/"
               f"{row['solve_time_ms']['p95']:.2f}/{row['solve_time_ms']['max']:.2f}")
+    if args.realistic:
+        print(f"estimator (mocap + IMU + Kalman, alone): {est_s / D:.3f} wall s per simulated s, "
+              f"{report['estimator_us_per_tick']:.1f} us per {sc.plant_dt * 1e3:g} ms tick")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(report, indent=2))
