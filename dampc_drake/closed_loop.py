@@ -7,6 +7,20 @@
   tightened by the eq. 45 radius) -> plant;
 * ``l1-nmpc``: the vanilla MPC -> L1 adaptive augmentation (1 kHz) -> plant.
 
+Realistic loop (``scenario.realism``, ``dampc_drake/realism.py``): motion capture + IMU + state
+estimator (``systems/realism_systems.py``) between the plant and every controller (they all read
+``state_estimate`` instead of the plant state; logged as ``x_est``), a compute-latency buffer
+after the MPC (fixed, or the solve's measured wall time rounded up to the plant step) and a
+first-order rotor lag with saturation before the plant (the rotors' thrust is logged as
+``thrust_applied``). Latency: no controller predicts forward over it; each plans from the state it
+was given, and the input it computes waits in the buffer (L1's inner loop runs after the buffer,
+on fresh estimates, at 1 kHz). The NDOB reads the input after the buffer and, with a rotor lag,
+the rotors' thrust (ESC rotor-speed telemetry). NDOB gains: ``core.ndob.design_gains`` from the
+sensors (``observer.gains: rule``); the eq. 45 radius adds the eq. 26 modelling-error terms of
+:func:`modelling_error_terms`. With zero noise, the ``exact`` estimator, no lag, no latency, the
+paper's gains and the world frame (``Realism.ideal_equivalent()``) the logs equal the ideal loop's
+bit for bit (``tests/test_realism.py``).
+
 Every controller shares the cost (``core.mpc.MPC_WEIGHTS``), the solver and its settings, the
 horizon and the MPC rate; they differ only in what the paper says they differ in.
 
