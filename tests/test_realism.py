@@ -256,3 +256,25 @@ def test_cli_rejects_bad_realism_with_one_line_and_exit_2(tmp_path, capsys, bloc
     assert rc == 2
     assert len(err.splitlines()) == 1 and msg in err, err
     assert not (tmp_path / "out" / "rl").exists()
+
+
+def test_held_estimate_frame_setting_routes_the_estimate():
+    """body (eq. 37b) holds the generalised force and turns it with the predicted attitude; world
+    rotates it once with the start attitude. At a 33 deg tilt the horizon's predictions differ."""
+    from dampc_drake.core.lie import quat_exp
+    from dampc_drake.core.mpc import MpcController, MpcSettings
+
+    ref = PiecewiseConstantReference(times=(0.0,), positions=((0.0, 0.0, 1.0),))
+    x = hover_state((0.0, 0.0, 1.0))
+    x[3:7] = quat_exp(np.array([np.deg2rad(33.0), 0.0, 0.0]))
+    x[10:13] = [0.5, 0.0, 0.0]
+    d_B = np.array([0.0, 2.0, 0.0, 0.0, 0.0, 0.0])
+    ocps = {f: MpcController(MpcSettings(mode="da", held_frame=f), ref).build_ocp(x, 0.0, d_B) for f in ("body", "world")}
+    np.testing.assert_array_equal(ocps["body"].d_B, d_B)
+    assert not np.any(ocps["body"].d_W) and not np.any(ocps["world"].d_B)
+    U = np.full((20, 4), QuadrotorParams().hover_thrust)
+    Xb, Xw = ocps["body"].rollout(U), ocps["world"].rollout(U)
+    np.testing.assert_allclose(Xb[1, :3], Xw[1, :3], atol=1e-4)  # same start: same first step
+    assert np.linalg.norm(Xb[-1, :3] - Xw[-1, :3]) > 0.01  # they differ over the horizon
+    with pytest.raises(ValueError, match="held_frame"):
+        MpcSettings(held_frame="inertial")
