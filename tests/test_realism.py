@@ -278,3 +278,14 @@ def test_held_estimate_frame_setting_routes_the_estimate():
     assert np.linalg.norm(Xb[-1, :3] - Xw[-1, :3]) > 0.01  # they differ over the horizon
     with pytest.raises(ValueError, match="held_frame"):
         MpcSettings(held_frame="inertial")
+
+
+def test_cli_realistic_flag_adds_the_preset(tmp_path):
+    f = tmp_path / "s.json"
+    f.write_text(json.dumps(_scenario(duration=0.2).to_dict()))
+    rc = cli.main(["run", str(f), "--realistic", "--out", str(tmp_path / "out"), "--quiet", "--no-replay", "--jobs", "1"])
+    assert rc == 0
+    doc = json.loads((tmp_path / "out" / "rl" / "metrics.json").read_text())
+    assert doc["scenario"]["realism"] == Realism().to_dict()
+    rc = cli.main(["run", str(f), "--out", str(tmp_path / "out2"), "--quiet", "--no-replay", "--jobs", "1"])
+    assert rc == 0 and json.loads((tmp_path / "out2" / "rl" / "metrics.json").read_text())["scenario"]["realism"] is None
