@@ -27,6 +27,8 @@ only, as in the paper). Fields not given take the defaults below. Every field's 
 is checked by ``schema.ScenarioDoc`` (strict types, no inf / nan, physical limits), for a file,
 ``from_dict`` and direct construction alike; a violation is a ``ValueError`` of one line
 ``scenario.<field>: what is wrong (got ...)``. Files are read by ``io_yaml.load_document``.
+``realism`` (optional; see ``dampc_drake.realism``) adds sensors, a state estimator, rotor
+dynamics and compute latency.
 """
 from __future__ import annotations
 
@@ -189,6 +191,7 @@ class Scenario:
     intersample: bool = True  # obstacle constraints on the segments between knots; False: knots only (the paper's setting)
     plant: str = "mujoco"  # "mujoco" | "drake": the reference plant
     plant_mismatch: object = None  # PlantMismatch (dampc_drake.mismatch) or None: plant = nominal model
+    realism: object = None  # Realism (dampc_drake.realism) or None: the paper's ideal loop
     is_fast: bool = False  # True for the shortened test variant made by fast()
 
     def __post_init__(self):
@@ -222,6 +225,16 @@ class Scenario:
 
             if not isinstance(self.plant_mismatch, PlantMismatch):
                 set_("plant_mismatch", PlantMismatch.from_dict(doc.plant_mismatch.model_dump(exclude_none=True)))
+        if self.realism is not None:
+            from dampc_drake.realism import Realism
+
+            rl = self.realism
+            if isinstance(rl, dict):
+                rl = Realism.from_dict(rl)
+            if not isinstance(rl, Realism):
+                raise ValueError(f"scenario.realism: must be a mapping of realism fields or null (got {rl!r})")
+            rl.latency_steps(self.plant_dt)  # multiple of plant_dt, else ValueError
+            set_("realism", rl)
 
     def _plain_fields(self) -> dict:
         """The fields as plain data (what a file would hold), for validation."""
@@ -236,7 +249,7 @@ class Scenario:
                 v = list(v)
             elif f.name == "disturbance_intervals" and isinstance(v, (list, tuple)):
                 v = [_interval_dict(item) for item in v]
-            elif f.name == "plant_mismatch" and hasattr(v, "to_dict"):
+            elif f.name in ("plant_mismatch", "realism") and hasattr(v, "to_dict"):
                 v = v.to_dict()
             out[f.name] = schema.plain(v)
         return out
@@ -285,7 +298,7 @@ class Scenario:
                 v = [o.to_dict() for o in v]
             elif f.name == "disturbance_intervals":
                 v = [{"t0": t0, "t1": t1, "label": lab} for t0, t1, lab in v]
-            elif f.name == "plant_mismatch":
+            elif f.name in ("plant_mismatch", "realism"):
                 v = None if v is None else v.to_dict()
             else:
                 v = _jsonable(v)

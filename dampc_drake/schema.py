@@ -251,6 +251,7 @@ class ScenarioDoc(BaseModel):
     intersample: bool = True
     plant: Literal["mujoco", "drake"] = "mujoco"
     plant_mismatch: MismatchDoc | None = None
+    realism: dict | None = None  # validated by realism.Realism (its own pydantic model)
     is_fast: bool = False
 
     @model_validator(mode="after")

@@ -139,7 +139,7 @@ class _QuadrotorEval:
         self.relax = np.ascontiguousarray(ocp.relax)
         self.chord = bool(ocp.intersample)
         self.W = ocp.weights.packed()
-        self.dB = np.zeros(6)
+        self.dB = np.asarray(ocp.d_B, float)
         P = ocp.params
         self.umin, self.umax = float(P.u_min), float(P.u_max)
         N, nc = self.N, self.nc
@@ -179,7 +179,7 @@ class _QuadrotorEval:
         cn = np.empty_like(s)
         ok = kern.quad_forward(o.x0, X, U, s, y, k, K, ks, Ks, ky, Ky, alpha, self.n_box, self.obs,
                                self.relax, self.chord,
-                               self.umin, self.umax, o.d_W, o.dt, *self.arr, Xn, Un, sn, yn, cn)
+                               self.umin, self.umax, o.d_W, self.dB, o.dt, *self.arr, Xn, Un, sn, yn, cn)
         return ok, Xn, Un, sn, yn, cn
 
 

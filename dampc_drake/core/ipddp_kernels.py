@@ -417,7 +417,7 @@ def quad_constraints(X, U, A, B, obs, relax, chord, umin, umax, c, cx, cu, with_
 
 @njit(cache=True, fastmath=FASTMATH)
 def quad_forward(x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, n_box, obs, relax, chord, umin, umax,
-                 dW, dt, m, g, J, Jinv, Bal, Xn, Un, sn, yn, cn):
+                 dW, dB, dt, m, g, J, Jinv, Bal, Xn, Un, sn, yn, cn):
     """Forward pass at step alpha: new trajectory, duals, slacks and constraint values.
 
     Box rows (the first n_box) use the feasible variant, y = -c. Returns False on a non-finite
@@ -425,7 +425,6 @@ def quad_forward(x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, n_box, obs, rela
     """
     N, nu = U.shape
     nc = s.shape[1]
-    dB = np.zeros(6)
     w = np.empty((5, 13))
     Xn[0] = x0
     for k in range(N):
