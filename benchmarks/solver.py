@@ -77,10 +77,11 @@ class Instance:
     obstacles: tuple = ()
     guess: str = "hover"  # "hover" | "cross"
     mpc: bool = False
+    intersample: bool = False  # obstacle constraints on the segments between knots (ours only)
 
     def ocp(self, x0=None) -> QuadrotorOcp:
         return QuadrotorOcp(x0=self.x0 if x0 is None else x0, p_ref=np.array(self.p_ref, float), N=N, dt=DT,
-                            obstacles=self.obstacles)
+                            obstacles=self.obstacles, intersample=self.intersample)
 
 
 def _x0_b3() -> np.ndarray:
@@ -98,10 +99,13 @@ INSTANCES = (
     Instance("B3", _x0_b3(), (0.0, 0.0, 1.0)),
     Instance("B4", hover_state((1.0, 0.0, 1.0)), (0.0, 0.0, 0.5), mpc=True),
     Instance("B4-obs", hover_state((1.0, 0.0, 1.0)), (0.0, 0.0, 0.5), (SPHERE,), mpc=True),
+    # B4-obs with the constraints between knots that the MPC uses by default (core/ocp.py)
+    Instance("B4-obs-seg", hover_state((1.0, 0.0, 1.0)), (0.0, 0.0, 0.5), (SPHERE,), mpc=True, intersample=True),
 )
 # Which solvers run which instance (BoxFDDP: no state constraints; CSQP: obstacle instances).
-RUNS = {"ours": None, "ipopt": None, "crocoddyl": lambda inst: not inst.obstacles,
-        "csqp": lambda inst: bool(inst.obstacles)}
+RUNS = {"ours": lambda inst: True, "ipopt": lambda inst: not inst.intersample,
+        "crocoddyl": lambda inst: not inst.obstacles,
+        "csqp": lambda inst: bool(inst.obstacles) and not inst.intersample}
 
 
 _CROSS_GUESS = None

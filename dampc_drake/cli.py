@@ -3,7 +3,7 @@
     dampc list
     dampc run scenario1|scenario2|scenario3|scenario4|all|path/to/file.yaml
               [--controllers vanilla-mpc,da-mpc] [--out DIR] [--fast] [--jobs N]
-              [--plant mujoco|drake] [--realistic] [--quiet]
+              [--plant mujoco|drake] [--realistic] [--point-vehicle] [--quiet]
     dampc campaign spec.yaml [--out DIR] [--workers N] [--scheduler ADDRESS] [--serial]
               [--max-tasks N] [--quiet]
 
@@ -69,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--realistic", action="store_true",
                    help="realistic loop: sensors, state estimator, rotor lag, latency (dampc_drake/realism.py); "
                         "a scenario's own realism block is kept")
+    r.add_argument("--point-vehicle", action="store_true",
+                   help="the paper's geometry: a point vehicle (vehicle_radius 0) with obstacle constraints at "
+                        "the MPC knots only (intersample false)")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.add_argument("--no-replay", action="store_true", help="skip the Meshcat HTML replays")
     c = sub.add_parser("campaign", help="Monte Carlo campaign of a scenario family on Dask (see dampc_drake/campaign.py)")
@@ -128,6 +131,8 @@ def _cmd_run(args) -> int:
         from dampc_drake.realism import REALISTIC
 
         scenarios = [s if s.realism is not None else s.replace(realism=REALISTIC) for s in scenarios]
+    if args.point_vehicle:
+        scenarios = [s.replace(vehicle_radius=0.0, intersample=False) for s in scenarios]
     checked = [(s, runner.check_controllers(s, controllers)) for s in scenarios]
     out = runner.prepare_out_dir(args.out)
     simulate_fn = runner.default_simulate_fn()

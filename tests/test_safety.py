@@ -96,36 +96,61 @@ def test_closed_loop_leaves_the_obstacle():
     assert "failed" not in statuses, f"failed solves: {statuses.count('failed')}"
 
 
-def test_between_knots_cut_is_repaired():
-    """A fast line (2 m in 1 s: knots 10 cm apart) past a small sphere centred between two knots
-    of the straight plan: with knot constraints only, the solution's knots are clear but its
-    chords (and the flown RK4 path) cut the sphere; with ``intersample`` the chords and the path
-    between the knots are clear."""
-    P = QuadrotorParams()
+def _between_knots(obstacle, method):
+    """Solve a fast line (2 m in 1 s: knots 10 cm apart) past ``obstacle`` with knot constraints
+    only and with ``method``; return {mode: (min knot clearance, min chord clearance, min
+    clearance of the flown 1 ms RK4 path)}."""
     x0 = hover_state((0.0, 0.0, 1.0))
     x0[7] = 2.0
     p_ref = np.stack([np.linspace(0.0, 2.0, 21), np.zeros(21), np.ones(21)], axis=1)
-    o = ObstacleConstraint("sphere", (1.05, 0.0, 1.0), 0.03)  # centre between the knots at 1.0 and 1.1 m
-    model = QuadrotorModel(P)
+    o = obstacle
+    model = QuadrotorModel(QuadrotorParams())
     out = {}
     for inter in (False, True):
-        ocp = QuadrotorOcp(x0=x0, p_ref=p_ref, weights=MPC_WEIGHTS, obstacles=(o,), intersample=inter)
+        ocp = QuadrotorOcp(x0=x0, p_ref=p_ref, weights=MPC_WEIGHTS, obstacles=(o,), intersample=inter,
+                           intersample_method=method)
         res = IpddpSolver(IpddpOptions(tol=1e-6, max_iter=300)).solve(ocp)
-        assert res.status == "converged", f"intersample={inter}: {res.status} {res.message}"
+        assert res.status == "converged", f"{method}, intersample={inter}: {res.status} {res.message}"
         knots = o.signed_distance(res.X[:, :3])
-        chords = segment_distance(res.X[:-1, :3], res.X[1:, :3], o.center, False) - o.radius
+        chords = segment_distance(res.X[:-1, :3], res.X[1:, :3], o.center, o.kind == "cylinder") - o.radius
         x, path = res.X[0].copy(), []
-        for k in range(20):  # the flown path at 1 ms between the knots
+        for k in range(20):
             for _ in range(50):
                 x = model.step(x, res.U[k], 1e-3)
                 path.append(float(o.signed_distance(x[:3])))
         out[inter] = (knots.min(), chords.min(), min(path))
+        if inter:
+            out["L"] = float(np.max(np.linalg.norm(np.diff(res.X[:, :3], axis=0), axis=1)))
+            out["mid"] = float(np.min(o.signed_distance(0.5 * (res.X[:-1, :3] + res.X[1:, :3]))))
+    return out
+
+
+def test_between_knots_cut_is_repaired_by_segments():
+    """A 3 cm sphere centred between two knots of the straight plan: knots-only plans pass it
+    between the knots; the segment constraint keeps the chords and the flown path clear."""
+    out = _between_knots(ObstacleConstraint("sphere", (1.05, 0.0, 1.0), 0.03), "segment")
     k0, c0, p0 = out[False]
     assert k0 >= -1e-4, f"knots-only plan: knots must be clear ({k0:.4f})"
     assert c0 < -0.005 and p0 < -0.005, f"knots-only plan should cut between knots: chord {c0:.4f}, path {p0:.4f}"
     k1, c1, p1 = out[True]
-    assert k1 >= -1e-4 and c1 >= -1e-4, f"intersample plan: knots {k1:.4f}, chords {c1:.4f}"
-    assert p1 >= -1e-3, f"intersample plan: flown path cuts the sphere by {-p1:.4f} m"
+    assert k1 >= -1e-4 and c1 >= -1e-4, f"segment plan: knots {k1:.4f}, chords {c1:.4f}"
+    assert p1 >= -1e-3, f"segment plan: flown path cuts the sphere by {-p1:.4f} m"
+
+
+def test_between_knots_cut_is_bounded_by_midpoints():
+    """A pillar of the airframe's grown size (0.4 + 0.353 m) whose surface the straight line just
+    touches: the knots-only plan cuts it between its 10 cm knots; with the midpoint rows (the
+    default method) the knots and the chords' midpoints are clear and every chord point is at most
+    R - sqrt(R^2 - (L/4)^2) inside (core/ocp.py), L the plan's longest chord."""
+    R = 0.4 + QuadrotorParams().collision_radius
+    o = ObstacleConstraint("cylinder", (1.05, R - 0.002, 0.0), R)
+    out = _between_knots(o, "midpoint")
+    k0, c0, _ = out[False]
+    assert k0 >= -1e-4 and c0 < -1e-4, f"knots-only plan: knots {k0:.5f} clear, chord cut {c0:.5f} expected"
+    k1, c1, p1, L = out[True][:3] + (out["L"],)
+    bound = R - np.sqrt(R ** 2 - (L / 4) ** 2)
+    assert k1 >= -1e-4 and c1 >= -bound - 1e-5, f"midpoint plan: knots {k1:.5f}, chords {c1:.5f} (bound {bound:.5f})"
+    assert out["mid"] >= -1e-4, f"midpoint plan: a chord midpoint is {-out['mid']:.5f} m inside"
 
 
 def test_fault_injection_falls_back_and_resumes():

@@ -137,7 +137,7 @@ class _QuadrotorEval:
         self.arr = model_arrays(ocp.params)
         self.obs = obstacle_array(ocp.obstacles)
         self.relax = np.ascontiguousarray(ocp.relax)
-        self.chord = bool(ocp.intersample)
+        self.chord = int(ocp.chord_code)
         self.W = ocp.weights.packed()
         self.dB = np.asarray(ocp.d_B, float)
         P = ocp.params

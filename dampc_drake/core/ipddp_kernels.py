@@ -361,32 +361,54 @@ def _segment_offset(pa, pb, ob):
 
 
 @njit(cache=True, fastmath=FASTMATH)
+def _point_offset(pa, pb, ob, lam):
+    """Offset (d0, d1, d2) from obstacle ob to the point (1 - lam) pa + lam pb, its norm and lam
+    (the gradient is (1 - lam) n on pa and lam n on pb, n the unit offset)."""
+    q = np.empty(3)
+    for i in range(3):
+        q[i] = (1.0 - lam) * pa[i] + lam * pb[i]
+    d0, d1, d2, n = _obstacle_offset(q, ob)
+    return d0, d1, d2, n, lam
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _row_offset(pa, pb, ob, kind):
+    """Obstacle row of kind 0 (the knot pb), 1 (the closest point of the segment [pa, pb]) or 2
+    (the segment's midpoint): offset, its norm and the segment parameter of the point."""
+    if kind == 1:
+        return _segment_offset(pa, pb, ob)
+    return _point_offset(pa, pb, ob, 0.5 if kind == 2 else 1.0)
+
+
+@njit(cache=True, fastmath=FASTMATH)
 def _stage_values(p_prev, p_next, u, obs, relax, chord, umin, umax, out):
-    """One stage's constraint values into out (nc,): boxes [u - umax, umin - u], then one row per
-    obstacle, (radius + margin - relax) - distance. The distance is that of the next position
-    (``chord`` False: knots only) or of the segment [p_prev, p_next] (``chord`` True)."""
+    """One stage's constraint values into out (nc,): boxes [u - umax, umin - u], then per obstacle
+    (radius + margin - relax) - distance, for the rows of ``chord`` (``core.ocp.INTERSAMPLE_MODES``):
+    0 the next knot; 1 the segment [p_prev, p_next]; 2 the next knot, then (rows 2 nu + n_obs ..)
+    the segment's midpoint."""
     nu = u.shape[0]
+    nob = obs.shape[0]
     for i in range(nu):
         out[i] = u[i] - umax
         out[nu + i] = umin - u[i]
-    for j in range(obs.shape[0]):
-        if chord:
-            dist = _segment_offset(p_prev, p_next, obs[j])[3]
-        else:
-            dist = _obstacle_offset(p_next, obs[j])[3]
-        out[2 * nu + j] = obs[j, 3] - relax[j] - dist
+    for j in range(nob):
+        out[2 * nu + j] = obs[j, 3] - relax[j] - _row_offset(p_prev, p_next, obs[j], 1 if chord == 1 else 0)[3]
+        if chord == 2:
+            out[2 * nu + nob + j] = obs[j, 3] - relax[j] - _row_offset(p_prev, p_next, obs[j], 2)[3]
 
 
 @njit(cache=True, fastmath=FASTMATH)
 def quad_constraints(X, U, A, B, obs, relax, chord, umin, umax, c, cx, cu, with_jac):
-    """Stage constraints: boxes on u_k (rows 0..2nu-1), obstacles (rows 2nu..) on p_{k+1}
-    (knots) or on the segment [p_k, p_{k+1}] (``chord``); relax (N, n_obstacles) [m] is subtracted
-    from the radii (infeasible-start relaxation, ``core.ocp.start_relaxation``)."""
+    """Stage constraints: boxes on u_k (rows 0..2nu-1), obstacles (rows 2nu..) on p_{k+1}, on the
+    segment [p_k, p_{k+1}] or on both p_{k+1} and the segment's midpoint (``chord`` 0 / 1 / 2, see
+    ``_stage_values``); relax (N, n_obstacles) [m] is subtracted from the radii (infeasible-start
+    relaxation, ``core.ocp.start_relaxation``)."""
     N, nu = U.shape
     nob = obs.shape[0]
     if with_jac:
         cx[:, :, :] = 0.0
         cu[:, :, :] = 0.0
+    nrow = 2 if chord == 2 else 1
     for k in range(N):
         _stage_values(X[k], X[k + 1], U[k], obs, relax[k], chord, umin, umax, c[k])
         if not with_jac:
@@ -394,25 +416,23 @@ def quad_constraints(X, U, A, B, obs, relax, chord, umin, umax, c, cx, cu, with_
         for i in range(nu):
             cu[k, i, i] = 1.0
             cu[k, nu + i, i] = -1.0
-        for j in range(nob):
-            lam = 1.0
-            if chord:
-                d0, d1, d2, n, lam = _segment_offset(X[k], X[k + 1], obs[j])
-            else:
-                d0, d1, d2, n = _obstacle_offset(X[k + 1], obs[j])
-            n = max(n, 1e-12)
-            h0 = -d0 / n
-            h1 = -d1 / n
-            h2 = -d2 / n
-            row = 2 * nu + j
-            for a in range(A.shape[2]):
-                cx[k, row, a] = lam * (h0 * A[k, 0, a] + h1 * A[k, 1, a] + h2 * A[k, 2, a])
-            if lam < 1.0:  # the segment's start p_k: world position = first 3 tangent coordinates
-                cx[k, row, 0] += (1.0 - lam) * h0
-                cx[k, row, 1] += (1.0 - lam) * h1
-                cx[k, row, 2] += (1.0 - lam) * h2
-            for a in range(nu):
-                cu[k, row, a] = lam * (h0 * B[k, 0, a] + h1 * B[k, 1, a] + h2 * B[k, 2, a])
+        for r in range(nrow):
+            kind = (1 if chord == 1 else 0) if r == 0 else 2
+            for j in range(nob):
+                d0, d1, d2, n, lam = _row_offset(X[k], X[k + 1], obs[j], kind)
+                n = max(n, 1e-12)
+                h0 = -d0 / n
+                h1 = -d1 / n
+                h2 = -d2 / n
+                row = 2 * nu + r * nob + j
+                for a in range(A.shape[2]):
+                    cx[k, row, a] = lam * (h0 * A[k, 0, a] + h1 * A[k, 1, a] + h2 * A[k, 2, a])
+                if lam < 1.0:  # the segment's start p_k: world position = first 3 tangent coordinates
+                    cx[k, row, 0] += (1.0 - lam) * h0
+                    cx[k, row, 1] += (1.0 - lam) * h1
+                    cx[k, row, 2] += (1.0 - lam) * h2
+                for a in range(nu):
+                    cu[k, row, a] = lam * (h0 * B[k, 0, a] + h1 * B[k, 1, a] + h2 * B[k, 2, a])
 
 
 @njit(cache=True, fastmath=FASTMATH)

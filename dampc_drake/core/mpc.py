@@ -44,7 +44,7 @@ import numpy as np
 from .fallback import HoverLqr
 from .ipddp import IpddpOptions, IpddpSolver, WarmStart
 from .lie import quat_to_rot
-from .ocp import (BENCHMARK_WEIGHTS, RECOVERY_DEAD_TIME, RECOVERY_EPS, ObstacleConstraint, OcpResult,
+from .ocp import (BENCHMARK_WEIGHTS, INTERSAMPLE_METHOD, RECOVERY_DEAD_TIME, RECOVERY_EPS, ObstacleConstraint, OcpResult,
                   QuadrotorCostWeights, QuadrotorOcp, relaxation_from_profile, relaxation_profile)
 from .params import QuadrotorParams
 from .quadrotor import QuadrotorModel
@@ -76,7 +76,8 @@ class MpcSettings:
     obstacles: tuple = ()  # ObstacleConstraint, un-tightened
     tightening: float = 0.0  # m, added to every obstacle radius (DA-MPC: eq. 45 radius)
     preview: bool = True  # False: hold the current reference over the horizon (set-point regulation)
-    intersample: bool = True  # obstacle constraints on the segments between knots (core.ocp)
+    intersample: bool = True  # obstacle constraints also between knots (core.ocp, "Between knots")
+    intersample_method: str = INTERSAMPLE_METHOD  # "midpoint" | "segment" (core.ocp)
     cold_max_iter: int = 50  # iteration cap of a cold restart after an invalid solve
     fault_windows: tuple = ()  # ((t0, t1), ...) [s]: every solve in [t0, t1) is forced to fail (fault injection)
     held_frame: str = "world"  # frame in which DA-MPC holds d_hat over the horizon: "world" | "body" (eq. 37b)
@@ -220,6 +221,7 @@ class MpcController:
                 d_W = np.concatenate([R @ d_hat_B[:3], R @ d_hat_B[3:]])
         return QuadrotorOcp(x0=x_start, p_ref=P, v_ref=V, N=S.N, dt=S.knot_dt, params=self.params,
                             weights=S.weights, d_W=d_W, obstacles=self.obstacles, d_B=d_B, intersample=S.intersample,
+                            intersample_method=S.intersample_method,
                             relax=None if recovery is None else
                             relaxation_from_profile(recovery, t - recovery_t0, S.N, S.knot_dt, S.intersample))
 

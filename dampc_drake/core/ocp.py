@@ -19,24 +19,33 @@ Two kinds of constraints:
   (a distance, so gradients have unit norm), handled with the *infeasible* variant (explicit
   slack ``y >= 0``, ``c + y = 0`` reached at convergence), so a warm start that cuts through an
   obstacle is admissible. ``dist_k`` is the distance of the knot p_{k+1} (``intersample`` False,
-  the paper's setting) or of the whole segment [p_k, p_{k+1}] (``intersample`` True, see
-  "Between knots" below). ``relax_k`` is zero unless the start state already violates a
+  the paper's setting) or, with ``intersample``, also of points between the knots (see "Between
+  knots" below). ``relax_k`` is zero unless the start state already violates a
   constraint (see ``start_relaxation``).
 
 Between knots. With constraints at the knots only, a plan whose knots are all clear may cut an
 obstacle between two of them, and the closed loop does: in scenario 3 every controller cut the
-obstacle surface by up to 1.8 mm between the 50 ms knots, also without disturbance. With
-``intersample`` the constraint is the distance from the obstacle to the chord [p_k, p_{k+1}]
-(closest point at segment parameter lam; its gradient is (1 - lam) n on p_k and lam n on p_{k+1},
-envelope theorem, so it costs one extra 3-vector per row and no extra Jacobian). The flown path
-between knots deviates from the chord by its sagitta, a dt^2 / 8 for a lateral acceleration a
-(0.3 mm at 1 m/s^2 and dt = 50 ms); the measured closed-loop clearances with both settings are
-in README.md ("Obstacle safety") and ``tests/test_safety.py`` checks a plan whose knots are
-clear but whose chord cuts an obstacle.
+obstacle surface by up to 1.8 mm between the 50 ms knots, also without disturbance. Two methods
+are implemented (``intersample_method``):
 
-Models: the quadrotor (``QuadrotorOcpModel``: numba kernels, fast path) or any ``GenericModel``
-that supplies ``step``, ``jacobians``, ``integrate``, ``difference`` as numpy callables (the
-readable reference path, also used for Euclidean robots such as the cart-pole).
+* ``segment``: the distance from the obstacle to the chord [p_k, p_{k+1}] (closest point at
+  segment parameter lam; its gradient is (1 - lam) n on p_k and lam n on p_{k+1}, envelope
+  theorem). Exact for the chord, whatever the obstacle's size, but the closest point jumps
+  between the chord's interior and its ends, and Gauss-Newton steps cycle: in the closed loop of
+  scenario 3 (vanilla MPC, airframe radius) 487 of 2000 warm solves hit the 20-iteration cap.
+* ``midpoint`` (the default): the knot p_{k+1} and the chord's midpoint, two smooth rows per
+  obstacle and stage. Each half-chord then has both ends outside the grown radius R, so a point
+  of the chord is at most R - sqrt(R^2 - (L/4)^2) inside (L the chord's length), against
+  R - sqrt(R^2 - (L/2)^2) for knots only: about four times less, 0.1 mm at 1 m/s (L = 5 cm) with
+  the airframe's R = 0.75 m. Not exact: an obstacle smaller than the knot spacing can still fit
+  between a knot and a midpoint (use ``segment`` there). Same scenario: 1 of 2000 solves at the
+  cap, min clearance -1.0 mm against -1.2 mm with ``segment`` (the rest is the disturbance:
+  vanilla MPC has no margin).
+
+The flown path deviates from the chord by its sagitta, a dt^2 / 8 for a lateral acceleration a
+(0.3 mm at 1 m/s^2 and dt = 50 ms); the measured closed-loop clearances with every setting are
+in README.md ("Obstacle safety"), and ``tests/test_safety.py`` checks plans whose knots are clear
+but whose chord cuts an obstacle.
 """
 from __future__ import annotations
 
@@ -50,6 +59,12 @@ from .params import QuadrotorParams
 from .quadrotor import QuadrotorModel
 
 OBSTACLE_KINDS = ("sphere", "cylinder")
+#: How obstacle constraints hold between knots (``QuadrotorOcp.intersample_mode``; kernel codes):
+#: "knots" (0, the paper's), "segment" (1: the closest point of the chord), "midpoint" (2: the
+#: knot and the chord's midpoint, two rows per obstacle).
+INTERSAMPLE_MODES = {"knots": 0, "segment": 1, "midpoint": 2}
+#: The method used when ``intersample`` is on (module docstring, "Between knots").
+INTERSAMPLE_METHOD = "midpoint"
 
 
 @dataclass(frozen=True)
@@ -282,7 +297,8 @@ class QuadrotorOcp:
     u_ref: np.ndarray | None = None
     d_W: np.ndarray | None = None
     obstacles: tuple = ()
-    intersample: bool = False  # obstacle constraints on the segments between knots (module docstring)
+    intersample: bool = False  # obstacle constraints between knots (module docstring)
+    intersample_method: str = INTERSAMPLE_METHOD  # "segment" | "midpoint" (used when intersample)
     recover: bool = True  # relax constraints the start state violates (``start_relaxation``)
     relax: np.ndarray | None = None  # (N, n_obstacles) [m] given relaxation; None: ``start_relaxation``
     d_B: np.ndarray | None = None  # (6,) body-frame wrench held over the horizon (eq. 37b); None = 0
@@ -324,6 +340,8 @@ class QuadrotorOcp:
             if not isinstance(o, ObstacleConstraint):
                 raise ValueError(f"obstacles must be ObstacleConstraint, got {o!r}")
         self.intersample = bool(self.intersample)
+        if self.intersample_method not in ("segment", "midpoint"):
+            raise ValueError(f"intersample_method must be 'segment' or 'midpoint', got {self.intersample_method!r}")
         if not self.recover:
             self.relax = np.zeros((self.N, len(self.obstacles)))
         elif self.relax is None:
@@ -350,8 +368,13 @@ class QuadrotorOcp:
         return 2 * self.nu
 
     @property
+    def chord_code(self) -> int:
+        """Kernel code of the obstacle rows (``INTERSAMPLE_MODES``)."""
+        return INTERSAMPLE_MODES[self.intersample_method] if self.intersample else 0
+
+    @property
     def nc(self) -> int:
-        return 2 * self.nu + len(self.obstacles)
+        return 2 * self.nu + len(self.obstacles) * (2 if self.chord_code == 2 else 1)
 
     def model(self) -> QuadrotorModel:
         return QuadrotorModel(self.params)
@@ -390,12 +413,16 @@ class QuadrotorOcp:
         c = np.empty((self.N, self.nc))
         c[:, :4] = U - P.u_max
         c[:, 4:8] = P.u_min - U
+        nob = len(self.obstacles)
         for j, o in enumerate(self.obstacles):
-            if self.intersample:
+            if self.chord_code == 1:
                 dist = segment_distance(X[:-1, :3], X[1:, :3], o.center, o.kind == "cylinder") - o.radius
             else:
                 dist = o.signed_distance(X[1:, :3])
             c[:, 8 + j] = -(dist - o.margin) - self.relax[:, j]
+            if self.chord_code == 2:
+                mid = o.signed_distance(0.5 * (X[:-1, :3] + X[1:, :3]))
+                c[:, 8 + nob + j] = -(mid - o.margin) - self.relax[:, j]
         return c
 
     def max_violation(self, X, U) -> float:

@@ -1,0 +1,220 @@
+"""The README's result tables, generated from committed result files, never typed.
+
+    python -m dampc_drake.report README.md           # rewrite the generated blocks in place
+    python -m dampc_drake.report --check README.md   # exit 1 if the README disagrees with the files
+
+Sources (all committed): ``docs/results/<setting>/<scenario>/metrics.json``, copies of the
+``metrics.json`` files of full ``dampc run all`` runs in each setting of ``SETTINGS``. A block in
+the README is the text between ``<!-- generated: NAME -->`` and ``<!-- /generated: NAME -->``;
+``tests/test_report.py`` fails when a block differs from what this module makes of the files.
+
+The paper's claims C1-C8 (Sec. V) and the rule that decides whether each holds are written
+once, in ``CLAIMS`` below.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "docs" / "results"
+
+#: (key, folder under docs/results, column title, how it was run)
+SETTINGS = (
+    ("ideal", "ideal", "ideal loop, airframe", "`dampc run all` (vehicle radius 0.353 m, constraints between knots)"),
+    ("point", "point", "ideal loop, point vehicle (paper)",
+     "`dampc run all --point-vehicle` (vehicle radius 0, constraints at the knots only)"),
+    ("realistic", "realistic", "realistic loop, airframe", "`dampc run all --realistic`"),
+)
+SCENARIOS = ("scenario1", "scenario2", "scenario3", "scenario4")
+SHORT = {"da-mpc": "DA", "l1-nmpc": "L1", "vanilla-mpc": "vanilla"}
+
+
+def load(setting_dir: str, root: Path = RESULTS) -> dict:
+    """{scenario: metrics.json contents} of one setting (missing scenarios are left out)."""
+    out = {}
+    for s in SCENARIOS:
+        f = root / setting_dir / s / "metrics.json"
+        if f.is_file():
+            out[s] = json.loads(f.read_text())
+    return out
+
+
+def _c(r, s, ctrl):
+    return r[s]["controllers"].get(ctrl) if s in r else None
+
+
+def _mm(v) -> str:
+    return "-" if v is None else f"{1e3 * v:.1f} mm"
+
+
+def _ss(r, s, ctrl, k):
+    m = _c(r, s, ctrl)
+    return None if m is None else m["steady_state_error_m"][k]["norm"]
+
+
+def _claim_ss(k, rule):
+    def f(r):
+        v = {c: _ss(r, "scenario1", c) for c in ("da-mpc", "l1-nmpc", "vanilla-mpc")}
+        if any(x is None for x in v.values()):
+            return "not run", None
+        text = ", ".join(f"{SHORT[c]} {_mm(x)}" for c, x in v.items())
+        return text, rule(v)
+    return f
+
+
+def _c3(r):
+    v = {c: (_c(r, "scenario1", c) or {}).get("mean_total_thrust_N") for c in ("da-mpc", "l1-nmpc", "vanilla-mpc")}
+    if any(x is None for x in v.values()):
+        return "not run", None
+    return ", ".join(f"{SHORT[c]} {x:.3f} N" for c, x in v.items()), v["da-mpc"] < min(v["l1-nmpc"], v["vanilla-mpc"])
+
+
+def _c4(r):
+    m = {c: _c(r, "scenario2", c) for c in ("da-mpc", "l1-nmpc", "vanilla-mpc")}
+    if any(x is None for x in m.values()):
+        return "not run", None
+    txt = "; ".join(f"{SHORT[c]} " + " / ".join(f"{1e3 * x['position_rmse_m'][a]:.1f}" for a in "xyz") + " mm"
+                    for c, x in m.items())
+    best = [all(m["da-mpc"]["position_rmse_m"][a] < m[c]["position_rmse_m"][a] for c in ("l1-nmpc", "vanilla-mpc"))
+            for a in "xyz"]
+    return txt + ("" if all(best) else f" (DA best in {''.join(a for a, b in zip('xyz', best) if b) or 'none'})"), all(best)
+
+
+def _c5(r):
+    m = _c(r, "scenario2", "da-mpc")
+    if m is None or m.get("estimate_rmse_N") is None:
+        return "not run", None
+    off = r["scenario2"]["scenario"]["disturbance"].get("offset", [0, 0, 0])[:3]
+    ref = sum(v * v for v in off) ** 0.5
+    return f"force RMSE {m['estimate_rmse_N']:.3f} N ({100 * m['estimate_rmse_N'] / ref:.1f} % of |f|)", \
+        m["estimate_rmse_N"] <= 0.1 * ref
+
+
+def _collide(scen):
+    def f(r):
+        v, d = _c(r, scen, "vanilla-mpc"), _c(r, scen, "da-mpc")
+        if v is None or d is None:
+            return "not run", None
+        txt = (f"vanilla {_mm(v['min_obstacle_clearance_m'])} ({'collided' if v['collided'] else 'clear'}), "
+               f"DA {_mm(d['min_obstacle_clearance_m'])} ({'collided' if d['collided'] else 'clear'}); "
+               f"RMSE vanilla {_mm(v['position_rmse_m']['norm'])}, DA {_mm(d['position_rmse_m']['norm'])}")
+        return txt, bool(v["collided"] and not d["collided"])
+    return f
+
+
+def _c7(r):
+    d = _c(r, "scenario3", "da-mpc")
+    if d is None or d.get("bound_max_ratio") is None:
+        return "not run", None
+    return f"max ||x_r - x_p|| / bound = {d['bound_max_ratio']:.3f}", d["bound_max_ratio"] <= 1.0
+
+
+#: (id, the paper's claim, function(results) -> (numbers, holds))
+CLAIMS = (
+    ("C1", "S1, 3 N along -z (matched): DA-MPC and L1-NMPC remove the offset, vanilla does not "
+           "(steady-state error)",
+     _claim_ss(0, lambda v: max(v["da-mpc"], v["l1-nmpc"]) < 0.2 * v["vanilla-mpc"])),
+    ("C2", "S1, 3 N along +x (unmatched): only DA-MPC removes it",
+     _claim_ss(1, lambda v: v["da-mpc"] < 0.2 * min(v["l1-nmpc"], v["vanilla-mpc"]))),
+    ("C3", "S1: DA-MPC uses the least thrust (mean total thrust)", _c3),
+    ("C4", "S2: DA-MPC tracks best in x, y and z (RMSE x / y / z)", _c4),
+    ("C5", "S2 (Fig. 9b): the NDOB estimates the disturbance (error <= 10 % of the mean force)", _c5),
+    ("C6", "S3: vanilla MPC hits an obstacle, DA-MPC does not (min clearance)", _collide("scenario3")),
+    ("C7", "S3 (Fig. 10c): measured error below the eq. 45 bound", _c7),
+    ("C8", "S4: vanilla collides in the clutter, DA-MPC passes (min clearance)", _collide("scenario4")),
+)
+
+
+def _yes(h) -> str:
+    return "not run" if h is None else ("**yes**" if h else "**no**")
+
+
+def claims_table(results: dict) -> str:
+    """Markdown: one row per claim, one column per setting (numbers, then whether it holds)."""
+    keys = [k for k, *_ in SETTINGS]
+    head = "| claim | " + " | ".join(title for _, _, title, _ in SETTINGS) + " |"
+    lines = [head, "|---|" + "---|" * len(keys)]
+    for cid, text, fn in CLAIMS:
+        cells = []
+        for k in keys:
+            nums, holds = fn(results[k]) if results[k] else ("not run", None)
+            cells.append(f"{_yes(holds)}: {nums}" if holds is not None else nums)
+        lines.append(f"| {cid} {text} | " + " | ".join(cells) + " |")
+    lines.append("")
+    lines += [f"- {title}: {how}; files `docs/results/{folder}/`" for _, folder, title, how in SETTINGS]
+    return "\n".join(lines)
+
+
+def safety_table(results: dict) -> str:
+    """Markdown: scenarios 3-4, per setting and controller, the safety and recovery metrics."""
+    lines = ["| setting | scenario | controller | vehicle radius | min clearance | collided | time inside own margin "
+             "| RMSE | fallback fraction | cold restarts | failed solves |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for key, _, title, _ in SETTINGS:
+        r = results[key]
+        for s in ("scenario3", "scenario4"):
+            for c in ("vanilla-mpc", "da-mpc"):
+                m = _c(r, s, c)
+                if m is None:
+                    continue
+                lines.append(
+                    f"| {title} | {s} | {c} | {m.get('vehicle_radius_m', 0.0):.3f} m | {_mm(m['min_obstacle_clearance_m'])} "
+                    f"| {'yes' if m['collided'] else 'no'} | {m.get('time_inside_margin_s', 0.0):.2f} s "
+                    f"| {_mm(m['position_rmse_m']['norm'])} | {m.get('fallback_fraction', 0.0):.3f} "
+                    f"| {m.get('cold_restarts', 0)} | {m.get('solver_failed_count', 0)} |")
+    return "\n".join(lines)
+
+
+def campaign_table(folder: str) -> str:
+    """Markdown from a committed campaign summary (``docs/<folder>/summary.json``)."""
+    f = ROOT / "docs" / folder / "summary.json"
+    if not f.is_file():
+        return f"(no committed campaign in docs/{folder}/)"
+    s = json.loads(f.read_text())
+    lines = ["| controller | samples | collided | min clearance (min / median) | success | RMSE median |",
+             "|---|---|---|---|---|---|"]
+    for c, v in s["controllers"].items():
+        lines.append(f"| {c} | {v.get('tasks')} | {v.get('collided')} | {_mm(v.get('clearance_min_m'))} / "
+                     f"{_mm(v.get('clearance_median_m'))} | {100 * (v.get('success_rate') or 0):.0f} % "
+                     f"| {_mm(v.get('rmse_median_m'))} |")
+    return "\n".join(lines)
+
+
+def blocks() -> dict:
+    results = {k: load(folder) for k, folder, *_ in SETTINGS}
+    return {"claims": claims_table(results), "safety": safety_table(results),
+            "campaign_obstacle_field": campaign_table("campaign_obstacle_field")}
+
+
+_BLOCK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(\n<!-- /generated: (?P=name) -->)", re.S)
+
+
+def render(text: str, made: dict) -> str:
+    def sub(m):
+        name = m.group("name")
+        return m.group(1) + made[name] + m.group(4) if name in made else m.group(0)
+    return _BLOCK.sub(sub, text)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="Generate the README's result tables from committed result files.")
+    ap.add_argument("readme", nargs="?", default=str(ROOT / "README.md"))
+    ap.add_argument("--check", action="store_true", help="exit 1 if the README disagrees with the files")
+    args = ap.parse_args(argv)
+    path = Path(args.readme)
+    text = path.read_text()
+    new = render(text, blocks())
+    if args.check:
+        if new != text:
+            print(f"{path}: generated tables are out of date (python -m dampc_drake.report {path})", file=sys.stderr)
+            return 1
+        return 0
+    path.write_text(new)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
