@@ -58,7 +58,7 @@ def _ss(r, s, ctrl, k):
 
 def _claim_ss(k, rule):
     def f(r):
-        v = {c: _ss(r, "scenario1", c) for c in ("da-mpc", "l1-nmpc", "vanilla-mpc")}
+        v = {c: _ss(r, "scenario1", c, k) for c in ("da-mpc", "l1-nmpc", "vanilla-mpc")}
         if any(x is None for x in v.values()):
             return "not run", None
         text = ", ".join(f"{SHORT[c]} {_mm(x)}" for c, x in v.items())
@@ -90,7 +90,7 @@ def _c5(r):
         return "not run", None
     off = r["scenario2"]["scenario"]["disturbance"].get("offset", [0, 0, 0])[:3]
     ref = sum(v * v for v in off) ** 0.5
-    return f"force RMSE {m['estimate_rmse_N']:.3f} N ({100 * m['estimate_rmse_N'] / ref:.1f} % of |f|)", \
+    return f"force RMSE {m['estimate_rmse_N']:.3f} N ({100 * m['estimate_rmse_N'] / ref:.1f} % of the mean force)", \
         m["estimate_rmse_N"] <= 0.1 * ref
 
 
@@ -102,15 +102,21 @@ def _collide(scen):
         txt = (f"vanilla {_mm(v['min_obstacle_clearance_m'])} ({'collided' if v['collided'] else 'clear'}), "
                f"DA {_mm(d['min_obstacle_clearance_m'])} ({'collided' if d['collided'] else 'clear'}); "
                f"RMSE vanilla {_mm(v['position_rmse_m']['norm'])}, DA {_mm(d['position_rmse_m']['norm'])}")
-        return txt, bool(v["collided"] and not d["collided"])
+        passes = not d["collided"] and d["position_rmse_m"]["norm"] <= PASS_RMSE_M
+        return txt, bool(v["collided"] and passes)
     return f
+
+
+#: DA-MPC "passes" an obstacle scenario when it does not collide and follows the line through
+#: it (position RMSE <= this [m]); a vehicle that flees the obstacles is clear but does not pass.
+PASS_RMSE_M = 0.5
 
 
 def _c7(r):
     d = _c(r, "scenario3", "da-mpc")
     if d is None or d.get("bound_max_ratio") is None:
         return "not run", None
-    return f"max ||x_r - x_p|| / bound = {d['bound_max_ratio']:.3f}", d["bound_max_ratio"] <= 1.0
+    return f"max ‖x_r - x_p‖ / bound = {d['bound_max_ratio']:.3f}", d["bound_max_ratio"] <= 1.0
 
 
 #: (id, the paper's claim, function(results) -> (numbers, holds))
@@ -123,9 +129,10 @@ CLAIMS = (
     ("C3", "S1: DA-MPC uses the least thrust (mean total thrust)", _c3),
     ("C4", "S2: DA-MPC tracks best in x, y and z (RMSE x / y / z)", _c4),
     ("C5", "S2 (Fig. 9b): the NDOB estimates the disturbance (error <= 10 % of the mean force)", _c5),
-    ("C6", "S3: vanilla MPC hits an obstacle, DA-MPC does not (min clearance)", _collide("scenario3")),
+    ("C6", "S3: vanilla MPC hits an obstacle, DA-MPC passes (min clearance; passing: no collision "
+           "and RMSE <= 0.5 m)", _collide("scenario3")),
     ("C7", "S3 (Fig. 10c): measured error below the eq. 45 bound", _c7),
-    ("C8", "S4: vanilla collides in the clutter, DA-MPC passes (min clearance)", _collide("scenario4")),
+    ("C8", "S4: vanilla collides in the clutter, DA-MPC passes (as C6)", _collide("scenario4")),
 )
 
 
@@ -189,13 +196,13 @@ def blocks() -> dict:
             "campaign_obstacle_field": campaign_table("campaign_obstacle_field")}
 
 
-_BLOCK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(\n<!-- /generated: (?P=name) -->)", re.S)
+_BLOCK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- /generated: (?P=name) -->)", re.S)
 
 
 def render(text: str, made: dict) -> str:
     def sub(m):
         name = m.group("name")
-        return m.group(1) + made[name] + m.group(4) if name in made else m.group(0)
+        return m.group(1) + made[name].rstrip("\n") + "\n" + m.group(4) if name in made else m.group(0)
     return _BLOCK.sub(sub, text)
 
 
