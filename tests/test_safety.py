@@ -207,3 +207,15 @@ def test_point_vehicle_knots_only_variant_is_the_papers_setting():
     assert s.intersample and s.tightening > 0
     np.testing.assert_allclose([o.radius for o in s.obstacles], 0.4 + P.collision_radius)
     assert Obstacle("sphere", (0, 0, 0), 0.4).signed_distance((1.0, 0, 0)) == pytest.approx(0.6)
+
+
+def test_relaxation_is_never_negative():
+    """Regression: a profile re-anchored mid-episode evaluated at tau = 1 gave -1.5e-19 (campaign
+    sample crash 'relax must be ... >= 0'); every value must be >= 0 and vanish after the end."""
+    from dampc_drake.core.ocp import relaxation_from_profile
+
+    prof = np.array([[0.0, 0.0, 0.0, 0.0], [0.0005956, 0.00069561, 0.3, 0.065]])
+    for t in np.linspace(0.0, 1.5, 3001):
+        r = relaxation_from_profile(prof, t, 20, 0.05, True)
+        assert np.all(r >= 0.0), f"negative relaxation at t = {t}"
+    assert np.all(relaxation_from_profile(prof, 0.165, 20, 0.05, True)[4:] == 0.0)

@@ -168,7 +168,8 @@ def relaxation_from_profile(profile: np.ndarray, t_since_anchor: float, N: int, 
     for j, (_, amp, T, td) in enumerate(profile):
         if amp > 0.0:
             tau = np.clip((t - td) / T, 0.0, 1.0)
-            relax[:, j] = amp * (1.0 - 3.0 * tau ** 2 + 2.0 * tau ** 3)
+            # max(0, .): the smoothstep is >= 0, but rounds to -1e-19 at tau = 1
+            relax[:, j] = np.maximum(amp * (1.0 - 3.0 * tau ** 2 + 2.0 * tau ** 3), 0.0)
     return relax
 
 
