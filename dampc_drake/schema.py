@@ -105,6 +105,13 @@ def _increasing(times: list) -> None:
         raise ValueError(f"times must be strictly increasing, got {times!r}")
 
 
+def _rows_per_time(name: str, times: list, rows: list) -> None:
+    """A piecewise-constant profile: increasing times and one row of ``name`` per time."""
+    _increasing(times)
+    if len(rows) != len(times):
+        raise ValueError(f"{name} must have one row per time ({len(times)}), got {len(rows)}")
+
+
 # ----------------------------------------------------------------------------------- profiles
 class PiecewiseConstantReferenceDoc(BaseModel):
     model_config = STRICT
@@ -114,9 +121,7 @@ class PiecewiseConstantReferenceDoc(BaseModel):
 
     @model_validator(mode="after")
     def _shape(self):
-        _increasing(self.times)
-        if len(self.positions) != len(self.times):
-            raise ValueError(f"positions must have one row per time ({len(self.times)}), got {len(self.positions)}")
+        _rows_per_time("positions", self.times, self.positions)
         return self
 
 
@@ -146,9 +151,7 @@ class PiecewiseConstantWrenchDoc(BaseModel):
 
     @model_validator(mode="after")
     def _shape(self):
-        _increasing(self.times)
-        if len(self.wrenches) != len(self.times):
-            raise ValueError(f"wrenches must have one row per time ({len(self.times)}), got {len(self.wrenches)}")
+        _rows_per_time("wrenches", self.times, self.wrenches)
         for i, w in enumerate(self.wrenches):
             _check_wrench(f"wrenches[{i}]", w)
         return self
