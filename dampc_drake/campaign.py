@@ -722,6 +722,11 @@ def _run_dask(todo, task, record, workers, scheduler) -> None:
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
                                silence_logs=logging.ERROR)
         client = Client(cluster)
+        # our own workers die with this process, also when it is killed (SIGKILL): on Linux each
+        # asks for SIGTERM when its parent goes (lifecycle.die_with_parent)
+        from dampc_drake.lifecycle import die_with_parent
+
+        client.run(die_with_parent)
     try:
         futures = {}
         for i, c in todo:

@@ -291,3 +291,57 @@ def test_file_over_one_megabyte_rejected(tmp_path, capsys):
     path.write_text("name: x\n#" + "x" * 1_100_000 + "\n")
     rc, _, err = _main(["run", str(path), "--out", str(tmp_path / "o")], capsys)
     assert rc == 2 and err.count("\n") == 1 and "larger than 1000 kB" in err, err
+
+
+def test_dask_workers_die_with_their_parent(tmp_path):
+    """SIGKILL of a campaign on a LocalCluster: its worker processes exit too (they ask for
+    PR_SET_PDEATHSIG at start-up, campaign._run_dask)."""
+    if not sys.platform.startswith("linux"):
+        pytest.skip("PR_SET_PDEATHSIG is Linux only")
+    import time
+
+    spec = tmp_path / "spec.yaml"
+    spec.write_text("base: scenario1\nn_samples: 1\nseed: 1\nduration: 60.0\ncontrollers: [vanilla-mpc]\n")
+    proc = subprocess.Popen([sys.executable, "-m", "dampc_drake.cli", "campaign", str(spec), "--out",
+                             str(tmp_path / "o"), "--workers", "1", "--quiet"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    workers = []
+    for _ in range(600):  # wait for the worker process and for its task to start
+        workers = [p for p in _children(proc.pid) if "spawn_main" in _cmdline(p)]
+        if workers and (tmp_path / "o" / "spec.json").exists():
+            break
+        time.sleep(0.1)
+    assert workers, "no Dask worker process started"
+    time.sleep(1.0)
+    proc.kill()
+    proc.wait(timeout=30)
+    alive = workers
+    for _ in range(150):
+        alive = [p for p in workers if _alive(p)]
+        if not alive:
+            break
+        time.sleep(0.1)
+    for p in alive:
+        os.kill(p, signal.SIGKILL)
+    assert alive == [], f"orphan Dask workers {alive}"
+
+
+def _children(pid) -> list:
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().split(")")[-1].split()[1]) == pid:
+                        out.append(int(d))
+            except (FileNotFoundError, ProcessLookupError, IndexError):
+                pass
+    return out
+
+
+def _cmdline(pid) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace")
+    except FileNotFoundError:
+        return ""
