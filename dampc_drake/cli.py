@@ -3,7 +3,7 @@
     dampc list
     dampc run scenario1|scenario2|scenario3|scenario4|all|path/to/file.yaml
               [--controllers vanilla-mpc,da-mpc] [--out DIR] [--fast] [--jobs N]
-              [--plant mujoco|drake] [--realistic] [--point-vehicle] [--quiet]
+              [--plant mujoco|drake] [--realistic] [--point-vehicle] [--held-frame body|world] [--quiet]
     dampc campaign spec.yaml [--out DIR] [--workers N] [--scheduler ADDRESS] [--serial]
               [--max-tasks N] [--quiet]
 
@@ -72,6 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--point-vehicle", action="store_true",
                    help="the paper's geometry: a point vehicle (vehicle_radius 0) with obstacle constraints at "
                         "the MPC knots only (intersample false)")
+    r.add_argument("--held-frame", choices=("body", "world"), default=None,
+                   help="frame in which DA-MPC holds its estimate over the horizon (default: the scenario's, "
+                        "body = eq. 37b)")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.add_argument("--no-replay", action="store_true", help="skip the Meshcat HTML replays")
     c = sub.add_parser("campaign", help="Monte Carlo campaign of a scenario family on Dask (see dampc_drake/campaign.py)")
@@ -131,6 +134,8 @@ def _cmd_run(args) -> int:
         from dampc_drake.realism import REALISTIC
 
         scenarios = [s if s.realism is not None else s.replace(realism=REALISTIC) for s in scenarios]
+    if args.held_frame is not None:
+        scenarios = [s.replace(held_estimate_frame=args.held_frame) for s in scenarios]
     if args.point_vehicle:
         scenarios = [s.replace(vehicle_radius=0.0, intersample=False) for s in scenarios]
     checked = [(s, runner.check_controllers(s, controllers)) for s in scenarios]

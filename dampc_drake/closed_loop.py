@@ -221,7 +221,7 @@ def mpc_settings_for(scenario, controller: str, params: QuadrotorParams, tighten
     # t = 4 s without warning. Trajectories (circle, line) are previewed over the horizon.
     preview = not isinstance(scenario.reference, PiecewiseConstantReference)
     r = realism_of(scenario)
-    held = "world" if r is None else r.held_estimate_frame
+    held = scenario.held_estimate_frame if r is None or r.held_estimate_frame is None else r.held_estimate_frame
     return MpcSettings(mode=mode, period=scenario.mpc_dt, N=scenario.horizon_steps, knot_dt=scenario.horizon_dt,
                        obstacles=obstacles, tightening=tight, preview=preview, held_frame=held,
                        intersample=bool(getattr(scenario, "intersample", True)),

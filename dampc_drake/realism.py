@@ -22,7 +22,7 @@ Scenario file form (every key optional; the defaults are the realistic preset)::
                  torque_noise_budget_Nm: 0.02}          # gains: rule | paper
       rotor: {time_constant_s: 0.03, thrust_max_N: 20.0, assumed_thrust_rate_N_per_s: 10.0}
       latency: {mode: fixed, fixed_s: 0.002}            # mode: none | fixed | measured
-      held_estimate_frame: body                         # body (eq. 37b) | world
+      held_estimate_frame: null                         # body (eq. 37b) | world | null: the scenario's
 
 Physical limits (bad values raise ``ValueError("realism.<field>: <what> (got <value>)")``):
 noise levels >= 0 and at most 10x beyond any datasheet figure (position std <= 0.05 m, attitude
@@ -107,7 +107,7 @@ class Realism(BaseModel):
     observer: Observer = Observer()
     rotor: Rotor = Rotor()
     latency: Latency = Latency()
-    held_estimate_frame: Literal["body", "world"] = "body"
+    held_estimate_frame: Literal["body", "world"] | None = None  # None: the scenario's held_estimate_frame
 
     # ------------------------------------------------------------------------------------------
     @classmethod
@@ -154,9 +154,10 @@ class Realism(BaseModel):
 
     @classmethod
     def ideal_equivalent(cls) -> "Realism":
-        """Zero noise, exact estimator, no lag, no latency, the ideal loop's gains and frame."""
+        """Zero noise, exact estimator, no lag, no latency, the ideal loop's gains (and its frame:
+        the scenario's ``held_estimate_frame``)."""
         return cls(noise_scale=0.0, estimator=Estimator(kind="exact"), observer=Observer(gains="paper"),
-                   rotor=Rotor(time_constant_s=None), latency=Latency(mode="none"), held_estimate_frame="world")
+                   rotor=Rotor(time_constant_s=None), latency=Latency(mode="none"))
 
 
 def _lists_to_tuples(d):

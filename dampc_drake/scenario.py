@@ -189,6 +189,7 @@ class Scenario:
     bound_dt: float = 5e-3  # s, Delta t of eq. 45 (r_d_bar = max change of ||d|| over bound_dt)
     vehicle_radius: float | None = None  # m, collision sphere of the vehicle (controllers, metrics, figures); None: the airframe's bounding sphere
     intersample: bool = True  # obstacle constraints on the segments between knots; False: knots only (the paper's setting)
+    held_estimate_frame: str = "body"  # DA-MPC holds d_hat over the horizon in this frame: "body" (eq. 37b) | "world"
     plant: str = "mujoco"  # "mujoco" | "drake": the reference plant
     plant_mismatch: object = None  # PlantMismatch (dampc_drake.mismatch) or None: plant = nominal model
     realism: object = None  # Realism (dampc_drake.realism) or None: the paper's ideal loop
@@ -214,6 +215,7 @@ class Scenario:
             schema._multiple("mpc_dt", self.mpc_dt, self.plant_dt)
         set_("horizon_steps", int(doc.horizon_steps))
         set_("vehicle_radius", None if doc.vehicle_radius is None else float(doc.vehicle_radius))
+        set_("held_estimate_frame", str(doc.held_estimate_frame))
         rv = self.resolved_vehicle_radius()
         for i, o in enumerate(self.obstacles):
             if float(o.signed_distance(np.asarray(self.p0))) - rv <= 0.0:

@@ -252,6 +252,7 @@ class ScenarioDoc(BaseModel):
     bound_dt: _num(MIN_PLANT_DT_S, MAX_RATE_DT_S) = 5e-3
     vehicle_radius: _num(0.0, MAX_VEHICLE_RADIUS_M) | None = None
     intersample: bool = True
+    held_estimate_frame: Literal["body", "world"] = "body"  # DA-MPC's held estimate: eq. 37b (body) or world
     plant: Literal["mujoco", "drake"] = "mujoco"
     plant_mismatch: MismatchDoc | None = None
     realism: dict | None = None  # validated by realism.Realism (its own pydantic model)

@@ -366,10 +366,10 @@ def test_quad_cost_gauss_newton_hessian_exact_on_linear_residuals():
         np.testing.assert_allclose(d["luu"][k], Hfd, rtol=1e-5, atol=1e-4, err_msg=f"luu vs FD at knot {k}")
 
 
-@pytest.mark.parametrize("intersample", [False, True])
-def test_quad_constraints_values_and_jacobians(intersample):
+@pytest.mark.parametrize("intersample, method", [(False, "midpoint"), (True, "segment"), (True, "midpoint")])
+def test_quad_constraints_values_and_jacobians(intersample, method):
     """Kernel constraint values equal the numpy reference and its Jacobians equal central finite
-    differences, for knot and between-knot (segment) constraints, with an infeasible-start
+    differences, for knot and between-knot (segment, midpoint) constraints, with an infeasible-start
     relaxation active (the start is inside the sphere's margin)."""
     from dampc_drake.core.ocp import segment_distance
     rng = np.random.default_rng(99)
@@ -383,13 +383,14 @@ def test_quad_constraints_values_and_jacobians(intersample):
     x0[7:] = rng.normal(0.0, 0.5, 6)
     U = rng.uniform(3.0, 8.0, (N, 4))
     U[0, 0], U[1, 2] = 21.0, -0.5  # box violated: values must still be right
-    ocp = QuadrotorOcp(x0=x0, p_ref=P_REF_B1, N=N, dt=dt, obstacles=obstacles, intersample=intersample)
+    ocp = QuadrotorOcp(x0=x0, p_ref=P_REF_B1, N=N, dt=dt, obstacles=obstacles, intersample=intersample,
+                       intersample_method=method)
     assert ocp.relax[0, 0] > 0.0 and ocp.relax[:, 1].max() == 0.0, "only the violated obstacle is relaxed"
     X = model.rollout(x0, U, dt)
     A, B = model.linearize(X, U, dt)
     nc = ocp.nc
     c = np.empty((N, nc)); cx = np.empty((N, nc, 12)); cu = np.empty((N, nc, 4))
-    kern.quad_constraints(X, U, A, B, obstacle_array(obstacles), ocp.relax, intersample, params.u_min,
+    kern.quad_constraints(X, U, A, B, obstacle_array(obstacles), ocp.relax, ocp.chord_code, params.u_min,
                           params.u_max, c, cx, cu, True)
     np.testing.assert_allclose(c, ocp.constraint_values(X, U), rtol=0, atol=1e-10,
                                err_msg="quad_constraints vs QuadrotorOcp.constraint_values")
@@ -398,23 +399,26 @@ def test_quad_constraints_values_and_jacobians(intersample):
 
     def obs_rows(xk, uk):
         p = model.step(xk, uk, dt)[:3]
-        out = []
+        out, mids = [], []
         for j, o in enumerate(obstacles):
-            if intersample:
+            if ocp.chord_code == 1:
                 dist = float(segment_distance(xk[:3], p, o.center, o.kind == "cylinder")) - o.radius
             else:
                 dist = o.signed_distance(p)
             out.append(-(dist - o.margin) - ocp.relax[stage[0], j])
-        return np.array(out)
+            if ocp.chord_code == 2:
+                mids.append(-(o.signed_distance(0.5 * (xk[:3] + p)) - o.margin) - ocp.relax[stage[0], j])
+        return np.array(out + mids)
 
     for k in range(N):
         stage[0] = k
         np.testing.assert_allclose(c[k, 8:], obs_rows(X[k], U[k]), rtol=0, atol=1e-10, err_msg=f"values, stage {k}")
-        cx_fd = np.empty((len(obstacles), 12))
+        nrow = nc - 8
+        cx_fd = np.empty((nrow, 12))
         for j in range(12):
             e = np.zeros(12); e[j] = h
             cx_fd[:, j] = (obs_rows(state_integrate(X[k], e), U[k]) - obs_rows(state_integrate(X[k], -e), U[k])) / (2 * h)
-        cu_fd = np.empty((len(obstacles), 4))
+        cu_fd = np.empty((nrow, 4))
         for j in range(4):
             e = np.zeros(4); e[j] = h
             cu_fd[:, j] = (obs_rows(X[k], U[k] + e) - obs_rows(X[k], U[k] - e)) / (2 * h)

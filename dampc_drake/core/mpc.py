@@ -9,8 +9,9 @@ The estimate is the body-frame generalized force of eq. 46. ``MpcSettings.held_f
 the OCP holds it over the horizon: ``"body"`` holds the generalised force itself (eq. 37b, the
 paper; it turns with the predicted attitude), ``"world"`` rotates it once with the attitude of the
 OCP's start state and holds that world wrench (a wind-like disturbance does not turn with the
-body). The ideal loop keeps ``world`` (its published numbers); the realistic preset uses ``body``
-(``dampc_drake/realism.py``).
+body). The default is the paper's ``body`` (the scenario field ``held_estimate_frame``); the
+README reports both on all four scenarios. Every scenario disturbance is world-fixed, so
+``world`` favours DA-MPC there.
 
 Recovery (documented, tested in ``tests/test_safety.py``):
 
@@ -80,7 +81,7 @@ class MpcSettings:
     intersample_method: str = INTERSAMPLE_METHOD  # "midpoint" | "segment" (core.ocp)
     cold_max_iter: int = 50  # iteration cap of a cold restart after an invalid solve
     fault_windows: tuple = ()  # ((t0, t1), ...) [s]: every solve in [t0, t1) is forced to fail (fault injection)
-    held_frame: str = "world"  # frame in which DA-MPC holds d_hat over the horizon: "world" | "body" (eq. 37b)
+    held_frame: str = "body"  # frame in which DA-MPC holds d_hat over the horizon: "body" (eq. 37b) | "world"
 
     def __post_init__(self):
         if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 1:
