@@ -42,6 +42,12 @@ unlike the reference MATLAB code's scaling); rho grows by 10x on a failed Choles
 line search and shrinks by 10x after a success; at ``rho_max`` the solve stops with status
 ``failed`` and the current (best) iterate instead of looping forever.
 
+Structure. The solver depends only on ``core.ocp_model.OcpModel`` (no type dispatch). One
+iteration of ``IpddpSolver.solve`` is: ``model.derivatives`` -> ``_backward_regularised`` (E1-E5
+with the rho loop) -> ``_barrier_update`` (may re-run the backward pass) -> ``_line_search``
+(E6 with fraction-to-boundary and ``_filter_accepts``) -> ``_accept`` or ``_reject``. An
+optional ``callback(IterationInfo)`` is called once per iteration (``verbose`` prints it).
+
 Stopping (all documented, each tested):
 
 * ``converged``: ``max(kkt_error, mu) <= tol``, with ``kkt_error`` the optimality error above;
@@ -59,11 +65,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from typing import Callable, NamedTuple
+
 from . import ipddp_kernels as kern
-from .ipddp_reference import GenericOcp, backward_pass_reference
-from .lie import state_difference, state_integrate
-from .ocp import OcpResult, QuadrotorOcp, obstacle_array
-from .quadrotor import model_arrays, rollout as _rollout_kernel, linearize as _linearize_kernel
+from .ipddp_reference import backward_pass_reference
+from .ocp import OcpResult
+from .ocp_model import Gains, OcpModel, forward_reference
 
 STATUSES = ("converged", "iteration_cap", "time_cap", "failed")
 
@@ -84,8 +91,8 @@ class IpddpOptions:
     rho_max: float = 1e8
     violation_tol: float = 1e-4  # a final max(c) above this is reported as failed
     fail_on_violation: bool = True  # False: a capped solve that violates keeps its cap status (the MPC judges it)
-    reference: bool = False  # use the readable numpy backward pass (slow)
-    verbose: bool = False  # print one line per iteration
+    reference: bool = False  # readable numpy backward and forward passes through the Protocol (slow)
+    verbose: bool = False  # print one line per iteration (``print_iteration`` as the callback)
     central_start: bool = True  # cold start: box duals s = mu / y (else s0 everywhere, as the reference code)
 
     def __post_init__(self):
@@ -127,91 +134,25 @@ class WarmStart:
                          recovery_t0=self.recovery_t0)
 
 
-class _QuadrotorEval:
-    """Fast path: numba kernels for the quadrotor OCP."""
 
-    def __init__(self, ocp: QuadrotorOcp):
-        self.ocp = ocp
-        self.N, self.nu, self.ndx, self.nc = ocp.N, 4, 12, ocp.nc
-        self.n_box = ocp.n_box
-        self.arr = model_arrays(ocp.params)
-        self.obs = obstacle_array(ocp.obstacles)
-        self.relax = np.ascontiguousarray(ocp.relax)
-        self.chord = bool(ocp.intersample)
-        self.W = ocp.weights.packed()
-        self.dB = np.zeros(6)
-        P = ocp.params
-        self.umin, self.umax = float(P.u_min), float(P.u_max)
-        N, nc = self.N, self.nc
-        self.buf = dict(
-            lx=np.empty((N, 12)), lu=np.empty((N, 4)), lxx=np.empty((N, 12, 12)), luu=np.empty((N, 4, 4)),
-            lux=np.empty((N, 4, 12)), VxN=np.empty(12), VxxN=np.empty((12, 12)),
-            c=np.empty((N, nc)), cx=np.empty((N, nc, 12)), cu=np.empty((N, nc, 4)))
+class IterationInfo(NamedTuple):
+    """What the iteration callback receives, once per iteration (after the line search)."""
 
-    def rollout(self, U):
-        o = self.ocp
-        return _rollout_kernel(o.x0, U, o.d_W, self.dB, o.dt, *self.arr)
-
-    def cost(self, X, U):
-        o = self.ocp
-        return kern.quad_cost(X, U, o.p_ref, o.v_ref, o.u_ref, self.W, o.dt)
-
-    def constraints(self, X, U):
-        c = np.empty((self.N, self.nc))
-        kern.quad_constraints(X, U, np.empty((0, 0, 0)), np.empty((0, 0, 0)), self.obs, self.relax, self.chord,
-                              self.umin, self.umax,
-                              c, self.buf["cx"], self.buf["cu"], False)
-        return c
-
-    def derivatives(self, X, U):
-        o, b = self.ocp, self.buf
-        A, B = _linearize_kernel(X, U, o.d_W, self.dB, o.dt, *self.arr)
-        kern.quad_cost_derivs(X, U, o.p_ref, o.v_ref, o.u_ref, self.W, o.dt, b["lx"], b["lu"], b["lxx"],
-                              b["luu"], b["lux"], b["VxN"], b["VxxN"])
-        kern.quad_constraints(X, U, A, B, self.obs, self.relax, self.chord, self.umin, self.umax,
-                              b["c"], b["cx"], b["cu"], True)
-        return (A, B, b["lx"], b["lu"], b["lxx"], b["luu"], b["lux"], b["VxN"], b["VxxN"], b["c"], b["cx"], b["cu"])
-
-    def forward(self, X, U, s, y, gains, alpha):
-        o = self.ocp
-        k, K, ks, Ks, ky, Ky = gains
-        Xn = np.empty_like(X); Un = np.empty_like(U); sn = np.empty_like(s); yn = np.empty_like(y)
-        cn = np.empty_like(s)
-        ok = kern.quad_forward(o.x0, X, U, s, y, k, K, ks, Ks, ky, Ky, alpha, self.n_box, self.obs,
-                               self.relax, self.chord,
-                               self.umin, self.umax, o.d_W, o.dt, *self.arr, Xn, Un, sn, yn, cn)
-        return ok, Xn, Un, sn, yn, cn
+    iteration: int
+    cost: float  # J of the iterate the line search started from
+    mu: float
+    kkt: float  # optimality error max(|Qu|, |r|, |c + y|)
+    err: tuple  # (|Qu|, |r|, |c + y|)
+    alpha: float  # accepted step size (0 when rejected)
+    rho: float  # regularisation used by the backward pass
+    accepted: bool
 
 
-class _GenericEval:
-    """Reference path for any ``GenericOcp`` (numpy, python loops)."""
-
-    def __init__(self, ocp: GenericOcp):
-        self.ocp = ocp
-        self.N, self.nu, self.ndx, self.nc, self.n_box = ocp.N, ocp.nu, ocp.ndx, ocp.nc, ocp.n_box
-
-    def rollout(self, U):
-        return self.ocp.rollout(U)
-
-    def cost(self, X, U):
-        return self.ocp.total_cost(X, U)
-
-    def constraints(self, X, U):
-        return self.ocp.constraint_values(X, U)
-
-    def derivatives(self, X, U):
-        return self.ocp.derivatives(X, U)
-
-    def forward(self, X, U, s, y, gains, alpha):
-        return self.ocp.forward(X, U, s, y, gains, alpha)
-
-
-def _make_eval(ocp):
-    if isinstance(ocp, QuadrotorOcp):
-        return _QuadrotorEval(ocp)
-    if isinstance(ocp, GenericOcp):
-        return _GenericEval(ocp)
-    raise TypeError(f"unsupported OCP type {type(ocp).__name__}")
+def print_iteration(info: IterationInfo) -> None:
+    """The ``verbose`` callback: one line per iteration."""
+    e = info.err
+    print(f"it {info.iteration:3d} J {info.cost:.8f} mu {info.mu:.2e} kkt {info.kkt:.2e} (Qu {e[0]:.1e} r {e[1]:.1e} "
+          f"p {e[2]:.1e}) alpha {info.alpha:.4f} rho {info.rho:.1e}")
 
 
 def _all_finite(*values) -> bool:
@@ -221,14 +162,45 @@ def _all_finite(*values) -> bool:
     return all(bool(np.all(np.isfinite(v))) for v in values)
 
 
+@dataclass
+class _Iterate:
+    """The primal-dual iterate and the globalisation state of one solve.
+
+    X (N+1, nx), U (N, nu), s / y / c (N, nc), J cost, mu barrier, rho regularisation,
+    filt list of (phi, theta), best = (max c, X, U, s, y) of the least-violating accepted iterate.
+    """
+
+    X: np.ndarray
+    U: np.ndarray
+    s: np.ndarray
+    y: np.ndarray
+    c: np.ndarray
+    J: float
+    mu: float
+    rho: float
+    filt: list = field(default_factory=list)
+    best: tuple = ()
+    dual_reset: bool = False
+
+
 class IpddpSolver:
-    """IP-DDP solver. Stateless between calls: everything a warm start needs is in ``WarmStart``."""
+    """IP-DDP solver. Stateless between calls: everything a warm start needs is in ``WarmStart``.
 
-    def __init__(self, options: IpddpOptions | None = None):
+    ``callback(IterationInfo)``: called once per iteration (default: ``print_iteration`` when
+    ``options.verbose``, else nothing)."""
+
+    def __init__(self, options: IpddpOptions | None = None, callback: Callable | None = None):
         self.options = options or IpddpOptions()
+        self.callback = callback if callback is not None else (print_iteration if self.options.verbose else None)
 
-    # ------------------------------------------------------------------ helpers
+    # ------------------------------------------------------------------ named steps
     def _backward(self, derivs, s, y, mu, rho):
+        """One backward pass (E1-E5) at regularisation rho.
+
+        Args: derivs ``Derivatives`` along the iterate; s, y (N, nc); mu, rho floats.
+        Returns: (ok, gains ``Gains`` or None, dV (2,) expected decrease terms, err (3,)
+        = max |Qu|, max |r|, max |c + y|); ok False when Q̂uu + rho I is not positive definite.
+        """
         A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu = derivs
         if self.options.reference:
             return backward_pass_reference(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, rho)
@@ -240,51 +212,147 @@ class IpddpSolver:
         dV = np.zeros(2); err = np.zeros(3)
         ok = kern.backward_pass(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, float(mu), float(rho),
                                 k, K, ks, Ks, ky, Ky, dV, err)
-        return ok, (k, K, ks, Ks, ky, Ky), dV, err
+        return ok, Gains(k, K, ks, Ks, ky, Ky), dV, err
+
+    def _backward_regularised(self, derivs, s, y, mu, rho):
+        """Backward pass, raising rho (x10, at least 1e-6) until Q̂uu + rho I is positive definite.
+
+        Args: as ``_backward``. Returns: (ok, gains, dV (2,), err (3,), rho); ok False when rho
+        passed ``rho_max``.
+        """
+        while True:
+            ok, gains, dV, err = self._backward(derivs, s, y, mu, rho)
+            if ok:
+                return True, gains, dV, err, rho
+            rho = max(rho * 10.0, 1e-6)
+            if rho > self.options.rho_max:
+                return False, gains, dV, err, rho
+
+    def _barrier_update(self, mu: float, kkt: float, nc: int):
+        """Barrier update rule: the new mu = max(tol / 10, min(0.2 mu, mu^1.2)) when the optimality
+        error kkt <= 0.2 mu (and mu > tol / 10, nc > 0), else None (keep mu)."""
+        tol = self.options.tol
+        if nc and kkt <= 0.2 * mu and mu > tol / 10.0:
+            return max(tol / 10.0, min(0.2 * mu, mu ** 1.2))
+        return None
 
     @staticmethod
-    def _merit(ev, J, c, y, mu):
-        nb = ev.n_box
+    def _merit(model, J, c, y, mu):
+        """(phi, theta): barrier cost J - mu sum log y and primal infeasibility sum |c + y| over the
+        slack rows (columns n_box..nc of c, y (N, nc))."""
+        nb = model.n_box
         if y.size == 0:
             return J, 0.0
         phi = J - mu * float(np.sum(np.log(y)))
         theta = float(np.sum(np.abs(c[:, nb:] + y[:, nb:]))) if c.shape[1] > nb else 0.0
         return phi, theta
 
-    # ------------------------------------------------------------------ solve
-    def solve(self, ocp, U0=None, warm: WarmStart | None = None) -> OcpResult:
-        """Solve ``ocp`` from an initial input guess ``U0`` (N, nu) or a ``WarmStart``.
+    @staticmethod
+    def _filter_accepts(phin: float, thetan: float, filt: list, has_slack_rows: bool) -> bool:
+        """Filter acceptance of a trial (phin, thetan). With slack rows: not dominated by any filter
+        entry (phi >= phi_f and theta >= theta_f). Without: phi decreases against the single entry
+        (a round-off increase of 1e-12 relative is allowed at the optimum)."""
+        if has_slack_rows:
+            return not any(phin >= fp and thetan >= ft for fp, ft in filt)
+        if phin >= filt[0][0]:
+            return phin - filt[0][0] <= 1e-12 * max(1.0, abs(phin))
+        return True
 
-        Returns an ``OcpResult``; never raises from inside the iteration for numerical trouble
-        (status ``failed`` instead). Bad arguments raise ``ValueError``.
+    def _line_search(self, model, it: _Iterate, gains: Gains):
+        """Backtracking line search (E6): alpha = 1, 1/2, ... (``n_alpha`` trials), each trial the
+        model's closed-loop ``forward`` rollout, then fraction-to-boundary s, y >= (1 - tau) s_old,
+        y_old (tau = max(0.99, 1 - mu)), a finite cost and ``_filter_accepts``.
+
+        Returns: (accepted, alpha, trial) with trial = (Xn, Un, sn, yn, cn, Jn, phin, thetan) or
+        None.
         """
-        t_start = time.perf_counter()
         opt = self.options
-        ev = _make_eval(ocp)
-        N, nu, nc, nb = ev.N, ev.nu, ev.nc, ev.n_box
+        nc, nb = model.nc, model.n_box
+        forward = (lambda *a: forward_reference(model, *a)) if opt.reference else model.forward
+        tau = max(0.99, 1.0 - it.mu)
+        alpha = 1.0
+        for _ in range(opt.n_alpha):
+            okf, Xn, Un, sn, yn, cn = forward(it.X, it.U, it.s, it.y, gains, alpha)
+            alpha *= 0.5
+            if not okf:
+                continue
+            if nc:
+                if np.any(yn < (1.0 - tau) * it.y) or np.any(sn < (1.0 - tau) * it.s):
+                    continue
+            Jn = model.cost(Xn, Un)
+            if not np.isfinite(Jn):
+                continue
+            phin, thetan = self._merit(model, Jn, cn, yn, it.mu)
+            if not self._filter_accepts(phin, thetan, it.filt, nc > nb):
+                continue
+            return True, 2.0 * alpha, (Xn, Un, sn, yn, cn, Jn, phin, thetan)
+        return False, 0.0, None
+
+    def _accept(self, model, it: _Iterate, trial) -> None:
+        """Take the trial step: update the iterate, the least-violating record, the filter
+        (dominated entries removed) and shrink rho by 10 (to 0 below 10 rho_min)."""
+        Xn, Un, sn, yn, cn, Jn, phin, thetan = trial
+        it.X, it.U, it.s, it.y, it.c, it.J = Xn, Un, sn, yn, cn, Jn
+        viol = float(np.max(it.c)) if it.c.size else 0.0
+        if viol < it.best[0]:
+            it.best = (viol, it.X, it.U, it.s, it.y)
+        if model.nc > model.n_box:
+            it.filt = [(fp, ft) for fp, ft in it.filt if not (fp >= phin and ft >= thetan)]
+            it.filt.append((phin, thetan))
+        else:
+            it.filt = [(phin, thetan)]
+        it.rho = it.rho / 10.0 if it.rho > self.options.rho_min * 10 else 0.0
+
+    def _reject(self, model, it: _Iterate) -> str | None:
+        """No step accepted: raise rho by 10. At ``rho_max`` reset the duals once per solve (on the
+        central path s = mu / y, rho back to rho0: a slack row driven to zero inflates its dual and
+        with it the Lagrangian gradient, so no step is accepted; on the 200 cold infeasible starts
+        of ``tests/test_safety.py`` this turned 3 failures into 3 converged solves), and fail on
+        the second time. Returns None to go on, or the failure message."""
+        opt = self.options
+        it.rho = max(it.rho * 10.0, 1e-6)
+        if it.rho > opt.rho_max and not it.dual_reset and model.nc > model.n_box:
+            it.dual_reset = True
+            it.s = np.clip(it.mu / np.maximum(it.y, 1e-12), 1e-8, max(opt.s0, 1.0))
+            it.rho = opt.rho0
+            it.filt = [self._merit(model, it.J, it.c, it.y, it.mu)]
+            return None
+        if it.rho > opt.rho_max:
+            return "line search failed at the regularisation cap"
+        return None
+
+    def _initial_iterate(self, model, U0, warm):
+        """Primal-dual start: inputs pushed strictly inside the box, rollout, slacks y = max(-c, y0)
+        (box rows y = -c), barrier mu (warm start, ``mu0`` or J / (N nc)), duals (warm start, or s0
+        with box rows on the central path s = mu / y when ``central_start``).
+
+        Args: U0 (N, nu) or None; warm ``WarmStart`` or None.
+        Returns: (iterate ``_Iterate`` or None, initial violation, failure message or "").
+        """
+        opt = self.options
+        N, nu, nc, nb = model.N, model.nu, model.nc, model.n_box
         if warm is not None:
             U0 = warm.U
         if U0 is None:
-            U0 = ocp.hover_guess() if hasattr(ocp, "hover_guess") else np.zeros((N, nu))
+            U0 = model.initial_guess()
         U = np.array(U0, dtype=float)
         if U.shape != (N, nu):
             raise ValueError(f"initial input guess must have shape ({N}, {nu}), got {U.shape}")
         if not np.all(np.isfinite(U)):
             raise ValueError("initial input guess must be finite")
-        # Box rows are feasible-type: push the guess strictly inside the box.
-        if nb:
-            lo, hi = self._box(ocp)
+        if nb:  # box rows are feasible-type: push the guess strictly inside the box
+            lo, hi = model.input_bounds()
             margin = 1e-6 * np.maximum(1.0, hi - lo)
             U = np.clip(U, lo + margin, hi - margin)
-        X = ev.rollout(U)
+        X = model.rollout(U)
         if not np.all(np.isfinite(X)):
-            return self._result("failed", ocp, ev, X, U, np.zeros((N, nc)), np.zeros((N, nc)), 0.0, 0, np.inf,
-                                t_start, "initial rollout is not finite")
-        J = ev.cost(X, U)
-        c = ev.constraints(X, U)
+            return _Iterate(X, U, np.zeros((N, nc)), np.zeros((N, nc)), None, np.nan, 0.0, 0.0), np.nan, \
+                "initial rollout is not finite"
+        J = model.cost(X, U)
+        c = model.constraints(X, U)
         if not (np.isfinite(J) and np.all(np.isfinite(c))):
-            return self._result("failed", ocp, ev, X, U, np.zeros((N, nc)), np.zeros((N, nc)), 0.0, 0, np.inf,
-                                t_start, "initial cost or constraints are not finite")
+            return _Iterate(X, U, np.zeros((N, nc)), np.zeros((N, nc)), c, J, 0.0, 0.0), np.nan, \
+                "initial cost or constraints are not finite"
         viol0 = float(max(0.0, np.max(c))) if c.size else 0.0
         y = np.maximum(-c, opt.y0)
         if warm is not None and warm.y is not None and warm.y.shape == (N, nc):
@@ -305,134 +373,91 @@ class IpddpSolver:
                 # is far inside the box), and s0 = 0.1 would give a complementarity residual
                 # s y >> mu that costs many iterations to remove.
                 s[:, :nb] = np.clip(mu / y[:, :nb], 1e-8, opt.s0)
-        phi, theta = self._merit(ev, J, c, y, mu)
-        filt = [(phi, theta)]
-        best = (float(np.max(c)) if c.size else 0.0, X, U, s, y)  # least-violating accepted iterate
-        rho = opt.rho0
-        dual_reset = False
+        it = _Iterate(X, U, s, y, c, J, mu, opt.rho0)
+        it.filt = [self._merit(model, J, c, y, mu)]
+        it.best = (float(np.max(c)) if c.size else 0.0, X, U, s, y)
+        return it, viol0, ""
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, ocp: OcpModel, U0=None, warm: WarmStart | None = None) -> OcpResult:
+        """Solve ``ocp`` (any ``core.ocp_model.OcpModel``) from an initial input guess ``U0``
+        (N, nu) or a ``WarmStart``.
+
+        Returns an ``OcpResult``; never raises from inside the iteration for numerical trouble
+        (status ``failed`` instead). Bad arguments raise ``ValueError``.
+        """
+        t_start = time.perf_counter()
+        opt = self.options
+        model = ocp
+        nc = model.nc
+        it, viol0, msg0 = self._initial_iterate(model, U0, warm)
+        if msg0:
+            return self._result("failed", model, it.X, it.U, it.s, it.y, 0.0, 0, np.inf, t_start, msg0)
         status, msg = "iteration_cap", ""
-        it = 0
+        n_iter = 0
         kkt = np.inf
         gains = None
-        while it < opt.max_iter:
+        while n_iter < opt.max_iter:
             if opt.time_budget_s is not None and time.perf_counter() - t_start > opt.time_budget_s:
                 status = "time_cap"
                 break
-            it += 1
-            derivs = ev.derivatives(X, U)
+            n_iter += 1
+            derivs = model.derivatives(it.X, it.U)
             # backward pass with regularisation; barrier updates re-run it on the same derivatives
             done = nonfinite = False
             while True:
-                while True:
-                    ok, gains_try, dV, err = self._backward(derivs, s, y, mu, rho)
-                    if ok:
-                        break
-                    rho = max(rho * 10.0, 1e-6)
-                    if rho > opt.rho_max:
-                        break
+                ok, gains_try, dV, err, it.rho = self._backward_regularised(derivs, it.s, it.y, it.mu, it.rho)
                 if not ok:
                     break
                 gains = gains_try
                 kkt = float(np.max(err)) if nc else float(err[0])
-                if not _all_finite(mu, kkt, dV, gains_try[0], gains_try[2], gains_try[4]):
+                if not _all_finite(it.mu, kkt, dV, gains_try[0], gains_try[2], gains_try[4]):
                     ok, nonfinite = False, True  # non-finite barrier, residual or step: stop, never loop
                     break
-                if max(kkt, mu) <= opt.tol:
+                if max(kkt, it.mu) <= opt.tol:
                     done = True
                     break
-                if nc and kkt <= 0.2 * mu and mu > opt.tol / 10.0:
-                    mu = max(opt.tol / 10.0, min(0.2 * mu, mu ** 1.2))
-                    phi, theta = self._merit(ev, J, c, y, mu)
-                    filt = [(phi, theta)]
-                    continue
-                break
+                mu_new = self._barrier_update(it.mu, kkt, nc)
+                if mu_new is None:
+                    break
+                it.mu = mu_new
+                it.filt = [self._merit(model, it.J, it.c, it.y, it.mu)]
             if not ok:
                 status, msg = "failed", ("non-finite barrier, residual or step" if nonfinite
                                          else "regularisation cap reached in the backward pass")
                 break
             if done:
                 status = "converged"
-                it -= 1  # this iteration only verified optimality
+                n_iter -= 1  # this iteration only verified optimality
                 break
-            # forward pass / line search
-            tau = max(0.99, 1.0 - mu)
-            accepted = False
-            alpha = 1.0
-            for _ in range(opt.n_alpha):
-                okf, Xn, Un, sn, yn, cn = ev.forward(X, U, s, y, gains, alpha)
-                alpha *= 0.5
-                if not okf:
-                    continue
-                if nc:
-                    if np.any(yn < (1.0 - tau) * y) or np.any(sn < (1.0 - tau) * s):
-                        continue
-                Jn = ev.cost(Xn, Un)
-                if not np.isfinite(Jn):
-                    continue
-                phin, thetan = self._merit(ev, Jn, cn, yn, mu)
-                if nc > nb:
-                    if any(phin >= fp and thetan >= ft for fp, ft in filt):
-                        continue
-                else:
-                    if phin >= filt[0][0]:
-                        # allow tiny increases from round-off at the optimum
-                        if not (phin - filt[0][0] <= 1e-12 * max(1.0, abs(phin))):
-                            continue
-                accepted = True
-                break
-            if opt.verbose:
-                print(f"it {it:3d} J {J:.8f} mu {mu:.2e} kkt {kkt:.2e} (Qu {err[0]:.1e} r {err[1]:.1e} "
-                      f"p {err[2]:.1e}) alpha {2 * alpha if accepted else 0:.4f} rho {rho:.1e}")
+            J_before, rho_used = it.J, it.rho
+            accepted, alpha, trial = self._line_search(model, it, gains)
+            if self.callback is not None:
+                self.callback(IterationInfo(n_iter, float(J_before), float(it.mu), kkt, tuple(float(e) for e in err),
+                                            alpha, rho_used, accepted))
             if accepted:
-                X, U, s, y, c, J = Xn, Un, sn, yn, cn, Jn
-                viol = float(np.max(c)) if c.size else 0.0
-                if viol < best[0]:
-                    best = (viol, X, U, s, y)
-                if nc > nb:
-                    filt = [(fp, ft) for fp, ft in filt if not (fp >= phin and ft >= thetan)]
-                    filt.append((phin, thetan))
-                else:
-                    filt = [(phin, thetan)]
-                rho = rho / 10.0 if rho > opt.rho_min * 10 else 0.0
+                self._accept(model, it, trial)
             else:
-                rho = max(rho * 10.0, 1e-6)
-                if rho > opt.rho_max and not dual_reset and nc > nb:
-                    # Dual reset (once per solve): a slack row driven to zero inflates its dual
-                    # (s = mu / y) and with it the Lagrangian gradient, so no step is accepted.
-                    # Put the duals back on the central path s = mu / y and start again with no
-                    # regularisation, instead of failing. On the infeasible-start property test
-                    # (tests/test_safety.py, 200 cold solves) it turned 3 failures into
-                    # 3 converged solves.
-                    dual_reset = True
-                    s = np.clip(mu / np.maximum(y, 1e-12), 1e-8, max(opt.s0, 1.0))
-                    rho = opt.rho0
-                    phi, theta = self._merit(ev, J, c, y, mu)
-                    filt = [(phi, theta)]
-                    continue
-                if rho > opt.rho_max:
-                    status, msg = "failed", "line search failed at the regularisation cap"
+                fail = self._reject(model, it)
+                if fail:
+                    status, msg = "failed", fail
                     break
-        if status == "failed" and best[0] < (float(np.max(c)) if c.size else 0.0):
-            _, X, U, s, y = best  # report the least-violating iterate seen
-        res = self._result(status, ocp, ev, X, U, s, y, mu, it, kkt, t_start, msg, gains)
+        c_now = it.c
+        if status == "failed" and it.best[0] < (float(np.max(c_now)) if c_now.size else 0.0):
+            _, it.X, it.U, it.s, it.y = it.best  # report the least-violating iterate seen
+        res = self._result(status, model, it.X, it.U, it.s, it.y, it.mu, n_iter, kkt, t_start, msg, gains)
         res.initial_violation = viol0
         return res
 
-    @staticmethod
-    def _box(ocp):
-        if isinstance(ocp, QuadrotorOcp):
-            return np.full(4, ocp.params.u_min), np.full(4, ocp.params.u_max)
-        return np.asarray(ocp.u_lo, float), np.asarray(ocp.u_hi, float)
-
-    def _result(self, status, ocp, ev, X, U, s, y, mu, it, kkt, t_start, msg, gains=None):
-        c = ev.constraints(X, U) if ev.nc else np.zeros((ev.N, 0))
+    def _result(self, status, model, X, U, s, y, mu, n_iter, kkt, t_start, msg, gains=None):
+        c = model.constraints(X, U) if model.nc else np.zeros((model.N, 0))
         viol = float(max(0.0, np.max(c))) if c.size else 0.0
         if status != "failed" and viol > self.options.violation_tol and status != "converged":
             if self.options.fail_on_violation:
                 status, msg = "failed", f"constraints violated by {viol:.3g} at exit"
             else:
                 msg = f"constraints violated by {viol:.3g} at exit"
-        J = float(ev.cost(X, U))
+        J = float(model.cost(X, U))
         return OcpResult(status=status, X=X, U=U, s=s, y=y, mu=float(mu), cost=J, max_violation=viol,
-                         iterations=int(it), kkt_error=float(kkt), solve_time_s=time.perf_counter() - t_start,
+                         iterations=int(n_iter), kkt_error=float(kkt), solve_time_s=time.perf_counter() - t_start,
                          message=msg, K=None if gains is None else gains[1])

@@ -1,7 +1,8 @@
 """Readable numpy reference of the IP-DDP backward pass and a generic Euclidean OCP.
 
-Slow but obvious; the tests compare the compiled kernels (``ipddp_kernels``) against it, and it
-serves any robot whose dynamics are numpy callables (e.g. a cart-pole from a MultibodyPlant).
+Slow but obvious; the tests compare the compiled kernels (``ipddp_kernels``) against it.
+``GenericOcp`` implements ``core.ocp_model.OcpModel`` with numpy callables (LQ test problems);
+robots use ``core.generic_ocp.ManifoldOcp``.
 """
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+
+from .ocp_model import Derivatives, Gains
 
 
 def backward_pass_reference(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, reg):
@@ -57,7 +60,7 @@ def backward_pass_reference(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s
         Vxx = Qhxx + K[t].T @ Qhuu @ K[t] + K[t].T @ Qhux + Qhux.T @ K[t]
         Vxx = 0.5 * (Vxx + Vxx.T)
         dV += np.array([Qhu @ k[t], 0.5 * k[t] @ Qhuu @ k[t]])
-    return True, (k, K, ks, Ks, ky, Ky), dV, err
+    return True, Gains(k, K, ks, Ks, ky, Ky), dV, err
 
 
 @dataclass
@@ -97,6 +100,30 @@ class GenericOcp:
         self.n_box = 0 if self.u_lo is None else 2 * self.nu
         self.n_state = 0 if self.G is None else np.asarray(self.G).shape[0]
         self.nc = self.n_box + self.n_state
+
+    # ---------------- core.ocp_model.OcpModel
+    def input_bounds(self):
+        return np.asarray(self.u_lo, float), np.asarray(self.u_hi, float)
+
+    def initial_guess(self):
+        return np.zeros((self.N, self.nu))
+
+    @staticmethod
+    def integrate(x, dx):
+        return np.asarray(x, float) + dx
+
+    @staticmethod
+    def difference(x0, x1):
+        return np.asarray(x1, float) - x0
+
+    def step_jacobians(self, x, u):
+        return self.jac(x, u)
+
+    def cost(self, X, U):
+        return self.total_cost(X, U)
+
+    def constraints(self, X, U):
+        return self.constraint_values(X, U)
 
     def rollout(self, U):
         X = np.empty((self.N + 1, self.nx))
@@ -145,7 +172,7 @@ class GenericOcp:
             G = np.asarray(self.G)
             cx[:, self.n_box:, :] = G @ A
             cu[:, self.n_box:, :] = G @ B
-        return A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu
+        return Derivatives(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu)
 
     def forward(self, X, U, s, y, gains, alpha):
         k, K, ks, Ks, ky, Ky = gains

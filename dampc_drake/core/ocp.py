@@ -34,9 +34,10 @@ between knots deviates from the chord by its sagitta, a dt^2 / 8 for a lateral a
 in README.md ("Obstacle safety") and ``tests/test_safety.py`` checks a plan whose knots are
 clear but whose chord cuts an obstacle.
 
-Models: the quadrotor (``QuadrotorOcpModel``: numba kernels, fast path) or any ``GenericModel``
-that supplies ``step``, ``jacobians``, ``integrate``, ``difference`` as numpy callables (the
-readable reference path, also used for Euclidean robots such as the cart-pole).
+Every problem handed to the solver implements ``core.ocp_model.OcpModel``. ``QuadrotorOcp`` does
+so with the numba kernels of ``core.quadrotor_eval`` (the fast path); its ``stage_cost``,
+``total_cost``, ``constraint_values`` and ``reference_rollout`` are the plain numpy references the
+tests compare the kernels with. Other robots: ``core.generic_ocp.ManifoldOcp``.
 """
 from __future__ import annotations
 
@@ -376,8 +377,54 @@ class QuadrotorOcp:
     def total_cost(self, X, U) -> float:
         return float(sum(self.stage_cost(k, X[k], U[k]) for k in range(self.N)) + self.terminal_cost(X[self.N]))
 
-    def rollout(self, U) -> np.ndarray:
+    def reference_rollout(self, U) -> np.ndarray:
+        """Rollout through ``QuadrotorModel`` (input checks; equal to ``rollout`` to round-off)."""
         return self.model().rollout(self.x0, U, self.dt, d_W=self.d_W)
+
+    # ---------------- core.ocp_model.OcpModel (compiled kernels, core.quadrotor_eval) ----------
+    def _kernels(self):
+        k = self.__dict__.get("_kernel_cache")
+        if k is None:
+            from .quadrotor_eval import QuadrotorKernels
+
+            k = QuadrotorKernels(self, obstacle_array(self.obstacles))
+            self.__dict__["_kernel_cache"] = k
+        return k
+
+    def input_bounds(self):
+        return np.full(4, self.params.u_min), np.full(4, self.params.u_max)
+
+    def initial_guess(self) -> np.ndarray:
+        return self.hover_guess()
+
+    @staticmethod
+    def integrate(x, dx) -> np.ndarray:
+        return state_integrate(np.asarray(x, float), np.asarray(dx, float))
+
+    @staticmethod
+    def difference(x0, x1) -> np.ndarray:
+        return state_difference(np.asarray(x0, float), np.asarray(x1, float))
+
+    def step(self, x, u) -> np.ndarray:
+        return self._kernels().step(x, u)
+
+    def step_jacobians(self, x, u):
+        return self._kernels().step_jacobians(x, u)
+
+    def rollout(self, U) -> np.ndarray:
+        return self._kernels().rollout(U)
+
+    def cost(self, X, U) -> float:
+        return self._kernels().cost(X, U)
+
+    def constraints(self, X, U) -> np.ndarray:
+        return self._kernels().constraints(X, U)
+
+    def derivatives(self, X, U):
+        return self._kernels().derivatives(X, U)
+
+    def forward(self, X, U, s, y, gains, alpha):
+        return self._kernels().forward(X, U, s, y, gains, alpha)
 
     def constraint_values(self, X, U) -> np.ndarray:
         """c (N, nc): box rows [u - u_hi, u_lo - u], then one row per obstacle on x_{k+1}."""

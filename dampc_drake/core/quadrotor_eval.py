@@ -1,0 +1,81 @@
+"""Compiled evaluation of ``core.ocp.QuadrotorOcp`` (the solver's fast path): numba kernels of
+``core.quadrotor`` (RK4 step, exact tangent Jacobians) and ``core.ipddp_kernels`` (cost,
+constraints, fused forward pass). ``QuadrotorOcp`` builds one ``QuadrotorKernels`` on first use and
+delegates the ``core.ocp_model.OcpModel`` methods to it; the problem data are read at that moment
+(a ``QuadrotorOcp`` is not to be changed once it has been evaluated).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import ipddp_kernels as kern
+from .ocp_model import Derivatives
+from .quadrotor import linearize as _linearize_kernel
+from .quadrotor import model_arrays
+from .quadrotor import rollout as _rollout_kernel
+from .quadrotor import step as _step_kernel
+from .quadrotor import step_jac as _step_jac_kernel
+
+
+class QuadrotorKernels:
+    """Packed data and scratch buffers of one ``QuadrotorOcp`` (shapes: ``core.ocp_model``)."""
+
+    def __init__(self, ocp, obstacles_packed: np.ndarray):
+        self.ocp = ocp
+        self.N, self.nc, self.n_box = ocp.N, ocp.nc, ocp.n_box
+        self.arr = model_arrays(ocp.params)
+        self.obs = obstacles_packed
+        self.relax = np.ascontiguousarray(ocp.relax)
+        self.chord = bool(ocp.intersample)
+        self.W = ocp.weights.packed()
+        self.dB = np.zeros(6)
+        P = ocp.params
+        self.umin, self.umax = float(P.u_min), float(P.u_max)
+        N, nc = self.N, self.nc
+        self.buf = dict(
+            lx=np.empty((N, 12)), lu=np.empty((N, 4)), lxx=np.empty((N, 12, 12)), luu=np.empty((N, 4, 4)),
+            lux=np.empty((N, 4, 12)), VxN=np.empty(12), VxxN=np.empty((12, 12)),
+            c=np.empty((N, nc)), cx=np.empty((N, nc, 12)), cu=np.empty((N, nc, 4)))
+
+    def step(self, x, u):
+        o = self.ocp
+        return _step_kernel(np.asarray(x, float), np.asarray(u, float), o.d_W, self.dB, o.dt, *self.arr)
+
+    def step_jacobians(self, x, u):
+        o = self.ocp
+        _, A, B, _ = _step_jac_kernel(np.asarray(x, float), np.asarray(u, float), o.d_W, self.dB, o.dt, *self.arr)
+        return A, B
+
+    def rollout(self, U):
+        o = self.ocp
+        return _rollout_kernel(o.x0, np.ascontiguousarray(U, dtype=float), o.d_W, self.dB, o.dt, *self.arr)
+
+    def cost(self, X, U):
+        o = self.ocp
+        return kern.quad_cost(X, U, o.p_ref, o.v_ref, o.u_ref, self.W, o.dt)
+
+    def constraints(self, X, U):
+        c = np.empty((self.N, self.nc))
+        kern.quad_constraints(X, U, np.empty((0, 0, 0)), np.empty((0, 0, 0)), self.obs, self.relax, self.chord,
+                              self.umin, self.umax, c, self.buf["cx"], self.buf["cu"], False)
+        return c
+
+    def derivatives(self, X, U) -> Derivatives:
+        o, b = self.ocp, self.buf
+        A, B = _linearize_kernel(X, U, o.d_W, self.dB, o.dt, *self.arr)
+        kern.quad_cost_derivs(X, U, o.p_ref, o.v_ref, o.u_ref, self.W, o.dt, b["lx"], b["lu"], b["lxx"],
+                              b["luu"], b["lux"], b["VxN"], b["VxxN"])
+        kern.quad_constraints(X, U, A, B, self.obs, self.relax, self.chord, self.umin, self.umax,
+                              b["c"], b["cx"], b["cu"], True)
+        return Derivatives(A, B, b["lx"], b["lu"], b["lxx"], b["luu"], b["lux"], b["VxN"], b["VxxN"],
+                           b["c"], b["cx"], b["cu"])
+
+    def forward(self, X, U, s, y, gains, alpha):
+        o = self.ocp
+        k, K, ks, Ks, ky, Ky = gains
+        Xn = np.empty_like(X); Un = np.empty_like(U); sn = np.empty_like(s); yn = np.empty_like(y)
+        cn = np.empty_like(s)
+        ok = kern.quad_forward(o.x0, X, U, s, y, k, K, ks, Ks, ky, Ky, alpha, self.n_box, self.obs,
+                               self.relax, self.chord, self.umin, self.umax, o.d_W, o.dt, *self.arr,
+                               Xn, Un, sn, yn, cn)
+        return ok, Xn, Un, sn, yn, cn
