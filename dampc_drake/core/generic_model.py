@@ -1,0 +1,257 @@
+"""A robot as a continuous model x_dot = f(x, u, d), discretised by RK4, with exact tangent-space
+Jacobians by the complex step (numba; no Drake here).
+
+``f(x, u, d) -> x_dot`` is a numba-compiled function of arrays x (nx,), u (nu,), d (nd,) that is
+*analytic* (sums, products, quotients, sin / cos, ``np.linalg.solve``; no abs, comparisons or
+normalisation inside): the kernels call it with complex arrays and read the Jacobian column j
+as Im f(x + i h e_j) / h with h = 1e-30 (complex-step derivative: no subtractive cancellation,
+so the result is exact to round-off, unlike finite differences). ``d`` is the disturbance of the
+model (eq. 8: a generalized force on the velocities for a Euclidean robot; a world wrench at the
+CoM for a free body).
+
+State manifold. Euclidean robots: x = (q, v), tangent = R^nx. A free rigid body uses the layout of
+``core.quadrotor`` at ``quat`` = 3: x = (p_W, q_WB (wxyz), v_B, w_B), tangent 12-D with the
+right perturbation q ⊗ Exp(dθ) (``core.lie``). The RK4 step integrates the raw state (quaternion
+included, q_dot = 1/2 q ⊗ (0, w)) and renormalises the quaternion at the end, as
+``core.quadrotor.step``; its Jacobians chain the four stages exactly, with the tangent maps
+E(q) (in) and E⁺(q_n)(I - q_n q_nᵀ)/|q_n| (out) of ``core.quadrotor.tangent_maps``.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .lie import quat_exp, quat_log, quat_mul, quat_conj
+
+H_CS = 1e-30  # complex-step size
+
+
+@njit(cache=True)
+def cs_jacobian(f, x, u, d, want_d=True):
+    """(x_dot (nx,), Fx (nx, nx), Fu (nx, nu), Fd (nx, nd)) of f by the complex step (Fd zero
+    unless ``want_d``)."""
+    nx, nu, nd = x.shape[0], u.shape[0], d.shape[0]
+    xc = x.astype(np.complex128)
+    uc = u.astype(np.complex128)
+    dc = d.astype(np.complex128)
+    f0 = f(xc, uc, dc)
+    xd = np.empty(nx)
+    for i in range(nx):
+        xd[i] = f0[i].real
+    Fx = np.empty((nx, nx)); Fu = np.empty((nx, nu)); Fd = np.zeros((nx, nd))
+    for j in range(nx):
+        xc[j] += 1j * H_CS
+        fj = f(xc, uc, dc)
+        xc[j] = x[j]
+        for i in range(nx):
+            Fx[i, j] = fj[i].imag / H_CS
+    for j in range(nu):
+        uc[j] += 1j * H_CS
+        fj = f(xc, uc, dc)
+        uc[j] = u[j]
+        for i in range(nx):
+            Fu[i, j] = fj[i].imag / H_CS
+    for j in range(nd if want_d else 0):
+        dc[j] += 1j * H_CS
+        fj = f(xc, uc, dc)
+        dc[j] = d[j]
+        for i in range(nx):
+            Fd[i, j] = fj[i].imag / H_CS
+    return xd, Fx, Fu, Fd
+
+
+@njit(cache=True)
+def _normalise(xn, quat):
+    if quat < 0:
+        return
+    n = np.sqrt(xn[quat] ** 2 + xn[quat + 1] ** 2 + xn[quat + 2] ** 2 + xn[quat + 3] ** 2)
+    if n > 0.0 and np.isfinite(n):
+        for i in range(quat, quat + 4):
+            xn[i] /= n
+    else:
+        xn[:] = np.nan
+
+
+@njit(cache=True)
+def rk4_step(f, x, u, d, dt, quat):
+    """One RK4 step of dt (quaternion block at index ``quat`` renormalised; -1: none)."""
+    k1 = f(x, u, d)
+    k2 = f(x + 0.5 * dt * k1, u, d)
+    k3 = f(x + 0.5 * dt * k2, u, d)
+    k4 = f(x + dt * k3, u, d)
+    xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    _normalise(xn, quat)
+    return xn
+
+
+@njit(cache=True)
+def tangent_in(x, quat, ndx):
+    """E (nx, ndx): d x / d dx at x (identity; quaternion block 1/2 Q(q)[:, 1:])."""
+    nx = x.shape[0]
+    E = np.zeros((nx, ndx))
+    if quat < 0:
+        for i in range(nx):
+            E[i, i] = 1.0
+        return E
+    for i in range(quat):
+        E[i, i] = 1.0
+    qw, qx, qy, qz = x[quat], x[quat + 1], x[quat + 2], x[quat + 3]
+    Q = 0.5 * np.array([[-qx, -qy, -qz], [qw, -qz, qy], [qz, qw, -qx], [-qy, qx, qw]])
+    for i in range(4):
+        for j in range(3):
+            E[quat + i, quat + j] = Q[i, j]
+    for i in range(quat + 4, nx):
+        E[i, i - 1] = 1.0
+    return E
+
+
+@njit(cache=True)
+def rk4_step_jac(f, x, u, d, dt, quat, ndx, want_d=True):
+    """(x_next (nx,), A (ndx, ndx), B (ndx, nu), Bd (ndx, nd)): RK4 step and its exact Jacobians
+    in tangent coordinates (module docstring)."""
+    nx, nu, nd = x.shape[0], u.shape[0], d.shape[0]
+    ncol = ndx + nu + nd
+    S = np.zeros((nx, ncol))
+    S[:, :ndx] = tangent_in(x, quat, ndx)
+    acc = np.zeros((nx, ncol))
+    ks = np.zeros((4, nx))
+    dk = np.zeros((nx, ncol))
+    coef = (0.0, 0.5 * dt, 0.5 * dt, dt)
+    wts = (1.0, 2.0, 2.0, 1.0)
+    for s in range(4):
+        xs = x + coef[s] * ks[s - 1] if s > 0 else x.copy()
+        T = S + coef[s] * dk if s > 0 else S.copy()
+        k, Fx, Fu, Fd = cs_jacobian(f, xs, u, d, want_d)
+        ks[s] = k
+        dk = Fx @ T
+        dk[:, ndx:ndx + nu] += Fu
+        dk[:, ndx + nu:] += Fd
+        acc += wts[s] * dk
+    xn = x + (dt / 6.0) * (ks[0] + 2.0 * ks[1] + 2.0 * ks[2] + ks[3])
+    T = S + (dt / 6.0) * acc
+    if quat < 0:
+        return xn, T[:, :ndx].copy(), T[:, ndx:ndx + nu].copy(), T[:, ndx + nu:].copy()
+    nq = np.sqrt(xn[quat] ** 2 + xn[quat + 1] ** 2 + xn[quat + 2] ** 2 + xn[quat + 3] ** 2)
+    if not (nq > 0.0 and np.isfinite(nq)):
+        xn[:] = np.nan
+        nanm = np.full((ndx, ncol), np.nan)
+        return xn, nanm[:, :ndx].copy(), nanm[:, ndx:ndx + nu].copy(), nanm[:, ndx + nu:].copy()
+    for i in range(quat, quat + 4):
+        xn[i] /= nq
+    qn = xn[quat:quat + 4]
+    Ep = 2.0 * np.array([[-qn[1], qn[0], qn[3], -qn[2]], [-qn[2], -qn[3], qn[0], qn[1]],
+                         [-qn[3], qn[2], -qn[1], qn[0]]])  # 4 E(qn)^T
+    Pn = np.eye(4) - np.outer(qn, qn)
+    P = (Ep @ Pn) / nq
+    out = np.empty((ndx, ncol))
+    for i in range(quat):
+        out[i] = T[i]
+    out[quat:quat + 3] = P @ T[quat:quat + 4]
+    for i in range(quat + 4, nx):
+        out[i - 1] = T[i]
+    return xn, out[:, :ndx].copy(), out[:, ndx:ndx + nu].copy(), out[:, ndx + nu:].copy()
+
+
+@njit(cache=True)
+def difference(x0, x1, quat):
+    """x1 ⊖ x0 (ndx,)."""
+    if quat < 0:
+        return x1 - x0
+    nx = x0.shape[0]
+    out = np.empty(nx - 1)
+    for i in range(quat):
+        out[i] = x1[i] - x0[i]
+    out[quat:quat + 3] = quat_log(quat_mul(quat_conj(x0[quat:quat + 4]), x1[quat:quat + 4]))
+    for i in range(quat + 4, nx):
+        out[i - 1] = x1[i] - x0[i]
+    return out
+
+
+@njit(cache=True)
+def integrate(x, dx, quat):
+    """x ⊕ dx (nx,)."""
+    if quat < 0:
+        return x + dx
+    nx = x.shape[0]
+    out = np.empty(nx)
+    for i in range(quat):
+        out[i] = x[i] + dx[i]
+    out[quat:quat + 4] = quat_mul(x[quat:quat + 4], quat_exp(dx[quat:quat + 3]))
+    for i in range(quat + 4, nx):
+        out[i] = x[i] + dx[i - 1]
+    return out
+
+
+@njit(cache=True)
+def rollout(f, x0, U, d, dt, quat):
+    """X (N+1, nx) from x0 under U (N, nu), d held."""
+    N = U.shape[0]
+    X = np.empty((N + 1, x0.shape[0]))
+    X[0] = x0
+    for k in range(N):
+        X[k + 1] = rk4_step(f, X[k], U[k], d, dt, quat)
+    return X
+
+
+@njit(cache=True)
+def linearize(f, X, U, d, dt, quat, ndx):
+    """A (N, ndx, ndx), B (N, ndx, nu) along (X, U)."""
+    N, nu = U.shape
+    A = np.empty((N, ndx, ndx)); B = np.empty((N, ndx, nu))
+    for k in range(N):
+        _, A[k], B[k], _ = rk4_step_jac(f, X[k], U[k], d, dt, quat, ndx, False)
+    return A, B
+
+
+@njit(cache=True)
+def forward(f, x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, d, dt, quat, Xn, Un, sn, yn):
+    """Closed-loop rollout of the gains (E6 of ``core.ipddp``); False on a non-finite state."""
+    N, nu = U.shape
+    Xn[0] = x0
+    for k in range(N):
+        dx = difference(X[k], Xn[k], quat)
+        Un[k] = U[k] + alpha * kk[k] + KK[k] @ dx
+        sn[k] = s[k] + alpha * ks[k] + Ks[k] @ dx
+        yn[k] = y[k] + alpha * ky[k] + Ky[k] @ dx
+        Xn[k + 1] = rk4_step(f, Xn[k], Un[k], d, dt, quat)
+        for i in range(Xn.shape[1]):
+            if not np.isfinite(Xn[k + 1, i]):
+                return False
+    return True
+
+
+class ContinuousModel:
+    """A robot for ``core.generic_ocp.ManifoldOcp``: f (numba, module docstring), sizes nx, nu,
+    nd, the quaternion index ``quat`` (-1: Euclidean) and the input box (u_lo, u_hi) (nu,)."""
+
+    def __init__(self, f, nx: int, nu: int, nd: int, u_lo, u_hi, quat: int = -1, name: str = "robot"):
+        self.f, self.nx, self.nu, self.nd, self.quat, self.name = f, int(nx), int(nu), int(nd), int(quat), name
+        self.ndx = self.nx - (1 if self.quat >= 0 else 0)
+        self.u_lo = np.asarray(u_lo, float).reshape(self.nu)
+        self.u_hi = np.asarray(u_hi, float).reshape(self.nu)
+        if np.any(self.u_lo >= self.u_hi):
+            raise ValueError(f"{name}: input bounds need u_lo < u_hi, got {self.u_lo} and {self.u_hi}")
+
+    def continuous(self, x, u, d=None):
+        d = np.zeros(self.nd) if d is None else np.asarray(d, float)
+        return cs_jacobian(self.f, np.asarray(x, float), np.asarray(u, float), d)[0]
+
+    def continuous_jacobians(self, x, u, d=None):
+        """(x_dot, Fx, Fu, Fd) in raw coordinates."""
+        d = np.zeros(self.nd) if d is None else np.asarray(d, float)
+        return cs_jacobian(self.f, np.asarray(x, float), np.asarray(u, float), d)
+
+    def step(self, x, u, dt, d=None):
+        d = np.zeros(self.nd) if d is None else np.asarray(d, float)
+        return rk4_step(self.f, np.asarray(x, float), np.asarray(u, float), d, float(dt), self.quat)
+
+    def step_jacobians(self, x, u, dt, d=None):
+        """(x_next, A, B, Bd) in tangent coordinates."""
+        d = np.zeros(self.nd) if d is None else np.asarray(d, float)
+        return rk4_step_jac(self.f, np.asarray(x, float), np.asarray(u, float), d, float(dt), self.quat, self.ndx)
+
+    def difference(self, x0, x1):
+        return difference(np.asarray(x0, float), np.asarray(x1, float), self.quat)
+
+    def integrate(self, x, dx):
+        return integrate(np.asarray(x, float), np.asarray(dx, float), self.quat)

@@ -1,0 +1,251 @@
+"""A Drake ``MultibodyPlant`` (from URDF / SDF) as a ``core.generic_model.ContinuousModel``.
+
+Two kinds of robot:
+
+* **Euclidean** (every joint 1-DoF revolute / prismatic; x = (q, v), q_dot = v), eq. 8:
+  M(q) v_dot + C(q, v) v + g(q) = B u + d - b v (v_dot by elimination, M is SPD), with ``B`` (nv, nu) from the actuated joints
+  (or given), ``b`` the joints' damping and ``d`` (nv,) a generalized force (the NDOB's d of
+  eq. 13-18). M(q) and C v + g are taken from the plant *symbolically* once (``ToSymbolic``,
+  ``CalcMassMatrix``, ``CalcBiasTerm - CalcGravityGeneralizedForces``: Drake's tau_g sits on the
+  right) and printed as a numba function, v_dot = M^-1 (...) by ``np.linalg.solve``.
+* **Free body** (the plant is a single floating rigid body, quaternion base): Newton-Euler in the
+  body frame with the plant's mass, inertia and gravity, x = (p_W, q_WB, v_B, w_B) as
+  ``core.quadrotor``; inputs act through a constant body wrench matrix (6, nu) (rows force xyz,
+  torque xyz, e.g. ``QuadrotorParams.allocation``), the disturbance is a world wrench at the CoM.
+  (A floating base with joints is not supported.)
+
+Derivatives: exact, by the complex step through the generated code (``core.generic_model``); the
+alternatives measured in ``benchmarks/robots.py`` are Drake's ``AutoDiffXd`` plant and central
+finite differences of Drake float evaluations. Integrator: RK4 (``core.generic_model``), as the
+quadrotor model, so that a quadrotor described by a URDF reproduces ``core.quadrotor``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from ..core.generic_model import ContinuousModel
+
+
+def load_plant(path, time_step: float = 0.0, scene_graph: bool = False):
+    """Finalized ``MultibodyPlant`` parsed from a URDF / SDF file (ValueError naming a missing or
+    unreadable file). ``scene_graph`` True: (plant, scene_graph, builder) for a Diagram."""
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+    from pydrake.systems.framework import DiagramBuilder
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"robot.model: file {str(path)!r} does not exist")
+    if scene_graph:
+        builder = DiagramBuilder()
+        plant, sg = AddMultibodyPlantSceneGraph(builder, time_step)
+    else:
+        plant, sg, builder = MultibodyPlant(time_step), None, None
+    try:
+        Parser(plant).AddModels(str(path))
+    except Exception as exc:  # noqa: BLE001 - Drake's parser raises RuntimeError with a long text
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"robot.model: cannot parse {path.name}: {first[:160]}") from None
+    plant.Finalize()
+    return (plant, sg, builder) if scene_graph else plant
+
+
+def velocity_index(plant, joint_name: str, what: str = "robot.actuated_joints") -> int:
+    """Velocity index of a 1-DoF joint (ValueError naming an unknown or multi-DoF joint)."""
+    names = [plant.get_joint(i).name() for i in plant.GetJointIndices()]
+    if not plant.HasJointNamed(joint_name):
+        raise ValueError(f"{what}: unknown joint {joint_name!r} (joints: {', '.join(names)})")
+    j = plant.GetJointByName(joint_name)
+    if j.num_velocities() != 1:
+        raise ValueError(f"{what}: joint {joint_name!r} has {j.num_velocities()} DoF, need 1")
+    return int(j.velocity_start())
+
+
+def actuation_matrix(plant, actuated_joints=None, matrix=None) -> np.ndarray:
+    """B (nv, nu): unit columns at the actuated joints' velocities, or ``matrix`` checked for size."""
+    nv = plant.num_velocities()
+    if matrix is not None:
+        B = np.asarray(matrix, float)
+        if B.ndim != 2 or B.shape[0] != nv or B.shape[1] < 1:
+            raise ValueError(f"robot.actuation_matrix: must be {nv} rows (one per velocity) of nu >= 1 "
+                             f"columns (got shape {B.shape})")
+        return B
+    if not actuated_joints:
+        raise ValueError("robot.actuated_joints: give at least one joint (or an actuation_matrix)")
+    B = np.zeros((nv, len(actuated_joints)))
+    for k, name in enumerate(actuated_joints):
+        B[velocity_index(plant, name), k] = 1.0
+    return B
+
+
+def joint_damping(plant) -> np.ndarray:
+    """(nv,) viscous damping of the 1-DoF joints (Drake applies -b v)."""
+    b = np.zeros(plant.num_velocities())
+    for i in plant.GetJointIndices():
+        j = plant.get_joint(i)
+        if j.num_velocities() == 1:
+            b[j.velocity_start()] = float(np.asarray(j.default_damping_vector())[0])
+    return b
+
+
+def _printed(expr, nq: int = 0) -> str:
+    """Drake's text of an Expression, with sin(q_i) / cos(q_i) replaced by names computed once."""
+    text = str(expr)
+    for i in range(nq):
+        text = text.replace(f"sin(q{i})", f"s_q{i}").replace(f"cos(q{i})", f"c_q{i}")
+    return text
+
+
+def euclidean_source(plant, B: np.ndarray, name: str = "f") -> str:
+    """Python source of f(x, u, d) for a Euclidean plant (module docstring)."""
+    import pydrake.symbolic as sym
+
+    nq, nv = plant.num_positions(), plant.num_velocities()
+    if nq != nv:
+        raise ValueError(f"robot: a Euclidean model needs nq == nv (got nq={nq}, nv={nv}); a floating base "
+                         "must be a single free body")
+    ps = plant.ToSymbolic()
+    ctx = ps.CreateDefaultContext()
+    q = [sym.Variable(f"q{i}") for i in range(nq)]
+    v = [sym.Variable(f"v{i}") for i in range(nv)]
+    ps.SetPositions(ctx, np.array(q, dtype=object))
+    ps.SetVelocities(ctx, np.array(v, dtype=object))
+    M = ps.CalcMassMatrix(ctx)
+    bias = ps.CalcBiasTerm(ctx) - ps.CalcGravityGeneralizedForces(ctx)
+    damp = joint_damping(plant)
+    lines = [f"def {name}(x, u, d):"]
+    lines += [f"    q{i} = x[{i}]" for i in range(nq)] + [f"    v{i} = x[{nq + i}]" for i in range(nv)]
+    lines += [f"    s_q{i} = np.sin(q{i})\n    c_q{i} = np.cos(q{i})" for i in range(nq)]
+    lines += ["    z = 0.0 * x[0]", f"    M = np.zeros(({nv}, {nv})) + z", f"    h = np.zeros({nv}) + z"]
+    for i in range(nv):
+        for j in range(nv):
+            lines.append(f"    M[{i}, {j}] = {_printed(M[i, j], nq)}")
+    for i in range(nv):
+        act = " + ".join(f"{B[i, j]!r} * u[{j}]" for j in range(B.shape[1]) if B[i, j] != 0.0) or "0.0"
+        lines.append(f"    h[{i}] = {act} + d[{i}] - ({_printed(bias[i], nq)}) - {damp[i]!r} * v{i}")
+    lines += ["    a = _solve_spd(M, h)", "    out = np.empty_like(x)"]
+    lines += [f"    out[{i}] = v{i}" for i in range(nv)] + [f"    out[{nv + i}] = a[{i}]" for i in range(nv)]
+    lines.append("    return out")
+    return "\n".join(lines) + "\n"
+
+
+@njit(cache=True)
+def _pow(a, b):
+    if b == 2:
+        return a * a
+    return a ** b
+
+
+@njit(cache=True)
+def _solve_spd(M, h):
+    """M^-1 h by Gaussian elimination without pivoting (M symmetric positive definite; analytic,
+    so the complex step goes through it; no LAPACK call for these small systems)."""
+    n = h.shape[0]
+    A = M.copy()
+    b = h.copy()
+    for k in range(n):
+        for i in range(k + 1, n):
+            r = A[i, k] / A[k, k]
+            for j in range(k, n):
+                A[i, j] -= r * A[k, j]
+            b[i] -= r * b[k]
+    for i in range(n - 1, -1, -1):
+        acc = b[i]
+        for j in range(i + 1, n):
+            acc -= A[i, j] * b[j]
+        b[i] = acc / A[i, i]
+    return b
+
+
+def compile_source(src: str, name: str = "f"):
+    """njit function from generated source (sin, cos, sqrt, exp, pow available)."""
+    ns = {"np": np, "sin": np.sin, "cos": np.cos, "sqrt": np.sqrt, "exp": np.exp, "pow": _pow, "_solve_spd": _solve_spd}
+    exec(compile(src, f"<generated {name}>", "exec"), ns)  # noqa: S102 - our own generated code
+    return njit(ns[name])
+
+
+def euclidean_model(plant, u_lo, u_hi, actuated_joints=None, actuation=None, name: str = "robot"):
+    """``ContinuousModel`` of a Euclidean plant (nd = nv generalized-force disturbance)."""
+    B = actuation_matrix(plant, actuated_joints, actuation)
+    f = compile_source(euclidean_source(plant, B))
+    nv = plant.num_velocities()
+    m = ContinuousModel(f, 2 * nv, B.shape[1], nv, u_lo, u_hi, quat=-1, name=name)
+    m.B, m.nq, m.nv = B, nv, nv
+    return m
+
+
+def free_body_parameters(plant, body_name: str | None = None):
+    """(mass, inertia about the CoM (3, 3), g) of the plant's single free body."""
+    if plant.num_velocities() != 6 or plant.num_positions() != 7:
+        raise ValueError(f"robot: a floating-base model must be one free body (nq=7, nv=6), got nq="
+                         f"{plant.num_positions()}, nv={plant.num_velocities()}")
+    bodies = [plant.get_body(i) for i in plant.GetFloatingBaseBodies()]
+    body = bodies[0] if body_name is None else plant.GetBodyByName(body_name)
+    Mi = body.default_spatial_inertia()
+    com = np.asarray(Mi.get_com())
+    if np.linalg.norm(com) > 1e-12:
+        raise ValueError(f"robot: free body {body.name()!r} has its CoM at {com.tolist()} m from its frame; "
+                         "put the frame at the CoM")
+    J = np.asarray(Mi.CalcRotationalInertia().CopyToFullMatrix3())
+    g = -float(np.asarray(plant.gravity_field().gravity_vector())[2])
+    return float(body.default_mass()), J, g
+
+
+def free_body_function(m: float, J: np.ndarray, g: float, W: np.ndarray):
+    """f(x, u, d) of a free rigid body (module docstring); d = world wrench (6,) at the CoM."""
+    J = np.ascontiguousarray(J, float)
+    Jinv = np.linalg.inv(J)
+    W = np.ascontiguousarray(W, float)
+    nu = W.shape[1]
+
+    @njit
+    def f(x, u, d):
+        out = np.empty_like(x)
+        qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+        R00 = 1 - 2 * (qy * qy + qz * qz); R01 = 2 * (qx * qy - qw * qz); R02 = 2 * (qx * qz + qw * qy)
+        R10 = 2 * (qx * qy + qw * qz); R11 = 1 - 2 * (qx * qx + qz * qz); R12 = 2 * (qy * qz - qw * qx)
+        R20 = 2 * (qx * qz - qw * qy); R21 = 2 * (qy * qz + qw * qx); R22 = 1 - 2 * (qx * qx + qy * qy)
+        vx, vy, vz = x[7], x[8], x[9]
+        wx, wy, wz = x[10], x[11], x[12]
+        out[0] = R00 * vx + R01 * vy + R02 * vz
+        out[1] = R10 * vx + R11 * vy + R12 * vz
+        out[2] = R20 * vx + R21 * vy + R22 * vz
+        out[3] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+        out[4] = 0.5 * (qw * wx + qy * wz - qz * wy)
+        out[5] = 0.5 * (qw * wy - qx * wz + qz * wx)
+        out[6] = 0.5 * (qw * wz + qx * wy - qy * wx)
+        Wu = np.zeros(6) + 0.0 * u[0]
+        for i in range(6):
+            for j in range(nu):
+                Wu[i] += W[i, j] * u[j]
+        f0, f1, f2 = d[0], d[1], d[2] - m * g
+        t0, t1, t2 = d[3], d[4], d[5]
+        out[7] = (Wu[0] + R00 * f0 + R10 * f1 + R20 * f2) / m - (wy * vz - wz * vy)
+        out[8] = (Wu[1] + R01 * f0 + R11 * f1 + R21 * f2) / m - (wz * vx - wx * vz)
+        out[9] = (Wu[2] + R02 * f0 + R12 * f1 + R22 * f2) / m - (wx * vy - wy * vx)
+        jw0 = J[0, 0] * wx + J[0, 1] * wy + J[0, 2] * wz
+        jw1 = J[1, 0] * wx + J[1, 1] * wy + J[1, 2] * wz
+        jw2 = J[2, 0] * wx + J[2, 1] * wy + J[2, 2] * wz
+        tau0 = -(wy * jw2 - wz * jw1) + Wu[3] + R00 * t0 + R10 * t1 + R20 * t2
+        tau1 = -(wz * jw0 - wx * jw2) + Wu[4] + R01 * t0 + R11 * t1 + R21 * t2
+        tau2 = -(wx * jw1 - wy * jw0) + Wu[5] + R02 * t0 + R12 * t1 + R22 * t2
+        for i in range(3):
+            out[10 + i] = Jinv[i, 0] * tau0 + Jinv[i, 1] * tau1 + Jinv[i, 2] * tau2
+        return out
+
+    return f
+
+
+def free_body_model(plant, wrench_matrix, u_lo, u_hi, body_name: str | None = None, name: str = "robot"):
+    """``ContinuousModel`` of a single free body (quaternion state, nd = 6 world wrench)."""
+    W = np.asarray(wrench_matrix, float)
+    if W.ndim != 2 or W.shape[0] != 6 or W.shape[1] < 1:
+        raise ValueError(f"robot.wrench_matrix: must be 6 rows (force xyz, torque xyz) of nu >= 1 columns "
+                         f"(got shape {W.shape})")
+    m, J, g = free_body_parameters(plant, body_name)
+    model = ContinuousModel(free_body_function(m, J, g, W), 13, W.shape[1], 6, u_lo, u_hi, quat=3, name=name)
+    model.mass, model.J, model.gravity, model.W = m, J, g, W
+    return model
