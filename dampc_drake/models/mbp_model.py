@@ -114,7 +114,8 @@ def euclidean_source(plant, B: np.ndarray, name: str = "f") -> str:
     ps.SetPositions(ctx, np.array(q, dtype=object))
     ps.SetVelocities(ctx, np.array(v, dtype=object))
     M = ps.CalcMassMatrix(ctx)
-    bias = ps.CalcBiasTerm(ctx) - ps.CalcGravityGeneralizedForces(ctx)
+    with np.errstate(invalid="ignore"):  # object arrays of Expressions
+        bias = ps.CalcBiasTerm(ctx) - ps.CalcGravityGeneralizedForces(ctx)
     damp = joint_damping(plant)
     lines = [f"def {name}(x, u, d):"]
     lines += [f"    q{i} = x[{i}]" for i in range(nq)] + [f"    v{i} = x[{nq + i}]" for i in range(nv)]

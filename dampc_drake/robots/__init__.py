@@ -1,0 +1,1 @@
+"""Robots as data: built-in robot descriptions (``catalog``) and the robot closed loop."""

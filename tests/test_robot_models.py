@@ -1,0 +1,165 @@
+"""Model interface and MultibodyPlant models: the Protocol on every model, the quadrotor from a
+URDF against the analytic quadrotor, Jacobians against finite differences on three robots, the
+symbolic dynamics against Drake's own time derivatives, whole solves of the reference path
+against the compiled one, and the generic NDOB converging on the cart-pole and the acrobot."""
+import numpy as np
+import pytest
+from pydrake.common import FindResourceOrThrow
+
+from dampc_drake.core.generic_ocp import ManifoldOcp, QuadrotorTrackingCost, TrackingCost
+from dampc_drake.core.ipddp import IpddpOptions, IpddpSolver
+from dampc_drake.core.ipddp_reference import GenericOcp
+from dampc_drake.core.lie import quat_exp
+from dampc_drake.core.ndob import NdobParams
+from dampc_drake.core.ndob_generic import EulerLagrangeNdob
+from dampc_drake.core.ocp import QuadrotorOcp
+from dampc_drake.core.ocp_model import OcpModel
+from dampc_drake.core.params import QuadrotorParams, hover_state
+from dampc_drake.core.quadrotor import QuadrotorModel
+from dampc_drake.models.mbp_model import euclidean_model, free_body_model, load_plant
+from dampc_drake.robots.catalog import QUADROTOR_URDF
+from dampc_drake.systems.mbp_dynamics import MultibodyDynamics
+
+P = QuadrotorParams()
+CART_POLE = FindResourceOrThrow("drake/examples/multibody/cart_pole/cart_pole.sdf")
+ACROBOT = FindResourceOrThrow("drake/examples/acrobot/Acrobot.urdf")
+
+
+@pytest.fixture(scope="module")
+def quad():
+    return free_body_model(load_plant(QUADROTOR_URDF), P.allocation, np.full(4, P.u_min), np.full(4, P.u_max))
+
+
+@pytest.fixture(scope="module")
+def cart_pole():
+    plant = load_plant(CART_POLE)
+    return plant, euclidean_model(plant, [-20.0], [20.0], ["CartSlider"])
+
+
+@pytest.fixture(scope="module")
+def acrobot():
+    plant = load_plant(ACROBOT)
+    return plant, euclidean_model(plant, [-10.0], [10.0], ["elbow"])
+
+
+def _random_quad_state(rng):
+    x = np.zeros(13)
+    x[:3] = rng.normal(size=3)
+    x[3:7] = quat_exp(rng.normal(0.0, 0.6, 3))
+    x[7:10] = rng.normal(size=3)
+    x[10:] = rng.normal(size=3)
+    return x
+
+
+def test_every_model_implements_the_protocol(quad, cart_pole):
+    qo = QuadrotorOcp(x0=hover_state((1.0, 0.0, 1.0)), p_ref=np.zeros(3))
+    go = GenericOcp(step=lambda x, u: x + u, jac=lambda x, u: (np.eye(1), np.eye(1)), x0=np.zeros(1), N=3,
+                    Q=np.eye(1), R=np.eye(1), QN=np.eye(1), x_ref=np.zeros(1), u_ref=np.zeros(1))
+    _, cp = cart_pole
+    mo = ManifoldOcp(cp, np.zeros(4), 10, 0.02, TrackingCost(cp, np.zeros(4), np.zeros(1), np.ones(4), [0.1],
+                                                                np.ones(4), 10, 0.02))
+    for ocp in (qo, go, mo):
+        assert isinstance(ocp, OcpModel), f"{type(ocp).__name__} does not implement OcpModel"
+
+
+def test_quadrotor_urdf_matches_analytic_step_and_jacobians(quad):
+    assert quad.mass == P.mass and np.allclose(quad.J, P.J, rtol=0, atol=1e-15), (quad.mass, quad.J)
+    qm = QuadrotorModel(P)
+    rng = np.random.default_rng(12)
+    worst = 0.0
+    for _ in range(20):
+        x = _random_quad_state(rng)
+        u = rng.uniform(1.0, 9.0, 4)
+        d = rng.normal(0.0, 2.0, 6)
+        xa, Aa, Ba, Da = qm.step_jac(x, u, 0.05, d_W=d)
+        xg, Ag, Bg, Dg = quad.step_jacobians(x, u, 0.05, d)
+        for a, g in ((xa, xg), (Aa, Ag), (Ba, Bg), (Da, Dg)):
+            worst = max(worst, float(np.max(np.abs(a - g))))
+    assert worst <= 1e-9, f"generic (URDF) vs analytic quadrotor: max difference {worst:.3g}"
+
+
+def _fd_step_jacobians(model, x, u, dt, h=1e-6):
+    ndx = model.ndx
+    A = np.empty((ndx, ndx)); B = np.empty((ndx, model.nu))
+    x1 = model.step(x, u, dt)
+    for j in range(ndx):
+        e = np.zeros(ndx); e[j] = h
+        A[:, j] = (model.difference(x1, model.step(model.integrate(x, e), u, dt))
+                   - model.difference(x1, model.step(model.integrate(x, -e), u, dt))) / (2 * h)
+    for j in range(model.nu):
+        e = np.zeros(model.nu); e[j] = h
+        B[:, j] = (model.difference(x1, model.step(x, u + e, dt)) - model.difference(x1, model.step(x, u - e, dt))) / (2 * h)
+    return A, B
+
+
+@pytest.mark.parametrize("robot", ["quad", "cart_pole", "acrobot"])
+def test_jacobians_match_finite_differences(robot, request):
+    fx = request.getfixturevalue(robot)
+    model = fx if robot == "quad" else fx[1]
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        if robot == "quad":
+            x, u = _random_quad_state(rng), rng.uniform(1.0, 9.0, 4)
+        else:
+            x, u = rng.normal(0.0, 1.0, model.nx), rng.normal(0.0, 2.0, model.nu)
+        _, A, B, _ = model.step_jacobians(x, u, 0.02)
+        Af, Bf = _fd_step_jacobians(model, x, u, 0.02)
+        assert np.max(np.abs(A - Af)) < 1e-6 * max(1.0, np.max(np.abs(A))), f"{robot}: A vs FD {np.max(np.abs(A - Af)):.3g}"
+        assert np.max(np.abs(B - Bf)) < 1e-6 * max(1.0, np.max(np.abs(B))), f"{robot}: B vs FD {np.max(np.abs(B - Bf)):.3g}"
+
+
+@pytest.mark.parametrize("robot", ["cart_pole", "acrobot"])
+def test_symbolic_dynamics_equal_drake_time_derivatives(robot, request):
+    plant, model = request.getfixturevalue(robot)
+    ctx = plant.CreateDefaultContext()
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        x, u, d = rng.normal(size=4), rng.normal(size=1), rng.normal(size=2)
+        plant.SetPositionsAndVelocities(ctx, x)
+        plant.get_actuation_input_port().FixValue(ctx, u)
+        plant.get_applied_generalized_force_input_port().FixValue(ctx, d)
+        ref = plant.EvalTimeDerivatives(ctx).CopyToVector()
+        np.testing.assert_allclose(model.continuous(x, u, d), ref, rtol=0, atol=1e-10, err_msg=robot)
+
+
+def _cart_pole_ocp(model, N=20):
+    x_up = np.array([0.0, np.pi, 0.0, 0.0])
+    cost = TrackingCost(model, x_up, np.zeros(1), [10.0, 50.0, 1.0, 1.0], [0.05], [100.0, 500.0, 10.0, 10.0], N, 0.05)
+    return ManifoldOcp(model, np.array([0.1, np.pi - 0.3, 0.0, 0.2]), N, 0.05, cost, u_guess=np.zeros((N, 1)))
+
+
+def test_reference_path_whole_solve_equals_compiled(cart_pole):
+    _, model = cart_pole
+    fast = IpddpSolver(IpddpOptions(tol=1e-8)).solve(_cart_pole_ocp(model))
+    ref = IpddpSolver(IpddpOptions(tol=1e-8, reference=True)).solve(_cart_pole_ocp(model))
+    assert fast.status == ref.status == "converged", (fast.status, ref.status, fast.message, ref.message)
+    assert fast.iterations == ref.iterations, (fast.iterations, ref.iterations)
+    np.testing.assert_allclose(ref.U, fast.U, rtol=0, atol=1e-8, err_msg="cart-pole: reference vs compiled inputs")
+    np.testing.assert_allclose(ref.cost, fast.cost, rtol=1e-10, err_msg="cart-pole: reference vs compiled cost")
+
+
+def test_generic_quadrotor_solve_equals_analytic(quad):
+    qo = QuadrotorOcp(x0=hover_state((1.0, 0.0, 1.0)), p_ref=np.array([0.0, 0.0, 0.5]))
+    go = ManifoldOcp(quad, qo.x0, qo.N, qo.dt, QuadrotorTrackingCost(qo.p_ref, qo.v_ref, qo.u_ref, qo.weights, qo.N, qo.dt),
+                     u_guess=qo.hover_guess())
+    r1, r2 = IpddpSolver().solve(qo), IpddpSolver().solve(go)
+    assert r1.status == r2.status == "converged" and r1.iterations == r2.iterations, (r1.status, r2.status)
+    assert abs(r1.cost - r2.cost) <= 1e-9 * r1.cost, (r1.cost, r2.cost)
+    assert np.max(np.abs(r1.X - r2.X)) <= 1e-9
+
+
+@pytest.mark.parametrize("robot,d", [("cart_pole", (0.0, 0.3)), ("acrobot", (0.4, 0.0))])
+def test_generic_ndob_converges(robot, d, request):
+    """Plant = the model's own RK4 at 1 kHz with a constant generalized force d on the unactuated
+    DoF, u = 0, from rest (cart-pole: pole up, released; acrobot: hanging); the NDOB (eq. 13-18)
+    estimate must reach d within 0.4 s."""
+    plant, model = request.getfixturevalue(robot)
+    ndob = EulerLagrangeNdob(MultibodyDynamics(plant), NdobParams(K=(1.0, 1.0), kp=4.0, gamma2=0.02, dt=1e-3))
+    d = np.array(d)
+    x = np.array([0.0, np.pi, 0.0, 0.0]) if robot == "cart_pole" else np.zeros(4)
+    xn, dh = ndob.initial(x)
+    u = np.zeros(1)
+    for _ in range(400):
+        x = model.step(x, u, 1e-3, d)
+        xn, dh = ndob.update(xn, dh, x, u)
+    assert np.max(np.abs(dh - d)) < 0.05 * np.max(np.abs(d)), f"{robot}: d_hat {dh} vs d {d}"
