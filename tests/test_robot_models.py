@@ -16,9 +16,8 @@ from dampc_drake.core.ocp import QuadrotorOcp
 from dampc_drake.core.ocp_model import OcpModel
 from dampc_drake.core.params import QuadrotorParams, hover_state
 from dampc_drake.core.quadrotor import QuadrotorModel
-from dampc_drake.models.mbp_model import euclidean_model, free_body_model, load_plant
+from dampc_drake.models.mbp_model import euclidean_model, free_body_model, load_plant, ndob_dynamics
 from dampc_drake.robots.catalog import QUADROTOR_URDF
-from dampc_drake.systems.mbp_dynamics import MultibodyDynamics
 
 P = QuadrotorParams()
 CART_POLE = FindResourceOrThrow("drake/examples/multibody/cart_pole/cart_pole.sdf")
@@ -148,18 +147,40 @@ def test_generic_quadrotor_solve_equals_analytic(quad):
     assert np.max(np.abs(r1.X - r2.X)) <= 1e-9
 
 
-@pytest.mark.parametrize("robot,d", [("cart_pole", (0.0, 0.3)), ("acrobot", (0.4, 0.0))])
-def test_generic_ndob_converges(robot, d, request):
-    """Plant = the model's own RK4 at 1 kHz with a constant generalized force d on the unactuated
-    DoF, u = 0, from rest (cart-pole: pole up, released; acrobot: hanging); the NDOB (eq. 13-18)
-    estimate must reach d within 0.4 s."""
-    plant, model = request.getfixturevalue(robot)
-    ndob = EulerLagrangeNdob(MultibodyDynamics(plant), NdobParams(K=(1.0, 1.0), kp=4.0, gamma2=0.02, dt=1e-3))
-    d = np.array(d)
-    x = np.array([0.0, np.pi, 0.0, 0.0]) if robot == "cart_pole" else np.zeros(4)
+def test_generic_ndob_converges_cart_pole(cart_pole):
+    """Plant = the model's own RK4 at 1 kHz, pole released upright, a constant 0.3 N m on the pole
+    joint, u = 0; the NDOB (eq. 13-18) estimate must reach d within 0.4 s."""
+    plant, model = cart_pole
+    ndob = EulerLagrangeNdob(ndob_dynamics(plant, model.B), NdobParams(K=(1.0, 1.0), kp=4.0, gamma2=0.02, dt=1e-3))
+    d = np.array([0.0, 0.3])
+    x = np.array([0.0, np.pi, 0.0, 0.0])
     xn, dh = ndob.initial(x)
     u = np.zeros(1)
     for _ in range(400):
         x = model.step(x, u, 1e-3, d)
         xn, dh = ndob.update(xn, dh, x, u)
-    assert np.max(np.abs(dh - d)) < 0.05 * np.max(np.abs(d)), f"{robot}: d_hat {dh} vs d {d}"
+    assert np.max(np.abs(dh - d)) < 0.05 * np.max(np.abs(d)), f"cart-pole: d_hat {dh} vs d {d}"
+
+
+def test_generic_ndob_acrobot_settles_at_its_gravity_offset(acrobot):
+    """Acrobot hanging, 0.4 N m on the passive shoulder, u = 0, 4 s. The estimate settles, but not
+    at d: at rest eq. 18 gives d_hat = -K_gamma kp e with e = q_n - q_r != 0, and the nominal model
+    sits at q_n, so d_hat = d + g(q_n) - g(q_r) (about 10 % off here: gravity stiffness ~20 N m/rad
+    against K_gamma kp = 204). The test checks that relation, which is a property of the observer."""
+    plant, model = acrobot
+    dyn = ndob_dynamics(plant, model.B)
+    ndob = EulerLagrangeNdob(dyn, NdobParams(K=(1.0, 1.0), kp=4.0, gamma2=0.02, dt=1e-3))
+    d = np.array([0.4, 0.0])
+    x = np.zeros(4)
+    xn, dh = ndob.initial(x)
+    u = np.zeros(1)
+    hist = []
+    for _ in range(4000):
+        x = model.step(x, u, 1e-3, d)
+        xn, dh = ndob.update(xn, dh, x, u)
+        hist.append(dh)
+    hist = np.array(hist)
+    assert np.ptp(hist[-500:], axis=0).max() < 2e-3, f"estimate not settled: {np.ptp(hist[-500:], axis=0)}"
+    predicted = d + dyn.bias(xn[:2], np.zeros(2)) - dyn.bias(x[:2], np.zeros(2))
+    assert np.max(np.abs(dh - predicted)) < 0.02 * 0.4, f"d_hat {dh} vs d + g(q_n) - g(q_r) = {predicted}"
+    assert np.max(np.abs(dh - d)) > 0.02, "the offset should be visible (else this test shows nothing)"

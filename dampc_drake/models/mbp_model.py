@@ -250,3 +250,20 @@ def free_body_model(plant, wrench_matrix, u_lo, u_hi, body_name: str | None = No
     model = ContinuousModel(free_body_function(m, J, g, W), 13, W.shape[1], 6, u_lo, u_hi, quat=3, name=name)
     model.mass, model.J, model.gravity, model.W = m, J, g, W
     return model
+
+
+def ndob_dynamics(plant, B: np.ndarray):
+    """The ``dynamics`` of ``core.ndob_generic.EulerLagrangeNdob`` consistent with
+    ``euclidean_model``: Drake's M(q) and C v + g (``systems.mbp_dynamics``) plus the joints'
+    damping b v (``CalcBiasTerm`` leaves it out; without it the observer reads -b v as a
+    disturbance: measured on the acrobot, 0.36 instead of 0.40 N m) and the robot's B."""
+    from ..systems.mbp_dynamics import MultibodyDynamics
+
+    class _Damped(MultibodyDynamics):
+        def bias(self, q, v):
+            return super().bias(q, v) + self.damping * np.asarray(v, float)
+
+    dyn = _Damped(plant)
+    dyn.damping = joint_damping(plant)
+    dyn.B = np.asarray(B, float)
+    return dyn
