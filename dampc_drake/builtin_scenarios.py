@@ -134,7 +134,10 @@ def names() -> tuple:
 
 def get(name: str) -> Scenario:
     """The built-in scenario called ``name``; ValueError listing the known names otherwise."""
+    from dampc_drake.robots.scenarios import ROBOT_SCENARIOS  # generic robots (not in "all")
+
     try:
-        return BUILTIN[name]
+        return BUILTIN[name] if name in BUILTIN else ROBOT_SCENARIOS[name]
     except KeyError:
-        raise ValueError(f"unknown scenario {name!r} (known: {', '.join(BUILTIN)}, all)") from None
+        raise ValueError(f"unknown scenario {name!r} (known: {', '.join(BUILTIN)}, all, "
+                         f"{', '.join(ROBOT_SCENARIOS)})") from None

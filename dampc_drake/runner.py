@@ -112,6 +112,18 @@ class RunResult:
 
 
 def check_controllers(scenario: Scenario, controllers) -> tuple:
+    out = _check_controllers(scenario, controllers)
+    if getattr(scenario, "robot", None) is not None:  # bad robot input is bad input: checked before any run
+        from dampc_drake.robot_closed_loop import mpc_settings
+        from dampc_drake.robots.robot_spec import resolve
+
+        resolve(scenario.robot)
+        for c in out:
+            mpc_settings(scenario, c)
+    return out
+
+
+def _check_controllers(scenario: Scenario, controllers) -> tuple:
     if controllers is None:
         return scenario.controllers
     if isinstance(controllers, str):
@@ -273,6 +285,11 @@ def run_scenario(
     controllers = check_controllers(scenario, controllers)
     out_dir = prepare_out_dir(out_dir)
     lifecycle.clean_stale(out_dir)
+    if getattr(scenario, "robot", None) is not None:  # a generic robot: dampc_drake/robot_runner.py
+        from dampc_drake.robot_runner import run_robot_scenario
+
+        final, metrics, files, failures = run_robot_scenario(scenario, controllers, out_dir, replay=replay)
+        return RunResult(scenario=scenario, out_dir=final, metrics=metrics, files=files, failures=failures)
     final = out_dir / scenario.name
     tmp = Path(tempfile.mkdtemp(prefix=f"{lifecycle.TMP_PREFIX}{scenario.name}-", dir=out_dir))
     umask = os.umask(0)

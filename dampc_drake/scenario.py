@@ -190,6 +190,7 @@ class Scenario:
     plant: str = "mujoco"  # "mujoco" | "drake": the reference plant
     plant_mismatch: object = None  # PlantMismatch (dampc_drake.mismatch) or None: plant = nominal model
     is_fast: bool = False  # True for the shortened test variant made by fast()
+    robot: object = None  # None / "quadrotor": the analytic quadrotor; else robot_schema.RobotDoc (generic robot)
 
     def __post_init__(self):
         """Validate through ``schema.ScenarioDoc`` (the same rules as a file), then store the
@@ -217,6 +218,10 @@ class Scenario:
                 raise ValueError(
                     f"scenario.vehicle_radius: a vehicle of radius {rv:.3g} m at p0 = {list(self.p0)} overlaps "
                     f"obstacle {i} ({o.kind} at {list(o.center)}, radius {o.radius:g} m): no free space at the start")
+        from dampc_drake.robot_schema import RobotDoc, robot_doc
+
+        if not isinstance(self.robot, RobotDoc):
+            set_("robot", robot_doc(self.robot))
         if self.plant_mismatch is not None:
             from dampc_drake.mismatch import PlantMismatch
 
@@ -238,6 +243,8 @@ class Scenario:
                 v = [_interval_dict(item) for item in v]
             elif f.name == "plant_mismatch" and hasattr(v, "to_dict"):
                 v = v.to_dict()
+            elif f.name == "robot" and hasattr(v, "model_dump"):
+                v = v.model_dump(exclude_none=True)
             out[f.name] = schema.plain(v)
         return out
 
@@ -287,6 +294,10 @@ class Scenario:
                 v = [{"t0": t0, "t1": t1, "label": lab} for t0, t1, lab in v]
             elif f.name == "plant_mismatch":
                 v = None if v is None else v.to_dict()
+            elif f.name == "robot":
+                if v is None:
+                    continue  # the quadrotor: the document of a quadrotor scenario is unchanged
+                v = v.model_dump(exclude_none=True)
             else:
                 v = _jsonable(v)
             out[f.name] = v

@@ -252,6 +252,7 @@ class ScenarioDoc(BaseModel):
     plant: Literal["mujoco", "drake"] = "mujoco"
     plant_mismatch: MismatchDoc | None = None
     is_fast: bool = False
+    robot: dict | str | None = None  # checked by robot_schema.robot_doc
 
     @model_validator(mode="after")
     def _cross(self):
