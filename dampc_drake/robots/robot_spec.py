@@ -65,7 +65,9 @@ def resolve(doc) -> RobotSpec:
             channels.append({"kind": "dof", "index": velocity_index(plant, c["joint"], f"robot.disturbance[{i}].joint")})
         else:
             if not plant.HasBodyNamed(c["body"]):
-                names = [plant.get_body(b).name() for b in range(plant.num_bodies())]
+                from pydrake.multibody.tree import BodyIndex
+
+                names = [plant.get_body(BodyIndex(b)).name() for b in range(plant.num_bodies())]
                 raise ValueError(f"robot.disturbance[{i}].body: unknown body {c['body']!r} (bodies: {', '.join(names)})")
             axis = np.asarray(c["axis"], float)
             if np.linalg.norm(axis) == 0:
