@@ -257,6 +257,7 @@ class ScenarioDoc(BaseModel):
     plant_mismatch: MismatchDoc | None = None
     realism: dict | None = None  # validated by realism.Realism (its own pydantic model)
     is_fast: bool = False
+    robot: dict | str | None = None  # checked by robot_schema.robot_doc
 
     @model_validator(mode="after")
     def _cross(self):
