@@ -634,8 +634,8 @@ def run_cold(solver, inst, repeats) -> dict:
 
 def run_mpc(solver, inst, repeats) -> dict:
     """B4 / B4-obs: 2 s closed loop on the nominal model; time per MPC step (shift + solve)."""
-    mdl = QuadrotorModel()
     P = QuadrotorParams()
+    mdl = QuadrotorModel(P)
     times, its, statuses = [], [], {}
     worst_pred_viol, u_lo, u_hi, clear = 0.0, np.inf, -np.inf, np.inf
     closed_cost, sides = [], []

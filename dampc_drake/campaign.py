@@ -207,7 +207,7 @@ class CampaignSpec:
         u_omega = rng.uniform(0.0, 1.0, 3)
         u_phase = rng.uniform(0.0, 2.0 * np.pi, 6)
         out = {}
-        m, nom = self.mismatch, _nominal()
+        m, nom = self.mismatch, self.base.vehicle
         if m:
             out["mass_kg"] = nom.mass * (1.0 + m.get("mass_rel", 0.0) * u_mass)
             # Perturb the second moments S_k = int x_k^2 dm (J_x = S_y + S_z, ...): any J_i then stays
@@ -256,7 +256,7 @@ class CampaignSpec:
         ns = int(rng.integers(f["n_spheres"][0], f["n_spheres"][1] + 1))
         npil = int(rng.integers(f["n_pillars"][0], f["n_pillars"][1] + 1))
         u = rng.uniform(0.0, 1.0, (n_max, 4))  # always n_max draws: the table keeps its columns
-        rv = self.base.resolved_vehicle_radius(_nominal())
+        rv = self.base.resolved_vehicle_radius()
         start = np.asarray(self.base.p0, float)
         out = {}
         for k in range(n_max):
@@ -326,12 +326,6 @@ class CampaignSpec:
             return self.base.replace(**changes)
         except ValueError as exc:
             raise ValueError(f"campaign spec: sample {i} is not a valid scenario: {exc}") from None
-
-
-def _nominal():
-    from dampc_drake.core.params import QuadrotorParams
-
-    return QuadrotorParams()
 
 
 def with_duration(s: Scenario, duration: float) -> Scenario:

@@ -44,7 +44,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from dampc_drake.scenario import CONTROLLERS, PLANTS
+    from dampc_drake.controllers import NAMES as CONTROLLERS
+    from dampc_drake.scenario import PLANTS
 
     p = _Parser(
         prog="dampc",

@@ -1,11 +1,10 @@
 """One builder for the closed loop (plant, disturbance, observer, controller) and its simulation.
 
-``build_diagram(scenario, controller)`` assembles, by controller name:
-
-* ``vanilla-mpc``: MPC (Problem 1, measured state, no disturbance model) -> plant;
-* ``da-mpc``: NDOB (1 kHz) + MPC (Problem 2: starts from x_n, model includes d_hat, obstacles
-  tightened by the eq. 45 radius) -> plant;
-* ``l1-nmpc``: the vanilla MPC -> L1 adaptive augmentation (1 kHz) -> plant.
+``build_diagram(scenario, controller)`` assembles the loop every controller shares (plant,
+disturbance, realism chain, MPC) and lets the controller's entry in ``dampc_drake/controllers.py``
+add its own systems (vanilla MPC: none; DA-MPC: the NDOB; L1-NMPC: the L1 augmentation).
+The nominal vehicle is the scenario's ``vehicle`` (``core.params.QuadrotorParams``), the gains
+the scenario's controller config (``controllers.ControllerConfig``).
 
 Realistic loop (``scenario.realism``, ``dampc_drake/realism.py``): motion capture + IMU + state
 estimator (``systems/realism_systems.py``) between the plant and every controller (they all read
@@ -21,8 +20,9 @@ sensors (``observer.gains: rule``); the eq. 45 radius adds the eq. 26 modelling-
 paper's gains and the world frame (``Realism.ideal_equivalent()``) the logs equal the ideal loop's
 bit for bit (``tests/test_realism.py``).
 
-Every controller shares the cost (``core.mpc.MPC_WEIGHTS``), the solver and its settings, the
-horizon and the MPC rate; they differ only in what the paper says they differ in.
+Every controller shares the cost (``core.mpc.MPC_WEIGHTS`` unless the scenario's controller config
+overrides it), the solver and its settings, the horizon and the MPC rate; they differ only in what
+the paper says they differ in.
 
 Event timing. The plant steps at integer multiples of ``plant_dt``. Drake events at one tick read
 the pre-tick Context, so the observer and controllers are offset inside a plant step:
@@ -53,23 +53,19 @@ from pydrake.systems.primitives import DiscreteTimeDelay, LogVectorOutput
 
 from functools import lru_cache
 
+from . import controllers as registry
 from .core import bounds
 from .core import estimation as est_core
-from .core.ndob import design_gains
-from .core.l1 import L1Params
 from .core.mpc import MpcController, MpcSettings
-from .core.ndob import NdobParams
-from .core.ocp import ObstacleConstraint
+from .core.ndob import NdobParams, design_gains
 from .core.params import QuadrotorParams, hover_state
 from .core.profiles import PiecewiseConstantReference
-from .systems.l1_system import L1AugmentationSystem
 from .systems.mpc_system import MpcSystem
-from .systems.ndob_system import NdobSystem
 from .systems.plants import make_plant, set_plant_state
 from .systems.realism_systems import ImuSensor, LatencyBuffer, MocapSensor, RotorLag, StateEstimatorSystem
 from .systems.sources import DisturbanceSource
 
-CONTROLLERS = ("vanilla-mpc", "l1-nmpc", "da-mpc")
+CONTROLLERS = registry.NAMES
 
 
 def realism_of(scenario):
@@ -116,21 +112,22 @@ def _gain_design(realism, plant_dt: float, ndob_dt: float, params: QuadrotorPara
     return design_gains(M, ndob_dt, bw, level, incr, budget)
 
 
-def gain_design_for(scenario, params: QuadrotorParams | None = None):
+def gain_design_for(scenario, params: QuadrotorParams):
     """The observer gain design of a realistic scenario (None for the ideal loop / ``gains: paper``)."""
     r = realism_of(scenario)
     if r is None or r.observer.gains != "rule":
         return None
-    return _gain_design(r, float(scenario.plant_dt), float(scenario.ndob_dt), params or QuadrotorParams())
+    return _gain_design(r, float(scenario.plant_dt), float(scenario.ndob_dt), params)
 
 
-def ndob_params_for(scenario, params: QuadrotorParams | None = None) -> NdobParams:
+def ndob_params_for(scenario, params: QuadrotorParams | None = None, controller: str = "da-mpc") -> NdobParams:
     """Ideal loop: the documented gains of ``core.ndob`` with the scenario's gamma^2. Realistic loop
-    with ``observer.gains: rule``: K, kp and gamma^2 from ``core.ndob.design_gains``."""
-    design = gain_design_for(scenario, params)
-    if design is not None:
-        return design.ndob
-    return NdobParams(gamma2=scenario.ndob_gamma2, dt=scenario.ndob_dt)
+    with ``observer.gains: rule``: K, kp and gamma^2 from ``core.ndob.design_gains``. Either way the
+    ``ndob`` fields of ``controller``'s config (``scenario.controller_settings``) replace those.
+    ``params``: the nominal vehicle (None: ``scenario.vehicle``)."""
+    design = gain_design_for(scenario, scenario.vehicle if params is None else params)
+    base = design.ndob if design is not None else NdobParams(gamma2=scenario.ndob_gamma2, dt=scenario.ndob_dt)
+    return scenario.controller_config(controller).ndob_params(base)
 
 
 def vehicle_radius(scenario, params: QuadrotorParams) -> float:
@@ -144,7 +141,7 @@ def obstacle_constraints(scenario, params: QuadrotorParams) -> tuple:
     """The obstacles grown by the vehicle radius (every controller); DA-MPC's eq. 45 tightening
     is added on top by ``MpcSettings.tightening``."""
     rv = vehicle_radius(scenario, params)
-    return tuple(ObstacleConstraint(o.kind, tuple(o.center), float(o.radius) + rv) for o in scenario.obstacles)
+    return tuple(o.constraint(rv) for o in scenario.obstacles)
 
 
 def disturbance_bound_terms(scenario):
@@ -207,12 +204,11 @@ def mpc_settings_for(scenario, controller: str, params: QuadrotorParams, tighten
                      fault_windows=()) -> MpcSettings:
     """MPC settings of ``controller`` on ``scenario``. ``tightening`` [m] overrides the obstacle
     margin (default: eq. 45 radius for DA-MPC, 0 for the others, as in the paper); the ablation
-    benchmark uses it to give vanilla MPC the DA-MPC's margin."""
-    if controller not in CONTROLLERS:
-        raise ValueError(f"unknown controller {controller!r} (known: {', '.join(CONTROLLERS)})")
-    mode = "da" if controller == "da-mpc" else "vanilla"
+    benchmark uses it to give vanilla MPC the DA-MPC's margin. Mode and tightening come from the
+    controller's registry entry, solver settings and weights from the scenario's controller config."""
+    entry = registry.get(controller)
     obstacles = obstacle_constraints(scenario, params)
-    tight = eq45_bound(scenario, params) if (mode == "da" and obstacles) else 0.0
+    tight = eq45_bound(scenario, params) if (entry.tightened and obstacles) else 0.0
     if tightening is not None:
         if not (np.isfinite(tightening) and tightening >= 0):
             raise ValueError(f"tightening must be >= 0 [m], got {tightening!r}")
@@ -222,10 +218,11 @@ def mpc_settings_for(scenario, controller: str, params: QuadrotorParams, tighten
     preview = not isinstance(scenario.reference, PiecewiseConstantReference)
     r = realism_of(scenario)
     held = "world" if r is None else r.held_estimate_frame
-    return MpcSettings(mode=mode, period=scenario.mpc_dt, N=scenario.horizon_steps, knot_dt=scenario.horizon_dt,
+    return MpcSettings(mode=entry.mpc_mode, period=scenario.mpc_dt, N=scenario.horizon_steps, knot_dt=scenario.horizon_dt,
                        obstacles=obstacles, tightening=tight, preview=preview, held_frame=held,
                        intersample=bool(getattr(scenario, "intersample", True)),
-                       fault_windows=tuple(fault_windows))
+                       fault_windows=tuple(fault_windows),
+                       **scenario.controller_config(controller).mpc_fields())
 
 
 @dataclass
@@ -238,18 +235,19 @@ class ClosedLoop:
     bound: float
 
 
-def build_diagram(scenario, controller: str, params: QuadrotorParams | None = None,
-                  l1: L1Params | None = None, tightening: float | None = None, fault_windows=()) -> ClosedLoop:
-    """``fault_windows`` ((t0, t1), ...) [s]: MPC solves forced to fail there (fault injection)."""
-    params = params or QuadrotorParams()
+def build_diagram(scenario, controller: str, tightening: float | None = None, fault_windows=()) -> ClosedLoop:
+    """The closed loop of ``controller`` on ``scenario``. ``tightening``: see :func:`mpc_settings_for`;
+    ``fault_windows`` ((t0, t1), ...) [s]: MPC solves forced to fail there (fault injection)."""
+    entry = registry.get(controller)
+    params = scenario.vehicle
     settings = mpc_settings_for(scenario, controller, params, tightening, fault_windows)
     dtp = scenario.plant_dt
     b = DiagramBuilder()
     x0 = hover_state(scenario.p0)
     realism = realism_of(scenario)
-    # Model mismatch (issue 7): only the plant gets the mismatched parameters; the controllers
-    # below keep the nominal ``params``. An input delay sits between the controller's command and
-    # the plant's rotor_thrust input (``u`` is logged before the delay: the commanded thrust).
+    # Model mismatch (dampc_drake/mismatch.py): only the plant gets the mismatched parameters; the
+    # controllers keep the nominal ``params``. An input delay sits between the controller's command
+    # and the plant's rotor_thrust input (``u`` is logged before the delay: the commanded thrust).
     mm = getattr(scenario, "plant_mismatch", None)
     plant_params = params if mm is None else mm.plant_params(params)
     plant = b.AddNamedSystem("plant", make_plant(scenario.plant, plant_params, dtp, initial_state=x0,
@@ -258,7 +256,7 @@ def build_diagram(scenario, controller: str, params: QuadrotorParams | None = No
     n_delay = 0 if mm is None else mm.delay_steps(dtp)
     plant_u = plant.GetInputPort("rotor_thrust")
     if n_delay:
-        delay = b.AddNamedSystem("input_delay", DiscreteTimeDelay(dtp, n_delay, 4))
+        delay = b.AddNamedSystem("input_delay", DiscreteTimeDelay(dtp, n_delay, plant_u.size()))
         b.Connect(delay.get_output_port(), plant_u)
         plant_u = delay.get_input_port()
     logs = {}
@@ -290,7 +288,7 @@ def build_diagram(scenario, controller: str, params: QuadrotorParams | None = No
         measured = estimator.GetOutputPort("state_estimate")
         logs["x_est"] = LogVectorOutput(measured, b, dtp)
     mpc = b.AddNamedSystem("mpc", MpcSystem(MpcController(settings, scenario.reference, params),
-                                                 offset=0.5 * dtp, state_time_shift=0.5 * dtp))
+                                            offset=0.5 * dtp, state_time_shift=0.5 * dtp))
     b.Connect(measured, mpc.GetInputPort("plant_state"))
     # Compute latency between the MPC and whatever consumes its input (plant, NDOB, L1). No
     # controller predicts forward over the latency: each plans from the state it was given.
@@ -303,37 +301,17 @@ def build_diagram(scenario, controller: str, params: QuadrotorParams | None = No
         b.Connect(mpc.GetOutputPort("rotor_thrust"), lat.GetInputPort("u_in"))
         b.Connect(mpc.GetOutputPort("solver_stats"), lat.GetInputPort("solver_stats"))
         mpc_u = lat.GetOutputPort("u")
-    ndob = None
-    if controller == "da-mpc":
-        ndob = b.AddNamedSystem("ndob", NdobSystem(params, ndob_params_for(scenario, params), offset=0.25 * dtp))
-        b.Connect(measured, ndob.GetInputPort("plant_state"))
-        # The NDOB needs the input actually applied over its last step: after the latency, and with a
-        # rotor lag the rotors' thrust, as a vehicle measures it from its ESCs' rotor-speed
-        # telemetry (thrust = c_f omega^2). The MPC still plans with instantaneous thrust.
-        b.Connect(mpc_u if thrust_port is None else thrust_port, ndob.GetInputPort("applied_input"))
-        b.Connect(ndob.GetOutputPort("nominal_state"), mpc.GetInputPort("nominal_state"))
-        b.Connect(ndob.GetOutputPort("disturbance_estimate"), mpc.GetInputPort("disturbance_estimate"))
-        b.Connect(mpc_u, plant_u)
-        logs["x_nominal"] = LogVectorOutput(ndob.GetOutputPort("nominal_state"), b, dtp)
-        logs["d_hat_world"] = LogVectorOutput(ndob.GetOutputPort("disturbance_estimate_world"), b, dtp)
-        u_port = mpc_u
-    elif controller == "l1-nmpc":
-        l1sys = b.AddNamedSystem("l1", L1AugmentationSystem(params, l1 or L1Params(), initial_state=x0,
-                                                            offset=0.75 * dtp))
-        b.Connect(measured, l1sys.GetInputPort("plant_state"))
-        b.Connect(mpc_u, l1sys.GetInputPort("mpc_input"))
-        b.Connect(l1sys.GetOutputPort("rotor_thrust"), plant_u)
-        u_port = l1sys.GetOutputPort("rotor_thrust")
-    else:
-        b.Connect(mpc_u, plant_u)
-        u_port = mpc_u
+    wiring = registry.Wiring(builder=b, scenario=scenario, params=params,
+                             config=scenario.controller_config(controller), measured=measured, mpc=mpc,
+                             mpc_u=mpc_u, plant_u=plant_u, thrust=thrust_port, x0=x0, logs=logs)
+    u_port = entry.wire(wiring)
     logs["x_real"] = LogVectorOutput(plant.GetOutputPort("state"), b, dtp)
     logs["u"] = LogVectorOutput(u_port, b, dtp)
     logs["d_true_world"] = LogVectorOutput(dist.get_output_port(0), b, dtp)
     logs["x_pred_raw"] = LogVectorOutput(mpc.GetOutputPort("predicted_state"), b, dtp)
     logs["solver_stats"] = LogVectorOutput(mpc.GetOutputPort("solver_stats"), b, scenario.mpc_dt)
     diagram = b.Build()
-    bound = eq45_bound(scenario, params) if controller == "da-mpc" else float("nan")
+    bound = eq45_bound(scenario, params) if entry.tightened else float("nan")
     return ClosedLoop(diagram, plant, logs, controller, settings, bound)
 
 
@@ -349,10 +327,10 @@ def initialize_realism(loop: ClosedLoop, ctx, x0) -> None:
     d.GetSubsystemByName("estimator").set_initial(ctx, pose, imu)
 
 
-def simulate(scenario, controller: str, progress_cb=None, params: QuadrotorParams | None = None,
-             chunk_s: float = 0.1, tightening: float | None = None, fault_windows=()) -> dict:
+def simulate(scenario, controller: str, progress_cb=None, chunk_s: float = 0.1, tightening: float | None = None,
+             fault_windows=()) -> dict:
     """Simulate one controller on one scenario; return the log dict (module docstring)."""
-    loop = build_diagram(scenario, controller, params, tightening=tightening, fault_windows=fault_windows)
+    loop = build_diagram(scenario, controller, tightening=tightening, fault_windows=fault_windows)
     sim = Simulator(loop.diagram)
     ctx = sim.get_mutable_context()
     set_plant_state(loop.plant, loop.plant.GetMyMutableContextFromRoot(ctx), hover_state(scenario.p0))
@@ -360,7 +338,7 @@ def simulate(scenario, controller: str, progress_cb=None, params: QuadrotorParam
         delay = loop.diagram.GetSubsystemByName("input_delay")
         dctx = delay.GetMyMutableContextFromRoot(ctx)
         n = dctx.get_discrete_state(0).size()
-        dctx.SetDiscreteState(0, np.full(n, (params or QuadrotorParams()).hover_thrust))
+        dctx.SetDiscreteState(0, np.full(n, scenario.vehicle.hover_thrust))
     initialize_realism(loop, ctx, hover_state(scenario.p0))
     wall0 = time.perf_counter()
     sim.Initialize()
@@ -372,10 +350,10 @@ def simulate(scenario, controller: str, progress_cb=None, params: QuadrotorParam
         if progress_cb is not None:
             progress_cb(t)
     wall = time.perf_counter() - wall0
-    return collect_logs(scenario, loop, ctx, wall, params)
+    return collect_logs(scenario, loop, ctx, wall)
 
 
-def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float, params: QuadrotorParams | None = None) -> dict:
+def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float) -> dict:
     def get(name):
         lg = loop.loggers[name].FindLog(ctx)
         return lg.sample_times().copy(), lg.data().T.copy()
@@ -389,7 +367,9 @@ def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float, params: Quadrotor
     for key in ("x_est", "thrust_applied"):  # realistic loop only
         if key in loop.loggers:
             out[key] = get(key)[1][:n]
-    for key, width in (("x_nominal", 13), ("d_hat_world", 6)):
+    nx = loop.plant.GetOutputPort("state").size()
+    nd = loop.plant.GetInputPort("disturbance_wrench").size()
+    for key, width in (("x_nominal", nx), ("d_hat_world", nd)):
         if key in loop.loggers:
             out[key] = get(key)[1][:n]
         else:
@@ -398,10 +378,10 @@ def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float, params: Quadrotor
     _, xpr = get("x_pred_raw")
     dtp = scenario.plant_dt
     nper = int(round(scenario.mpc_dt / dtp))
-    x_pred = np.full((n, 13), np.nan)
+    x_pred = np.full((n, nx), np.nan)
     idx = np.arange(n)
     valid = (idx - 1 - nper >= 0) & ((idx - 1) % nper == 0)
-    x_pred[valid] = xpr[idx[valid] - nper][:, :13]
+    x_pred[valid] = xpr[idx[valid] - nper][:, :nx]
     out["x_pred"] = x_pred
     _, st = get("solver_stats")
     ticks = st[:, 0] >= 0  # every MPC tick (status -1: the sample before the first tick)
@@ -410,7 +390,7 @@ def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float, params: Quadrotor
     out["solver_iterations"] = st[ticks, 1].astype(int)
     out["fallback"] = st[ticks, 4].astype(bool)  # per MPC tick: fallback applied
     out["cold_restart"] = st[ticks, 5].astype(bool)
-    out["vehicle_radius_m"] = float(vehicle_radius(scenario, params or QuadrotorParams()))
+    out["vehicle_radius_m"] = float(vehicle_radius(scenario, scenario.vehicle))
     out["p_ref"] = np.asarray(scenario.reference.values(t), float)
     out["bound_eq45"] = np.full(n, loop.bound)
     out["tightening_m"] = float(loop.settings.tightening)

@@ -155,23 +155,22 @@ def tangent_error_norm(x_real, x_pred) -> np.ndarray:
     return out
 
 
-def parameter_sets(scenario, params=None) -> tuple:
-    """(nominal_params, plant_params) as JSON-safe dicts: the controllers' model and the plant's
-    (nominal + ``scenario.plant_mismatch``, with com_offset, thrust_gain and input_delay_s)."""
-    from dampc_drake.core.params import QuadrotorParams
+def parameter_sets(scenario) -> tuple:
+    """(nominal_params, plant_params) as JSON-safe dicts: the controllers' model (the scenario's
+    ``vehicle``) and the plant's (nominal + ``scenario.plant_mismatch``, with com_offset,
+    thrust_gain and input_delay_s)."""
     from dampc_drake.mismatch import params_dict
 
-    nominal = params or QuadrotorParams()
+    nominal = scenario.vehicle
     mm = getattr(scenario, "plant_mismatch", None)
     plant = nominal if mm is None else mm.plant_params(nominal)
     return params_dict(nominal), params_dict(plant, mm)
 
 
-def compute_metrics(scenario, log: dict, params=None) -> dict:
-    """All per-controller metrics of issue 6 for one (normalised or raw) log.
-
-    ``params``: the controllers' nominal ``QuadrotorParams`` (default ``QuadrotorParams()``),
-    recorded with the plant's parameter set under ``nominal_params`` / ``plant_params``.
+def compute_metrics(scenario, log: dict) -> dict:
+    """All per-controller metrics for one (normalised or raw) log. The controllers' nominal
+    vehicle (``scenario.vehicle``) is recorded with the plant's parameter set under
+    ``nominal_params`` / ``plant_params``.
     """
     log = normalize_log(log)
     t, x = log["t"], log["x_real"]
@@ -185,7 +184,7 @@ def compute_metrics(scenario, log: dict, params=None) -> dict:
         "mean_total_thrust_N": float(np.mean(np.sum(log["u"], axis=1))),
     }
     rv = log.get("vehicle_radius_m")
-    rv = float(rv) if rv is not None and np.isfinite(rv) else scenario.resolved_vehicle_radius(params)
+    rv = float(rv) if rv is not None and np.isfinite(rv) else scenario.resolved_vehicle_radius()
     m["vehicle_radius_m"] = rv
     m["intersample"] = bool(getattr(scenario, "intersample", True))
     dt = np.diff(t, append=t[-1] + (t[-1] - t[-2]))
@@ -234,7 +233,7 @@ def compute_metrics(scenario, log: dict, params=None) -> dict:
         m["solve_time_ms"] = None
     m["wall_time_s"] = _none_if_nan(log["wall_time_s"])
     m["realtime_factor"] = _none_if_nan(log["wall_time_s"] / sim_s) if sim_s > 0 else None
-    m["nominal_params"], m["plant_params"] = parameter_sets(scenario, params)
+    m["nominal_params"], m["plant_params"] = parameter_sets(scenario)
     m.update(solver_failure_metrics(log))
     return m
 

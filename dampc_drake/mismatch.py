@@ -1,7 +1,7 @@
 """Model mismatch: the reference plant's parameters set apart from the controllers' nominal model.
 
 ``PlantMismatch`` lists what differs; every field is optional (None = as the nominal model).
-The controllers (MPC, NDOB, L1) always use the nominal ``QuadrotorParams()``; only the plant gets
+The controllers (MPC, NDOB, L1) always use the scenario's nominal ``vehicle``; only the plant gets
 ``plant_params(nominal)`` plus the three effects a ``QuadrotorParams`` cannot express:
 
 * ``com_offset`` (3) [m, body frame]: the centre of mass sits at ``com_offset`` from the geometric
@@ -69,15 +69,11 @@ class PlantMismatch:
             if a + b < c:  # a rigid body's principal moments satisfy the triangle inequality
                 raise ValueError(f"plant_mismatch.inertia: must satisfy J_i + J_j >= J_k (a rigid body) "
                                  f"(got {list(self.inertia)!r})")
-        try:  # the parameter set itself must be valid (e.g. a singular rotor layout)
-            self.plant_params(QuadrotorParams())
-        except ValueError as exc:
-            raise ValueError(f"plant_mismatch: {exc}") from None
 
     # ------------------------------------------------------------------------------------------
-    def plant_params(self, nominal: QuadrotorParams | None = None) -> QuadrotorParams:
-        """The nominal parameters with mass, inertia, rotor_positions and kappa replaced."""
-        nominal = nominal or QuadrotorParams()
+    def plant_params(self, nominal: QuadrotorParams) -> QuadrotorParams:
+        """The nominal parameters with mass, inertia, rotor_positions and kappa replaced (the
+        result is validated: a singular rotor layout raises ValueError)."""
         changes = {k: getattr(self, k) for k in ("mass", "inertia", "rotor_positions", "kappa")
                    if getattr(self, k) is not None}
         return nominal.with_(**changes) if changes else nominal

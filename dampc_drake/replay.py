@@ -37,9 +37,9 @@ def _quadrotor(m: Meshcat, params: QuadrotorParams, color: Rgba):
         m.SetTransform(f"quad/arm{i}", RigidTransform(RotationMatrix.MakeZRotation(yaw), 0.5 * r))
 
 
-def write_replay(scenario, log: dict, path, params: QuadrotorParams | None = None, fps: int = 50) -> Path:
-    """Write ``path`` (HTML) replaying ``log`` of ``scenario``; returns the path."""
-    params = params or QuadrotorParams()
+def write_replay(scenario, log: dict, path, fps: int = 50) -> Path:
+    """Write ``path`` (HTML) replaying ``log`` of ``scenario`` (its nominal ``vehicle`` drawn); returns the path."""
+    params = scenario.vehicle
     m = _meshcat()
     m.Delete()
     m.DeleteAddedControls()

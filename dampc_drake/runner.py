@@ -34,7 +34,8 @@ import numpy as np
 
 from dampc_drake import lifecycle
 from dampc_drake.metrics import SOLVER_FAILED_FRACTION_LIMIT, compute_metrics, normalize_log
-from dampc_drake.scenario import CONTROLLERS, Scenario
+from dampc_drake import controllers as registry
+from dampc_drake.scenario import Scenario
 
 PROGRESS_EVERY_S = 2.0  # s of wall time between two progress lines of one run
 
@@ -112,19 +113,10 @@ class RunResult:
 
 
 def check_controllers(scenario: Scenario, controllers) -> tuple:
+    """The scenario's controllers, or ``controllers`` checked against the registry (``controllers.py``)."""
     if controllers is None:
         return scenario.controllers
-    if isinstance(controllers, str):
-        controllers = [c for c in controllers.split(",") if c]
-    out = []
-    for c in controllers:
-        if c not in CONTROLLERS:
-            raise ValueError(f"unknown controller {c!r} (known: {', '.join(CONTROLLERS)})")
-        if c not in out:
-            out.append(c)
-    if not out:
-        raise ValueError("no controller given")
-    return tuple(out)
+    return registry.check_names(controllers)
 
 
 def prepare_out_dir(out_dir) -> Path:

@@ -19,6 +19,15 @@ NDOB gain gamma^2 of eq. 45. It round-trips through a plain dict (``to_dict`` /
     controllers: [vanilla-mpc, da-mpc]
     plant_mismatch: {mass: 2.4, thrust_gain: [0.8, 1, 1, 1], input_delay_s: 0.002}
 
+``vehicle`` (optional) is the controllers' nominal vehicle, fields of ``core.params.QuadrotorParams``
+(``vehicle: {mass: 2.4}``; fields not given keep their defaults there). ``controllers`` is a list of
+names (short form) or a mapping of name to settings (long form; ``controllers.ControllerConfig``)::
+
+    controllers:
+      vanilla-mpc: {}
+      da-mpc: {mpc: {weights: {Wp: [20, 20, 20]}, max_iter: 30}, ndob: {K: [2000, 2000, 2000, 10, 10, 10]}}
+
+the names are stored in ``controllers`` and the settings in ``controller_settings``.
 ``plant_mismatch`` (optional; see ``dampc_drake.mismatch.PlantMismatch``) sets the reference
 plant's parameters apart from the controllers' nominal model. ``vehicle_radius`` (m, optional)
 is the vehicle's collision radius (None: the airframe's bounding sphere); ``intersample``
@@ -39,11 +48,12 @@ from pathlib import Path
 import numpy as np
 
 from . import schema
+from .controllers import NAMES as CONTROLLERS, ControllerConfig
+from .core.ocp import OBSTACLE_KINDS, ObstacleConstraint
+from .core.params import QuadrotorParams
 from .schema import validate
 
-CONTROLLERS = schema.CONTROLLER_NAMES
 PLANTS = ("mujoco", "drake")
-OBSTACLE_KINDS = ("sphere", "cylinder")
 
 #: MPC period with state (obstacle) constraints, 200 Hz (SPEC.md), and without, 500 Hz.
 MPC_DT_OBSTACLES = 5e-3
@@ -54,25 +64,24 @@ FAST_MPC_DT = 1e-2
 
 
 @dataclass(frozen=True)
-class Obstacle:
-    """A spherical obstacle, or a vertical cylinder of infinite height (a pillar)."""
-
-    kind: str  # "sphere" | "cylinder" (axis along world z, infinite height)
-    center: tuple  # m, world frame (x, y, z); z is ignored for a cylinder
-    radius: float  # m
+class Obstacle(ObstacleConstraint):
+    """A scenario's obstacle: a ``core.ocp.ObstacleConstraint`` without margin (one obstacle type:
+    geometry and ``signed_distance`` live there), checked by ``schema.ObstacleDoc``. A sphere, or a
+    vertical cylinder of infinite height (a pillar; its centre's z is ignored)."""
 
     def __post_init__(self):
+        if self.margin != 0.0:
+            raise ValueError(f"obstacle.margin: a scenario obstacle has none; the controllers add the vehicle "
+                             f"radius and the eq. 45 tightening (got {self.margin!r})")
         doc = validate(schema.ObstacleDoc, schema.plain(self.to_dict()), "obstacle")
         object.__setattr__(self, "center", tuple(doc.center))
         object.__setattr__(self, "radius", float(doc.radius))
+        super().__post_init__()
 
-    def signed_distance(self, p) -> np.ndarray:
-        """Distance [m] from point(s) p (..., 3) to the surface; negative inside."""
-        p = np.asarray(p, dtype=float)
-        d = p - np.asarray(self.center)
-        if self.kind == "cylinder":
-            d = d[..., :2]
-        return np.linalg.norm(d, axis=-1) - self.radius
+    def constraint(self, grow: float = 0.0) -> ObstacleConstraint:
+        """The constraint the MPC keeps: this obstacle with its radius grown by ``grow`` [m] (the
+        vehicle radius); the eq. 45 tightening is added on top as the margin (``core.mpc``)."""
+        return ObstacleConstraint(self.kind, self.center, self.radius + float(grow))
 
     def to_dict(self) -> dict:
         center = list(self.center) if isinstance(self.center, (list, tuple, np.ndarray)) else self.center
@@ -178,7 +187,9 @@ class Scenario:
     reference: object  # position reference profile (core.profiles), value(t) -> (3,) m
     disturbance: object  # world-frame wrench profile (core.profiles), value(t) -> (6,) N, N m
     obstacles: tuple = ()  # Obstacle, ...
-    controllers: tuple = CONTROLLERS  # subset of CONTROLLERS, in plotting order
+    controllers: tuple = CONTROLLERS  # subset of CONTROLLERS, in plotting order (or the long form's mapping)
+    controller_settings: dict = None  # name -> ControllerConfig (gains as data; None / missing: the core defaults)
+    vehicle: QuadrotorParams = dataclasses.field(default_factory=QuadrotorParams)  # the controllers' nominal vehicle
     disturbance_intervals: tuple = ()  # ((t0 [s], t1 [s], label), ...) shaded in figures; steady state
     plant_dt: float = 1e-3  # s, reference plant (MuJoCo) step
     ndob_dt: float = 1e-3  # s, NDOB period (1000 Hz)
@@ -207,6 +218,15 @@ class Scenario:
                 set_(role, _profile_object(getattr(doc, role)))
         set_("obstacles", tuple(o if isinstance(o, Obstacle) else Obstacle.from_dict(o) for o in self.obstacles))
         set_("controllers", tuple(doc.controllers))
+        set_("controller_settings", {k: ControllerConfig.from_dict(v.overrides())
+                                     for k, v in doc.controller_settings.items() if v.overrides()})
+        for name, cfg in self.controller_settings.items():
+            _check_config(name, cfg)
+        if not isinstance(self.vehicle, QuadrotorParams):
+            try:
+                set_("vehicle", QuadrotorParams(**doc.vehicle.model_dump(exclude_none=True)))
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"scenario.vehicle: {exc}") from None
         set_("disturbance_intervals", tuple((iv.t0, iv.t1, iv.label) for iv in doc.disturbance_intervals))
         set_("mpc_dt", float(doc.mpc_dt) if doc.mpc_dt is not None else
              (MPC_DT_OBSTACLES if self.obstacles else MPC_DT_FREE))
@@ -225,6 +245,10 @@ class Scenario:
 
             if not isinstance(self.plant_mismatch, PlantMismatch):
                 set_("plant_mismatch", PlantMismatch.from_dict(doc.plant_mismatch.model_dump(exclude_none=True)))
+            try:  # the plant's parameter set must be valid on this nominal vehicle (e.g. a singular rotor layout)
+                self.plant_mismatch.plant_params(self.vehicle)
+            except ValueError as exc:
+                raise ValueError(f"scenario.plant_mismatch: {exc}") from None
         if self.realism is not None:
             from dampc_drake.realism import Realism
 
@@ -247,6 +271,10 @@ class Scenario:
                 v = [o.to_dict() if isinstance(o, Obstacle) else o for o in v]
             elif f.name == "controllers" and isinstance(v, tuple):
                 v = list(v)
+            elif f.name == "controller_settings":
+                v = {} if v is None else {k: ControllerConfig.from_dict(c).to_dict() for k, c in v.items()}
+            elif f.name == "vehicle" and isinstance(v, QuadrotorParams):
+                v = _vehicle_dict(v)
             elif f.name == "disturbance_intervals" and isinstance(v, (list, tuple)):
                 v = [_interval_dict(item) for item in v]
             elif f.name in ("plant_mismatch", "realism") and hasattr(v, "to_dict"):
@@ -255,13 +283,16 @@ class Scenario:
         return out
 
     # ----------------------------------------------------------------------------------
-    def resolved_vehicle_radius(self, params=None) -> float:
-        """``vehicle_radius``, or the nominal airframe's bounding sphere when it is None."""
+    def resolved_vehicle_radius(self, params: QuadrotorParams | None = None) -> float:
+        """``vehicle_radius``, or when it is None the bounding sphere of ``params`` (None: this
+        scenario's nominal ``vehicle``)."""
         if self.vehicle_radius is not None:
             return float(self.vehicle_radius)
-        from dampc_drake.core.params import QuadrotorParams
+        return float((self.vehicle if params is None else params).collision_radius)
 
-        return float((params or QuadrotorParams()).collision_radius)
+    def controller_config(self, name: str) -> ControllerConfig:
+        """The settings of controller ``name`` (empty: the core's defaults)."""
+        return self.controller_settings.get(name) or ControllerConfig()
 
     @property
     def mpc_rate_hz(self) -> float:
@@ -300,6 +331,10 @@ class Scenario:
                 v = [{"t0": t0, "t1": t1, "label": lab} for t0, t1, lab in v]
             elif f.name in ("plant_mismatch", "realism"):
                 v = None if v is None else v.to_dict()
+            elif f.name == "controller_settings":
+                v = {k: c.to_dict() for k, c in v.items()}
+            elif f.name == "vehicle":
+                v = _vehicle_dict(v)
             else:
                 v = _jsonable(v)
             out[f.name] = v
@@ -312,6 +347,24 @@ class Scenario:
             raise ValueError(f"scenario: must be a mapping of fields (got {type(data).__name__})")
         doc = validate(schema.ScenarioDoc, schema.plain(data), "scenario")
         return cls(**doc.model_dump())
+
+
+def _vehicle_dict(params: QuadrotorParams) -> dict:
+    return {f.name: _jsonable(getattr(params, f.name)) for f in dataclasses.fields(params)}
+
+
+def _check_config(name: str, cfg: ControllerConfig) -> None:
+    """Build the core objects a controller config overrides, so a bad combination fails here."""
+    from .core.l1 import L1Params
+    from .core.mpc import MpcSettings
+    from .core.ndob import NdobParams
+
+    for part, build in (("mpc", lambda: MpcSettings(**cfg.mpc_fields())), ("ndob", lambda: cfg.ndob_params(NdobParams())),
+                        ("l1", lambda: cfg.l1_params() if cfg.l1 else L1Params())):
+        try:
+            build()
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"scenario.controller_settings.{name}.{part}: {exc}") from None
 
 
 def _interval_dict(item):

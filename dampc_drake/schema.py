@@ -27,7 +27,7 @@ from typing import Annotated, Literal, Union
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
-CONTROLLER_NAMES = ("vanilla-mpc", "l1-nmpc", "da-mpc")
+from .controllers import NAMES as CONTROLLER_NAMES  # the controller registry (controllers.py)
 
 MAX_DURATION_S = 600.0  #: s, simulated time of one run (30x the paper's longest, 20 s)
 MIN_PLANT_DT_S = 1e-4  #: s, plant step; 0.1 ms is already 10^4 plant steps per simulated second
@@ -204,20 +204,125 @@ class MismatchDoc(BaseModel):
     input_delay_s: _num(0.0, MAX_DELAY_S) | None = None
 
 
-def _not_mapping(field: str):
-    """Reject ``controllers: {name: config}`` (a later long form) with a clear message."""
-    def check(v):
-        if isinstance(v, dict):
-            raise ValueError(f"must be a list of controller names such as [vanilla-mpc, da-mpc]; the mapping "
-                             f"form {{name: settings}} is not supported")
-        if isinstance(v, str):
-            return [v]
-        return v
-    return BeforeValidator(check)
+def _names(v):
+    """``controllers``: a list of names (short form), one name, or the long form's mapping
+    {name: settings} (its keys, in order; the settings go to ``controller_settings``)."""
+    if isinstance(v, str):
+        return [v]
+    if isinstance(v, dict):
+        return list(v)
+    return v
 
 
 Controllers = Annotated[list[Literal[CONTROLLER_NAMES]], Field(min_length=1, max_length=len(CONTROLLER_NAMES)),
-                        _not_mapping("controllers")]
+                        BeforeValidator(_names)]
+
+
+def _names_only(v):
+    if isinstance(v, dict):
+        raise ValueError("must be a list of controller names such as [vanilla-mpc, da-mpc]; the mapping form "
+                         "{name: settings} belongs in the scenario (its controllers field)")
+    return _names(v)
+
+
+#: a campaign's controllers: names only (their settings come with the base scenario)
+ControllerNames = Annotated[list[Literal[CONTROLLER_NAMES]], Field(min_length=1, max_length=len(CONTROLLER_NAMES)),
+                            BeforeValidator(_names_only)]
+
+MAX_WEIGHT = 1e6  #: MPC cost weight (the paper's largest, the terminal position weight, is 100)
+MAX_GAIN = 1e6  #: NDOB gain K component [N s/m or N m s/rad] (the paper's: 3000 / 10)
+MAX_ITER = 10_000  #: solver iterations per solve
+MAX_RATE = 1e4  #: 1/s or rad/s: NDOB kp, L1 cut-offs and predictor gains
+
+
+def _weights(n: int):
+    return Annotated[list[_num(0.0, MAX_WEIGHT)], _length(n)] | None
+
+
+class CostWeightsDoc(BaseModel):
+    """Fields of ``core.ocp.QuadrotorCostWeights`` replaced on ``core.mpc.MPC_WEIGHTS``."""
+
+    model_config = STRICT
+    Wp: _weights(3) = None
+    Wv: _weights(3) = None
+    Ww: _weights(3) = None
+    Watt: _weights(3) = None
+    Wu: _weights(4) = None
+    WpN: _weights(3) = None
+    WvN: _weights(3) = None
+
+
+class MpcConfigDoc(BaseModel):
+    """Fields of ``core.mpc.MpcSettings`` a scenario may set (None: the default there)."""
+
+    model_config = STRICT
+    weights: CostWeightsDoc | None = None
+    tol: _num(0.0, 1.0, gt=True) | None = None
+    max_iter: Annotated[int, Field(ge=1, le=MAX_ITER)] | None = None
+    cold_max_iter: Annotated[int, Field(ge=1, le=MAX_ITER)] | None = None
+    mu_floor: _num(0.0, 1.0, gt=True) | None = None
+    time_budget_s: _num(0.0, MAX_RATE_DT_S, gt=True) | None = None
+
+
+class NdobConfigDoc(BaseModel):
+    """Fields of ``core.ndob.NdobParams`` (eq. 18 gains K, kp); gamma^2 is the scenario's ``ndob_gamma2``."""
+
+    model_config = STRICT
+    K: Annotated[list[_num(0.0, MAX_GAIN, gt=True)], _length(6)] | None = None
+    kp: _num(0.0, MAX_RATE, gt=True) | None = None
+
+
+class L1ConfigDoc(BaseModel):
+    """Fields of ``core.l1.L1Params`` (Nyquist and Hurwitz checks there)."""
+
+    model_config = STRICT
+    Ts: _num(0.0, MAX_RATE_DT_S, gt=True) | None = None
+    As_v: Annotated[list[_num(-MAX_RATE, 0.0)], _length(3)] | None = None
+    As_w: Annotated[list[_num(-MAX_RATE, 0.0)], _length(3)] | None = None
+    cutoff_thrust: _num(0.0, MAX_RATE, gt=True) | None = None
+    cutoff_torque: _num(0.0, MAX_RATE, gt=True) | None = None
+    compensate: bool | None = None
+
+
+class ControllerConfigDoc(BaseModel):
+    """One controller's settings in the long form of ``controllers`` (``controllers.ControllerConfig``)."""
+
+    model_config = STRICT
+    mpc: MpcConfigDoc | None = None
+    ndob: NdobConfigDoc | None = None
+    l1: L1ConfigDoc | None = None
+
+    def overrides(self) -> dict:
+        """The fields given, as plain data: {"mpc": {...}, "ndob": {...}, "l1": {...}}."""
+        return {k: v for k, v in self.model_dump(exclude_none=True).items() if v}
+
+
+class VehicleDoc(BaseModel):
+    """The nominal vehicle (``core.params.QuadrotorParams``; None: its default). Cross-field rules
+    (positive-definite inertia, u_min < u_max, a regular allocation) are checked there."""
+
+    model_config = STRICT
+    mass: _num(0.0, MAX_MASS_KG, gt=True) | None = None
+    inertia: Annotated[list, Field(min_length=3, max_length=3)] | None = None  # 3 diagonal entries or 3 rows
+    rotor_positions: Annotated[list[_vec(3, MAX_ROTOR_POS_M)], Field(min_length=4, max_length=4)] | None = None
+    kappa: _num(0.0, MAX_KAPPA_M, gt=True) | None = None
+    yaw_signs: _vec(4, 1.0) | None = None  # each +-1 (checked by QuadrotorParams)
+    u_min: _num(0.0, MAX_FORCE_N) | None = None
+    u_max: _num(0.0, MAX_FORCE_N, gt=True) | None = None
+    gravity: _num(0.0, 100.0) | None = None
+    prop_radius: _num(0.0, MAX_ROTOR_POS_M) | None = None
+
+    @model_validator(mode="after")
+    def _inertia(self):
+        J = self.inertia
+        if J is not None:
+            flat = [v for row in J for v in (row if isinstance(row, list) else [row])]
+            if any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in flat) \
+                    or len(flat) not in (3, 9):
+                raise ValueError(f"inertia must be 3 finite diagonal entries or 3 rows of 3 [kg m^2], got {J!r}")
+            if any(abs(v) > MAX_INERTIA for v in flat):
+                raise ValueError(f"inertia entries must be within +-{MAX_INERTIA:g} kg m^2, got {J!r}")
+        return self
 
 
 def _multiple(name: str, value: float, step: float) -> None:
@@ -239,6 +344,9 @@ class ScenarioDoc(BaseModel):
     disturbance: Disturbance
     obstacles: Annotated[list[ObstacleDoc], Field(max_length=MAX_OBSTACLES)] = []
     controllers: Controllers = list(CONTROLLER_NAMES)
+    #: the long form's settings, name -> ControllerConfigDoc (a mapping ``controllers`` fills it)
+    controller_settings: dict[Literal[CONTROLLER_NAMES], ControllerConfigDoc] = {}
+    vehicle: VehicleDoc = VehicleDoc()
     disturbance_intervals: Annotated[list[IntervalDoc], Field(max_length=MAX_INTERVALS)] = []
     plant_dt: _num(MIN_PLANT_DT_S, MAX_PLANT_DT_S) = 1e-3
     ndob_dt: _num(MIN_PLANT_DT_S, MAX_RATE_DT_S) = 1e-3
@@ -253,6 +361,18 @@ class ScenarioDoc(BaseModel):
     plant_mismatch: MismatchDoc | None = None
     realism: dict | None = None  # validated by realism.Realism (its own pydantic model)
     is_fast: bool = False
+
+    @model_validator(mode="before")
+    @classmethod
+    def _long_form(cls, data):
+        """``controllers: {name: settings}``: names to ``controllers``, settings to ``controller_settings``."""
+        if isinstance(data, dict) and isinstance(data.get("controllers"), dict):
+            ctrl = data["controllers"]
+            if "controller_settings" in data and data["controller_settings"]:
+                raise ValueError("give controller settings either in the mapping form of 'controllers' or in "
+                                 "'controller_settings', not both")
+            data = {**data, "controller_settings": {k: ({} if v is None else v) for k, v in ctrl.items()}}
+        return data
 
     @model_validator(mode="after")
     def _cross(self):
@@ -350,7 +470,7 @@ class CampaignDoc(BaseModel):
     scenario: dict | None = None  # validated as a ScenarioDoc by Scenario.from_dict (owner "scenario")
     n_samples: Annotated[int, Field(ge=1, le=MAX_SAMPLES)]
     seed: Annotated[int, Field(ge=0, le=MAX_SEED)]
-    controllers: Controllers | None = None
+    controllers: ControllerNames | None = None
     duration: _num(0.0, MAX_DURATION_S, gt=True) | None = None
     fast: bool = False
     success_rmse_m: _num(0.0, MAX_RADIUS_M, gt=True) = 0.15

@@ -4,7 +4,7 @@ from pydrake.systems.analysis import InitializeParams, Simulator
 
 from dampc_drake.closed_loop import build_diagram, simulate
 from dampc_drake.core import ipddp_kernels as kern
-from dampc_drake.core.params import hover_state
+from dampc_drake.core.params import QuadrotorParams, hover_state
 from dampc_drake.core.profiles import PiecewiseConstantReference, PiecewiseConstantWrench
 from dampc_drake.core.quadrotor import QuadrotorModel
 from dampc_drake.scenario import Scenario
@@ -56,7 +56,7 @@ def test_cloned_context_resimulates_identically():
 
 def test_overflow_guards_survive_fast_math():
     """np.isfinite must not be folded away by numba fast-math (it would hide overflow)."""
-    m = QuadrotorModel()
+    m = QuadrotorModel(QuadrotorParams())
     x = hover_state()
     x[3] = 1e200  # quaternion overflows in the RK4 stages
     x[10:] = 1e200

@@ -13,7 +13,7 @@ import pytest
 from dampc_drake.closed_loop import simulate
 from dampc_drake.core.mpc import MpcController, MpcSettings, STATUS_CODES
 from dampc_drake.core.profiles import PiecewiseConstantReference, PiecewiseConstantWrench
-from dampc_drake.core.params import hover_state
+from dampc_drake.core.params import QuadrotorParams, hover_state
 from dampc_drake.scenario import Scenario
 
 P0 = (0.0, 0.0, 1.0)
@@ -80,7 +80,7 @@ def test_da_mpc_estimate_matches_applied_force():
 
 def _controller(mode="vanilla"):
     ref = PiecewiseConstantReference(times=(0.0,), positions=(P0,))
-    return MpcController(MpcSettings(mode=mode, period=0.01), ref)
+    return MpcController(MpcSettings(mode=mode, period=0.01), ref, QuadrotorParams())
 
 
 @pytest.mark.parametrize("mode", ["vanilla", "da"])

@@ -255,7 +255,7 @@ CORPUS_EXPECT = {
     "python_tag.yaml": "tag", "binary.yaml": "not a UTF-8", "nul_byte.yaml": "NUL", "huge_number.yaml": "finite",
     "digits_401.yaml": "must be a number", "digits_5000.yaml": "cannot parse", "name_300.yaml": "at most 64",
     "deep_nesting.yaml": "deeper than", "controllers_int.yaml": "controllers: must be a list",
-    "controllers_mapping.yaml": "mapping form", "horizon_list.yaml": "horizon_steps: must be an integer",
+    "controllers_mapping.yaml": "controller_settings.da-mpc: unknown field 'horizon_steps'", "horizon_list.yaml": "horizon_steps: must be an integer",
     "horizon_inf.yaml": "horizon_steps", "intervals_int.yaml": "disturbance_intervals: must be a list",
     "duration_1e9.yaml": "duration: must be <=", "plant_dt_1e-7.yaml": "plant_dt: must be >=",
     "delay_1e6.yaml": "input_delay_s: must be <=", "far_reference.yaml": "p1[0]: must be <=",

@@ -473,7 +473,7 @@ def test_b2_from_guess_through_the_sphere():
 @pytest.mark.parametrize("obstacles", [(), (SPHERE_B2,)], ids=["B4", "B4-obs"])
 def test_b4_warm_started_mpc_loop(obstacles):
     """2 s closed loop on the nominal model, MPC at 100 Hz, first input held 10 ms (10 RK4 steps of 1 ms)."""
-    model = QuadrotorModel()
+    model = QuadrotorModel(QuadrotorParams())
     solver = IpddpSolver(IpddpOptions(tol=1e-4, max_iter=30))
     x = hover_state((1.0, 0.0, 1.0))
     warm = None

@@ -85,7 +85,7 @@ def test_world_wrench_equals_rotated_body_wrench():
     """d_W and d_B = (R^T f_W, R^T tau_W) give the same dynamics (the NDOB's disturbance coordinates)."""
     from dampc_drake.core.lie import quat_to_rot
 
-    model = QuadrotorModel()
+    model = QuadrotorModel(QuadrotorParams())
     rng = np.random.default_rng(3)
     x, u, d_W = _random_case(rng, model.params)
     R = quat_to_rot(x[3:7])
@@ -95,7 +95,7 @@ def test_world_wrench_equals_rotated_body_wrench():
 
 
 def test_hover_is_equilibrium():
-    model = QuadrotorModel()
+    model = QuadrotorModel(QuadrotorParams())
     u = np.full(4, model.params.hover_thrust)
     xd = model.continuous(hover_state((1.0, 2.0, 3.0)), u)
     np.testing.assert_allclose(xd, np.zeros(13), atol=1e-12, err_msg="hover thrust must give x_dot = 0")
@@ -115,7 +115,7 @@ def test_bad_params_raise_naming_value(bad, match):
 
 
 def test_bad_model_input_raises():
-    model = QuadrotorModel()
+    model = QuadrotorModel(QuadrotorParams())
     with pytest.raises(ValueError, match="shape"):
         model.step(hover_state(), np.zeros(3), 0.01)
     with pytest.raises(ValueError, match="shape"):
@@ -123,7 +123,7 @@ def test_bad_model_input_raises():
 
 
 def test_quaternion_stays_unit():
-    model = QuadrotorModel()
+    model = QuadrotorModel(QuadrotorParams())
     x = hover_state()
     x[3:7] = quat_exp(np.array([0.3, -0.2, 0.1]))
     x[10:] = [3.0, -2.0, 1.0]

@@ -241,14 +241,14 @@ def test_wrong_size_input_raises(kind):
 
 def test_plant_errors():
     with pytest.raises(ValueError, match="'bullet'"):
-        make_plant("bullet")
+        make_plant("bullet", PARAMS)
     with pytest.raises(ValueError, match="time_step"):
         MujocoQuadrotor(PARAMS, time_step=-1e-3)
     with pytest.raises(ValueError, match="quaternion"):
         make_plant("mujoco", PARAMS, initial_state=np.r_[0, 0, 0, 2.0, 0, 0, 0, np.zeros(6)])
     with pytest.raises(ValueError, match="shape"):
         make_plant("drake", PARAMS, initial_state=np.zeros(12))
-    plant = make_plant("mujoco")
+    plant = make_plant("mujoco", PARAMS)
     sim = Simulator(plant)  # rotor_thrust not connected
     with pytest.raises(RuntimeError, match="rotor_thrust"):
         sim.AdvanceTo(0.01)

@@ -269,7 +269,7 @@ def test_held_estimate_frame_setting_routes_the_estimate():
     x[3:7] = quat_exp(np.array([np.deg2rad(33.0), 0.0, 0.0]))
     x[10:13] = [0.5, 0.0, 0.0]
     d_B = np.array([0.0, 2.0, 0.0, 0.0, 0.0, 0.0])
-    ocps = {f: MpcController(MpcSettings(mode="da", held_frame=f), ref).build_ocp(x, 0.0, d_B) for f in ("body", "world")}
+    ocps = {f: MpcController(MpcSettings(mode="da", held_frame=f), ref, P).build_ocp(x, 0.0, d_B) for f in ("body", "world")}
     np.testing.assert_array_equal(ocps["body"].d_B, d_B)
     assert not np.any(ocps["body"].d_W) and not np.any(ocps["world"].d_B)
     U = np.full((20, 4), QuadrotorParams().hover_thrust)

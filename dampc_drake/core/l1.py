@@ -218,8 +218,8 @@ class L1Augmentation:
     ``matched_estimate`` (filtered sigma_m, 4), ``sigma_hat`` (6), ``u_ad`` (4), ``output`` (4).
     """
 
-    def __init__(self, params: QuadrotorParams | None = None, l1: L1Params | None = None):
-        self.params = params or QuadrotorParams()
+    def __init__(self, params: QuadrotorParams, l1: L1Params | None = None):
+        self.params = params
         self.l1 = l1 or L1Params()
         p, c = self.params, self.l1
         A4 = p.allocation[2:6, :].copy()

@@ -49,7 +49,7 @@ def _check_extras(com_offset, thrust_gain):
     return com, gain
 
 
-def quadrotor_mjcf(params: QuadrotorParams | None = None, time_step: float = 1e-3,
+def quadrotor_mjcf(params: QuadrotorParams, time_step: float = 1e-3,
                    integrator: str = "RK4", com_offset=None, thrust_gain=None) -> str:
     """MJCF string of the quadrotor (see module docstring).
 
@@ -58,7 +58,6 @@ def quadrotor_mjcf(params: QuadrotorParams | None = None, time_step: float = 1e-
     origin, the rotor sites staying at the geometric ``params.rotor_positions``; ``thrust_gain`` (4)
     scales motor i's gear (thrust and yaw torque) so rotor i produces gain_i times its (clipped) ctrl.
     """
-    params = params or QuadrotorParams()
     com, gain = _check_extras(com_offset, thrust_gain)
     if not (np.isfinite(time_step) and time_step > 0):
         raise ValueError(f"time_step must be a positive finite number [s], got {time_step!r}")
@@ -111,7 +110,7 @@ def quadrotor_mjcf(params: QuadrotorParams | None = None, time_step: float = 1e-
 """
 
 
-def load_model(params: QuadrotorParams | None = None, time_step: float = 1e-3,
+def load_model(params: QuadrotorParams, time_step: float = 1e-3,
                integrator: str = "RK4", com_offset=None, thrust_gain=None) -> mujoco.MjModel:
     """Compiled ``MjModel`` of :func:`quadrotor_mjcf`."""
     return mujoco.MjModel.from_xml_string(quadrotor_mjcf(params, time_step, integrator, com_offset, thrust_gain))

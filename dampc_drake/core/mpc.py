@@ -137,10 +137,10 @@ class MpcStep:
 class MpcController:
     """Pure MPC logic: ``step(x_start, t, warm, last_u, d_hat_B)`` returns an ``MpcStep``."""
 
-    def __init__(self, settings: MpcSettings, reference, params: QuadrotorParams | None = None):
+    def __init__(self, settings: MpcSettings, reference, params: QuadrotorParams):
         self.settings = settings
         self.reference = reference  # profile with value(t) (3,) and velocity(t) (3,)
-        self.params = params or QuadrotorParams()
+        self.params = params
         self.model = QuadrotorModel(self.params)
         self.solver = IpddpSolver(settings.solver_options)
         self.cold_solver = IpddpSolver(IpddpOptions(tol=settings.tol, max_iter=settings.cold_max_iter,

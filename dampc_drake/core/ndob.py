@@ -218,8 +218,8 @@ class QuadrotorNdob:
     ``update(x_n, d_hat, x_r, u) -> (x_n_next, d_hat_next)``; shapes (13,), (6,), (13,), (4,).
     """
 
-    def __init__(self, params: QuadrotorParams | None = None, ndob: NdobParams | None = None):
-        self.params = params or QuadrotorParams()
+    def __init__(self, params: QuadrotorParams, ndob: NdobParams | None = None):
+        self.params = params
         self.ndob = ndob or NdobParams()
         if self.ndob.n != ND:
             raise ValueError(f"quadrotor NDOB needs 6 diagonal gains K, got {self.ndob.n}: {self.ndob.K}")

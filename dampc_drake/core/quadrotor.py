@@ -400,8 +400,8 @@ class QuadrotorModel:
     ndx = NDX
     nu = NU
 
-    def __init__(self, params: QuadrotorParams | None = None):
-        self.params = params or QuadrotorParams()
+    def __init__(self, params: QuadrotorParams):
+        self.params = params
         self.arrays = model_arrays(self.params)
 
     @staticmethod

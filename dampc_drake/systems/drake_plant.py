@@ -120,10 +120,10 @@ def x_to_plant(x, com=None) -> np.ndarray:
 class DrakeQuadrotor(Diagram):
     """MultibodyPlant quadrotor with ports ``rotor_thrust`` (4), ``disturbance_wrench`` (6), ``state`` (13)."""
 
-    def __init__(self, params: QuadrotorParams | None = None, time_step: float = 1e-3, initial_state=None,
+    def __init__(self, params: QuadrotorParams, time_step: float = 1e-3, initial_state=None,
                  com_offset=None, thrust_gain=None):
         super().__init__()
-        self.params = params = params or QuadrotorParams()
+        self.params = params
         from ..core.mjcf import _check_extras  # noqa: PLC0415 (validation only)
 
         com, gain = _check_extras(com_offset, thrust_gain)

@@ -36,7 +36,7 @@ from ._context import own_context
 class L1AugmentationSystem(LeafSystem):
     """Sampled L1 augmentation: MPC rotor thrusts in, augmented rotor thrusts out (see module doc)."""
 
-    def __init__(self, params: QuadrotorParams | None = None, l1: L1Params | None = None,
+    def __init__(self, params: QuadrotorParams, l1: L1Params | None = None,
                  initial_state=None, offset: float = 0.0):
         super().__init__()
         self.aug = L1Augmentation(params, l1)

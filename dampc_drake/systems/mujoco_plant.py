@@ -51,10 +51,10 @@ def check_input(name: str, value, size: int) -> np.ndarray:
 class MujocoQuadrotor(LeafSystem):
     """MuJoCo reference plant; see the module docstring for ports and state."""
 
-    def __init__(self, params: QuadrotorParams | None = None, time_step: float = 1e-3,
+    def __init__(self, params: QuadrotorParams, time_step: float = 1e-3,
                  initial_state=None, integrator: str = "RK4", com_offset=None, thrust_gain=None):
         super().__init__()
-        self.params = params or QuadrotorParams()
+        self.params = params
         self.time_step = float(time_step)
         self.model = load_model(self.params, self.time_step, integrator, com_offset, thrust_gain)
         self._com = None if com_offset is None or not np.any(np.asarray(com_offset, float)) \

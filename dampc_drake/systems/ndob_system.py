@@ -118,7 +118,7 @@ class _NdobSystemBase(LeafSystem):
 class NdobSystem(_NdobSystemBase):
     """Quadrotor NDOB LeafSystem; see the module docstring for ports, state and events."""
 
-    def __init__(self, params: QuadrotorParams | None = None, ndob: NdobParams | None = None,
+    def __init__(self, params: QuadrotorParams, ndob: NdobParams | None = None,
                  initialize_from_plant: bool = True, offset: float | None = None):
         obs = QuadrotorNdob(params, ndob)
         super().__init__(obs, 13, 4, 6, initialize_from_plant, offset)

@@ -10,7 +10,7 @@ from ..core.params import QuadrotorParams
 PLANT_KINDS = ("mujoco", "drake")
 
 
-def make_plant(kind: str = "mujoco", params: QuadrotorParams | None = None, time_step: float = 1e-3,
+def make_plant(kind: str, params: QuadrotorParams, time_step: float = 1e-3,
                initial_state=None, com_offset=None, thrust_gain=None):
     """A ``MujocoQuadrotor`` ("mujoco") or a ``DrakeQuadrotor`` ("drake").
 
