@@ -1,8 +1,10 @@
 """Figures of the paper (Fig. 1, 7, 8, 9a, 9b, 10b, 10c) from run logs. The only module that
-imports matplotlib (Agg backend, files only).
+imports matplotlib.
 
-``make_figures(scenario, logs, out_dir)`` writes every figure that applies to the scenario as
-PNG and PDF and returns the paths:
+Each ``fig_*(scenario, logs)`` returns a ``matplotlib.figure.Figure`` (None when it does not
+apply), built without pyplot: importing this module changes no backend or global state, so the
+functions compose in a notebook (``display(fig)``) as in a script. ``make_figures(scenario, logs,
+out_dir)`` writes every figure that applies to the scenario as PNG and PDF and returns the paths:
 
 ==========================  ===============================================  ===========
 file stem                   content                                          written when
@@ -22,14 +24,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import numpy as np
+from matplotlib.collections import PatchCollection
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.collections import PatchCollection  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
-
-from dampc_drake.metrics import tangent_error_norm  # noqa: E402
+from dampc_drake.metrics import tangent_error_norm
 
 LABELS = {"vanilla-mpc": "Vanilla MPC", "l1-nmpc": r"$\mathcal{L}_1$-NMPC", "da-mpc": "DA-MPC"}
 COLORS = {"vanilla-mpc": "tab:red", "l1-nmpc": "tab:green", "da-mpc": "tab:blue"}
@@ -57,7 +57,6 @@ def _save(fig, out_dir: Path, stem: str) -> list:
         path = out_dir / f"{stem}.{ext}"
         fig.savefig(path, dpi=150 if ext == "png" else None, bbox_inches="tight")
         paths.append(path)
-    plt.close(fig)
     return paths
 
 
@@ -66,10 +65,11 @@ def _title(scenario, text):
     return f"{scenario.name}{fast}: {text}"
 
 
-def fig_position_xz(scenario, logs, out_dir):
+def fig_position_xz(scenario, logs):
     """Fig. 7: desired (dashed) and real x and z per controller."""
     n = len(logs)
-    fig, axes = plt.subplots(n, 1, figsize=(7, 2.2 * n + 0.6), sharex=True, squeeze=False)
+    fig = Figure(figsize=(7, 2.2 * n + 0.6))
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)
     for ax, (c, log) in zip(axes[:, 0], logs.items()):
         _shade(ax, scenario)
         t = log["t"]
@@ -83,12 +83,13 @@ def fig_position_xz(scenario, logs, out_dir):
     axes[0, 0].legend(ncol=4, fontsize=8, loc="best")
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle(_title(scenario, "x and z position (Fig. 7)"))
-    return _save(fig, out_dir, "fig7_position_xz")
+    return fig
 
 
-def fig_total_thrust(scenario, logs, out_dir):
+def fig_total_thrust(scenario, logs):
     """Fig. 8: total thrust sum(u) per controller."""
-    fig, ax = plt.subplots(figsize=(7, 3.2))
+    fig = Figure(figsize=(7, 3.2))
+    ax = fig.subplots()
     _shade(ax, scenario)
     for c, log in logs.items():
         ax.plot(log["t"], np.sum(log["u"], axis=1), color=_color(c), label=_label(c), lw=1.2)
@@ -97,12 +98,12 @@ def fig_total_thrust(scenario, logs, out_dir):
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(_title(scenario, "total control input (Fig. 8)"))
-    return _save(fig, out_dir, "fig8_total_thrust")
+    return fig
 
 
-def fig_tracking(scenario, logs, out_dir):
+def fig_tracking(scenario, logs):
     """Fig. 9a: x, y, z vs time (all controllers on each axis) and the xy path."""
-    fig = plt.figure(figsize=(11, 6.5))
+    fig = Figure(figsize=(11, 6.5))
     gs = fig.add_gridspec(3, 2, width_ratios=(2.2, 1.2))
     first = None
     for k, name in enumerate("xyz"):
@@ -115,8 +116,8 @@ def fig_tracking(scenario, logs, out_dir):
             ax.plot(log["t"], log["x_real"][:, k], color=_color(c), label=_label(c), lw=1.1)
         ax.set_ylabel(f"{name} [m]")
         ax.grid(alpha=0.3)
-        if k == 0:
-            ax.legend(ncol=4, fontsize=8)
+        if k == 0:  # above the axes: a legend inside would cover the x trace
+            ax.legend(ncol=4, fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.02), borderaxespad=0.0)
     ax.set_xlabel("time [s]")
     axy = fig.add_subplot(gs[:, 1])
     ref = next(iter(logs.values()))
@@ -128,19 +129,20 @@ def fig_tracking(scenario, logs, out_dir):
     axy.set_aspect("equal", adjustable="datalim")
     axy.grid(alpha=0.3)
     axy.set_title("top view", fontsize=10)
-    fig.suptitle(_title(scenario, "tracking performance (Fig. 9a)"))
-    return _save(fig, out_dir, "fig9a_tracking")
+    fig.suptitle(_title(scenario, "tracking performance (Fig. 9a)"), y=1.03)
+    return fig
 
 
-def fig_disturbance_estimate(scenario, logs, out_dir, horizon_s: float = 10.0):
+def fig_disturbance_estimate(scenario, logs, horizon_s: float = 10.0):
     """Fig. 9b: NDOB force estimate vs applied force, world frame, first ``horizon_s`` seconds."""
     have = {c: lg for c, lg in logs.items() if np.any(np.all(np.isfinite(lg["d_hat_world"][:, :3]), axis=1))}
     if not have:
-        return []
+        return None
     c, log = next(iter(have.items()))
     t = log["t"]
     mask = t <= t[0] + horizon_s
-    fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    fig = Figure(figsize=(7, 6))
+    axes = fig.subplots(3, 1, sharex=True)
     for k, (ax, name) in enumerate(zip(axes, "xyz")):
         ax.plot(t[mask], log["d_true_world"][mask, k], "k--", lw=1.2, label="applied")
         ax.plot(t[mask], log["d_hat_world"][mask, k], color=_color(c), lw=1.0, label=f"estimate ({_label(c)})")
@@ -151,7 +153,7 @@ def fig_disturbance_estimate(scenario, logs, out_dir, horizon_s: float = 10.0):
     fig.suptitle(
         _title(scenario, rf"disturbance force, world frame, $\gamma^2$ = {scenario.ndob_gamma2:g} (Fig. 9b)")
     )
-    return _save(fig, out_dir, "fig9b_disturbance_estimate")
+    return fig
 
 
 def _tube_halfwidth(log) -> float:
@@ -189,9 +191,10 @@ def _draw_obstacles_xz(ax, obstacles, y_slice=0.0, vehicle_radius=0.0):
         ax.add_collection(PatchCollection(patches, facecolor="0.35", edgecolor="k", alpha=0.8, zorder=2))
 
 
-def fig_xz_tube(scenario, logs, out_dir):
+def fig_xz_tube(scenario, logs):
     """Fig. 10b: xz trajectories, obstacles at y = 0 and the tightened tube around the prediction."""
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig = Figure(figsize=(8, 4))
+    ax = fig.subplots()
     ref = next(iter(logs.values()))
     rv = float(ref.get("vehicle_radius_m", 0.0) or 0.0)
     _draw_obstacles_xz(ax, scenario.obstacles, vehicle_radius=rv)
@@ -219,15 +222,16 @@ def fig_xz_tube(scenario, logs, out_dir):
     ax.set_title(_title(scenario, "trajectory in the xz plane (Fig. 10b)"))
     ax.text(0.01, 0.01, "dark: obstacles cut by the plane y = 0; dotted / light: full extent", fontsize=7,
             transform=ax.transAxes, color="0.3")
-    return _save(fig, out_dir, "fig10b_xz_tube")
+    return fig
 
 
-def fig_bound(scenario, logs, out_dir):
+def fig_bound(scenario, logs):
     """Fig. 10c: ||x_r - x_p|| (12-D tangent norm) against the bound of eq. 45."""
     have = {c: lg for c, lg in logs.items() if np.any(np.isfinite(lg["bound_eq45"]))}
     if not have:
-        return []
-    fig, ax = plt.subplots(figsize=(7, 3.2))
+        return None
+    fig = Figure(figsize=(7, 3.2))
+    ax = fig.subplots()
     for c, log in have.items():
         err = tangent_error_norm(log["x_real"], log["x_pred"])
         ok = np.isfinite(err)  # x_pred exists once per MPC period: plot those samples only
@@ -239,7 +243,7 @@ def fig_bound(scenario, logs, out_dir):
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(_title(scenario, "boundedness of the prediction error (Fig. 10c)"))
-    return _save(fig, out_dir, "fig10c_bound")
+    return fig
 
 
 def _sphere_mesh(center, r, n=18):
@@ -247,9 +251,9 @@ def _sphere_mesh(center, r, n=18):
     return center[0] + r * np.cos(u) * np.sin(v), center[1] + r * np.sin(u) * np.sin(v), center[2] + r * np.cos(v)
 
 
-def fig_scene_3d(scenario, logs, out_dir):
+def fig_scene_3d(scenario, logs):
     """Fig. 1: the 3-D scene with obstacles and the controllers' trajectories."""
-    fig = plt.figure(figsize=(8, 5.5))
+    fig = Figure(figsize=(8, 5.5))
     ax = fig.add_subplot(projection="3d")
     allp = np.concatenate([lg["x_real"][:, :3] for lg in logs.values()] + [next(iter(logs.values()))["p_ref"]])
     zlo, zhi = min(allp[:, 2].min(), 1.0) - 0.5, max(allp[:, 2].max(), 3.0) + 0.5
@@ -275,7 +279,13 @@ def fig_scene_3d(scenario, logs, out_dir):
         pass
     ax.legend(fontsize=8)
     ax.set_title(_title(scenario, "obstacle scene (Fig. 1)"))
-    return _save(fig, out_dir, "fig1_scene_3d")
+    return fig
+
+
+#: file stem of each figure (make_figures writes <stem>.png and <stem>.pdf)
+STEMS = {fig_position_xz: "fig7_position_xz", fig_total_thrust: "fig8_total_thrust", fig_tracking: "fig9a_tracking",
+         fig_disturbance_estimate: "fig9b_disturbance_estimate", fig_xz_tube: "fig10b_xz_tube",
+         fig_bound: "fig10c_bound", fig_scene_3d: "fig1_scene_3d"}
 
 
 def make_figures(scenario, logs: dict, out_dir) -> list:
@@ -283,15 +293,12 @@ def make_figures(scenario, logs: dict, out_dir) -> list:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    paths += fig_position_xz(scenario, logs, out_dir)
-    paths += fig_total_thrust(scenario, logs, out_dir)
-    paths += fig_tracking(scenario, logs, out_dir)
-    paths += fig_disturbance_estimate(scenario, logs, out_dir)
-    if scenario.obstacles:
-        paths += fig_xz_tube(scenario, logs, out_dir)
-    paths += fig_bound(scenario, logs, out_dir)
-    if scenario.obstacles:
-        paths += fig_scene_3d(scenario, logs, out_dir)
+    for fn, stem in STEMS.items():
+        if fn in (fig_xz_tube, fig_scene_3d) and not scenario.obstacles:
+            continue
+        fig = fn(scenario, logs)
+        if fig is not None:
+            paths += _save(fig, out_dir, stem)
     return paths
 
 
@@ -324,35 +331,38 @@ def _campaign_box(ax, data, controllers):
     ax.grid(True, axis="y", alpha=0.3)
 
 
-def fig_campaign_rmse(spec, rows, out_dir):
+def fig_campaign_rmse(spec, rows):
     data = _campaign_values(rows, spec.controllers, "position_rmse_m")
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
     _campaign_box(ax, data, spec.controllers)
     ax.axhline(spec.success_rmse_m, color="k", ls="--", lw=1, label=f"success bound {spec.success_rmse_m:g} m")
     ax.set_ylabel("position RMSE [m]")
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(f"{spec.name}: position RMSE per sample ({spec.base.name}, {spec.n_samples} samples)")
-    return _save(fig, Path(out_dir), "campaign_rmse")
+    return fig
 
 
-def fig_campaign_clearance(spec, rows, out_dir):
+def fig_campaign_clearance(spec, rows):
     data = _campaign_values(rows, spec.controllers, "min_obstacle_clearance_m")
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
     _campaign_box(ax, data, spec.controllers)
     ax.axhline(0.0, color="k", lw=1, label="collision")
     ax.set_ylabel("worst obstacle clearance [m]")
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(f"{spec.name}: minimum clearance per sample")
-    return _save(fig, Path(out_dir), "campaign_clearance")
+    return fig
 
 
-def fig_campaign_success(spec, rows, out_dir):
+def fig_campaign_success(spec, rows):
     ctrls = spec.controllers
     n = [sum(r["controller"] == c for r in rows) for c in ctrls]
     ok = [sum(r["controller"] == c and r["success"] == "true" for r in rows) for c in ctrls]
     failed = [sum(r["controller"] == c and r["status"] != "ok" for r in rows) for c in ctrls]
     rate = [o / k if k else 0.0 for o, k in zip(ok, n)]
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
     bars = ax.bar(range(len(ctrls)), rate, color=[_color(c) or "tab:gray" for c in ctrls])
     for b, o, k, fl in zip(bars, ok, n, failed):
         ax.text(b.get_x() + b.get_width() / 2, b.get_height() + 0.01, f"{o}/{k}" + (f"\n({fl} failed)" if fl else ""),
@@ -363,14 +373,14 @@ def fig_campaign_success(spec, rows, out_dir):
     ax.set_ylabel("success rate")
     ax.set_title(f"{spec.name}: no collision and RMSE <= {spec.success_rmse_m:g} m")
     ax.grid(True, axis="y", alpha=0.3)
-    return _save(fig, Path(out_dir), "campaign_success")
+    return fig
 
 
 def campaign_figures(spec, rows, out_dir) -> list:
     """Summary figures of a campaign table (rows as read by ``campaign.read_table``); the paths."""
     out_dir = Path(out_dir)
-    paths = fig_campaign_rmse(spec, rows, out_dir)
+    paths = _save(fig_campaign_rmse(spec, rows), out_dir, "campaign_rmse")
     if spec.base.obstacles:
-        paths += fig_campaign_clearance(spec, rows, out_dir)
-    paths += fig_campaign_success(spec, rows, out_dir)
+        paths += _save(fig_campaign_clearance(spec, rows), out_dir, "campaign_clearance")
+    paths += _save(fig_campaign_success(spec, rows), out_dir, "campaign_success")
     return paths

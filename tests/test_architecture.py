@@ -31,3 +31,52 @@ def test_only_plotting_imports_matplotlib():
 
 def test_mujoco_only_in_mjcf_and_plant():
     assert set(_importers("mujoco")) <= {"core/mjcf.py", "systems/mujoco_plant.py"}, _importers("mujoco")
+
+
+def _loaded_after_import(module: str, watch=("mujoco", "pydrake", "matplotlib", "matplotlib.pyplot")) -> list:
+    """The ``watch`` packages in sys.modules after importing ``module`` alone (transitively)."""
+    code = f"import sys\nimport {module}\nprint([k for k in {tuple(watch)!r} if k in sys.modules])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return eval(out.stdout.strip())  # noqa: S307 - our own printed list
+
+
+def test_drake_plant_reaches_no_mujoco_transitively():
+    """The Drake reference plant is an independent check of the MuJoCo one: nothing it imports,
+    directly or through helpers (state maps, validation), may pull in mujoco."""
+    loaded = _loaded_after_import("dampc_drake.systems.drake_plant")
+    assert "pydrake" in loaded, "the check must see the imports (pydrake expected)"
+    assert "mujoco" not in loaded, f"dampc_drake.systems.drake_plant pulled in mujoco: {loaded}"
+
+
+def test_mujoco_plant_does_load_mujoco():
+    """The probe above can fail: the MuJoCo plant's import does load mujoco."""
+    assert "mujoco" in _loaded_after_import("dampc_drake.systems.mujoco_plant")
+
+
+def test_validation_layer_reaches_neither_drake_nor_mujoco():
+    """Scenario validation (schema, scenario, controller registry) imports no simulator."""
+    for mod in ("dampc_drake.schema", "dampc_drake.scenario", "dampc_drake.controllers",
+                "dampc_drake.builtin_scenarios"):
+        loaded = _loaded_after_import(mod)
+        assert not {"mujoco", "pydrake", "matplotlib"} & set(loaded), f"{mod} pulled in {loaded}"
+
+
+def test_plotting_sets_no_backend_at_import():
+    """Importing plotting neither imports pyplot nor picks a backend (figures are built from
+    ``matplotlib.figure.Figure``)."""
+    assert "matplotlib.pyplot" not in _loaded_after_import("dampc_drake.plotting")
+    assert "matplotlib.use(" not in (PKG / "plotting.py").read_text()
+
+
+def test_controller_names_written_once():
+    """The controller names live in the registry only: no other module spells the tuple."""
+    pat = re.compile(r"""\(\s*["']vanilla-mpc["']\s*,\s*["']l1-nmpc["']""")
+    hits = sorted(str(p.relative_to(PKG)) for p in PKG.rglob("*.py") if pat.search(p.read_text()))
+    assert hits == [], hits
+
+
+def test_no_hidden_vehicle_default():
+    """No module falls back to a default vehicle of its own (``params or QuadrotorParams()``)."""
+    pat = re.compile(r"or QuadrotorParams\(\)")
+    hits = sorted(str(p.relative_to(PKG)) for p in PKG.rglob("*.py") if pat.search(p.read_text()))
+    assert hits == [], hits

@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 from .params import QuadrotorParams
+from .validation import check_plant_extras
 
 _INTEGRATORS = ("RK4", "Euler", "implicit", "implicitfast")
 
@@ -35,18 +36,7 @@ def _vec(v) -> str:
     return " ".join(_f(x) for x in v)
 
 
-def _check_extras(com_offset, thrust_gain):
-    com = None
-    if com_offset is not None:
-        com = np.asarray(com_offset, dtype=float)
-        if com.shape != (3,) or not np.all(np.isfinite(com)):
-            raise ValueError(f"com_offset must be 3 finite numbers [m], got {com_offset!r}")
-    gain = None
-    if thrust_gain is not None:
-        gain = np.asarray(thrust_gain, dtype=float)
-        if gain.shape != (4,) or not np.all(np.isfinite(gain)) or np.any(gain <= 0):
-            raise ValueError(f"thrust_gain must be 4 positive finite numbers, got {thrust_gain!r}")
-    return com, gain
+_check_extras = check_plant_extras  # shared with systems/drake_plant.py (core/validation.py)
 
 
 def quadrotor_mjcf(params: QuadrotorParams, time_step: float = 1e-3,

@@ -37,7 +37,8 @@ from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, Leaf
 
 from ..core.lie import quat_to_rot
 from ..core.params import ND, NU, NX, QuadrotorParams, check_state, hover_state
-from .mujoco_plant import check_input
+from ..core.state_maps import com_from_origin, origin_from_com
+from ..core.validation import check_input, check_plant_extras
 
 ExternallyAppliedSpatialForce = ExternallyAppliedSpatialForce_[float]
 
@@ -50,21 +51,21 @@ class _InputCheck(LeafSystem):
         self._com = np.zeros(3) if com is None else np.asarray(com, float).copy()
         self._lo, self._hi = float(params.u_min), float(params.u_max)
         self._body_index = body_index
-        self.DeclareVectorInputPort("rotor_thrust", NU)
-        self.DeclareVectorInputPort("disturbance_wrench", ND)
+        self._u_in = self.DeclareVectorInputPort("rotor_thrust", NU)
+        self._d_in = self.DeclareVectorInputPort("disturbance_wrench", ND)
         self.DeclareVectorOutputPort("thrust", NU, self._calc_thrust)
         self.DeclareAbstractOutputPort(
             "spatial_forces", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]), self._calc_forces)
 
     def _calc_thrust(self, context, output: BasicVector):
-        port = self.get_input_port(0)
+        port = self._u_in
         if not port.HasValue(context):
             raise RuntimeError("DrakeQuadrotor: input port 'rotor_thrust' is not connected")
         u = check_input("rotor_thrust", port.Eval(context), NU)
         output.SetFromVector(np.clip(u, self._lo, self._hi))
 
     def _calc_forces(self, context, output):
-        port = self.get_input_port(1)
+        port = self._d_in
         d = check_input("disturbance_wrench", port.Eval(context), ND) if port.HasValue(context) \
             else np.zeros(ND)
         f = ExternallyAppliedSpatialForce()
@@ -80,11 +81,11 @@ class _StateOut(LeafSystem):
     def __init__(self, com=None):
         super().__init__()
         self._com = com
-        self.DeclareVectorInputPort("plant_state", 13)
+        self._in = self.DeclareVectorInputPort("plant_state", NX)
         self.DeclareVectorOutputPort("state", NX, self._calc)
 
     def _calc(self, context, output: BasicVector):
-        s = self.get_input_port(0).Eval(context)
+        s = self._in.Eval(context)
         output.SetFromVector(plant_to_x(s, self._com))
 
 
@@ -95,13 +96,9 @@ def plant_to_x(s, com=None) -> np.ndarray:
     R = quat_to_rot(q)
     Rt = R.T
     x = np.empty(NX)
-    x[:3] = s[4:7]
     x[3:7] = q
-    x[7:10] = Rt @ s[10:13]
     x[10:13] = Rt @ s[7:10]
-    if com is not None:
-        x[:3] = s[4:7] + R @ com
-        x[7:10] += np.cross(x[10:13], com)
+    x[:3], x[7:10] = com_from_origin(s[4:7], R, Rt @ s[10:13], x[10:13], com)
     return x
 
 
@@ -112,9 +109,8 @@ def x_to_plant(x, com=None) -> np.ndarray:
     x = check_state(x)
     q = x[3:7] / np.linalg.norm(x[3:7])
     R = quat_to_rot(q)
-    if com is None:
-        return np.concatenate([q, x[:3], R @ x[10:13], R @ x[7:10]])
-    return np.concatenate([q, x[:3] - R @ com, R @ x[10:13], R @ (x[7:10] - np.cross(x[10:13], com))])
+    p_o, v_o = origin_from_com(x[:3], R, x[7:10], x[10:13], com)
+    return np.concatenate([q, p_o, R @ x[10:13], R @ v_o])
 
 
 class DrakeQuadrotor(Diagram):
@@ -124,9 +120,8 @@ class DrakeQuadrotor(Diagram):
                  com_offset=None, thrust_gain=None):
         super().__init__()
         self.params = params
-        from ..core.mjcf import _check_extras  # noqa: PLC0415 (validation only)
 
-        com, gain = _check_extras(com_offset, thrust_gain)
+        com, gain = check_plant_extras(com_offset, thrust_gain)
         self._com = com if com is not None and np.any(com) else None
         gain = np.ones(4) if gain is None else gain
         if not (np.isfinite(time_step) and time_step >= 0):

@@ -45,8 +45,8 @@ class L1AugmentationSystem(LeafSystem):
             raise ValueError(f"offset must be >= 0 [s], got {offset!r}")
         x0 = hover_state() if initial_state is None else initial_state
         self._s0 = self.aug.initial(x0)
-        self.DeclareVectorInputPort("plant_state", NX)
-        self.DeclareVectorInputPort("mpc_input", NU)
+        self._x_in = self.DeclareVectorInputPort("plant_state", NX)
+        self._u_in = self.DeclareVectorInputPort("mpc_input", NU)
         self._index = self.DeclareDiscreteState(BasicVector(self._s0))
         self.DeclarePeriodicDiscreteUpdateEvent(self.l1.Ts, float(offset), self._update)
         deps = {self.discrete_state_ticket(self._index)}
@@ -63,7 +63,7 @@ class L1AugmentationSystem(LeafSystem):
 
     def _update(self, context, discrete_state):
         s = context.get_discrete_state(self._index).get_value()
-        xp, up = self.get_input_port(0), self.get_input_port(1)
+        xp, up = self._x_in, self._u_in
         if not xp.HasValue(context) or not up.HasValue(context):
             raise RuntimeError("L1AugmentationSystem: input ports 'plant_state' and 'mpc_input' must be connected")
         s_next, _ = self.aug.update(s, xp.Eval(context), up.Eval(context))

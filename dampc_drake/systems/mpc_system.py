@@ -34,7 +34,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..core.mpc import STATUS_CODES, MpcController
-from ..core.params import hover_state
+from ..core.params import ND, NX, hover_state
 
 LOG = logging.getLogger("dampc_drake.mpc")
 
@@ -51,16 +51,17 @@ class MpcSystem(LeafSystem):
         self.controller = controller
         S = controller.settings
         self.is_da = S.mode == "da"
-        self.DeclareVectorInputPort("plant_state", 13)
+        self._plant_state = self.DeclareVectorInputPort("plant_state", NX)
+        self._nominal_state = self._disturbance = None  # DA-MPC only
         if self.is_da:
-            self.DeclareVectorInputPort("nominal_state", 13)
-            self.DeclareVectorInputPort("disturbance_estimate", 6)
+            self._nominal_state = self.DeclareVectorInputPort("nominal_state", NX)
+            self._disturbance = self.DeclareVectorInputPort("disturbance_estimate", ND)
         hover = controller.safe_input(None)
         self._iu = self.DeclareDiscreteState(hover)
-        self._ix = self.DeclareDiscreteState(np.full(13, np.nan))
+        self._ix = self.DeclareDiscreteState(np.full(NX, np.nan))
         self._is = self.DeclareDiscreteState(np.array([-1.0, 0.0, 0.0, np.nan, 0.0, 0.0]))
         self._iw = self.DeclareAbstractState(AbstractValue.Make(controller.initial_warm_start()))
-        self._ntraj = (S.N + 1) * 13
+        self._ntraj = (S.N + 1) * NX
         self._it = self.DeclareDiscreteState(np.full(self._ntraj, np.nan))
         self.DeclareStateOutputPort("rotor_thrust", self._iu)
         self.DeclareStateOutputPort("predicted_state", self._ix)
@@ -72,7 +73,7 @@ class MpcSystem(LeafSystem):
     def _initialize(self, context, state):
         """Simulator initialisation: a converged cold solve from the plant state (x_n = x_r and
         d_hat = 0 at that instant), stored as the warm start and the first input."""
-        x0 = self.get_input_port(0).Eval(context)
+        x0 = self._plant_state.Eval(context)
         step = self.controller.initial_plan(x0, context.get_time() + self.state_time_shift)
         if step.status in ("unsafe_state", "failed"):
             LOG.warning("MPC initial plan: %s; starting from hover", step.status)
@@ -82,11 +83,11 @@ class MpcSystem(LeafSystem):
 
     def _update(self, context, state):
         t = context.get_time() + self.state_time_shift
-        x_meas = self.get_input_port(0).Eval(context)
+        x_meas = self._plant_state.Eval(context)
         d_hat = None
         if self.is_da:
-            x_start = self.get_input_port(1).Eval(context)
-            d_hat = self.get_input_port(2).Eval(context)
+            x_start = self._nominal_state.Eval(context)
+            d_hat = self._disturbance.Eval(context)
         else:
             x_start = x_meas
         warm = context.get_abstract_state(self._iw).get_value()

@@ -36,16 +36,12 @@ from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from ..core.lie import quat_to_rot
 from ..core.mjcf import load_model
-from ..core.validation import finite_vector
+from ..core.state_maps import com_from_origin, origin_from_com
+from ..core.validation import check_input
 from ..core.params import ND, NU, NX, QuadrotorParams, check_state, hover_state
 from ._context import own_context
 
 _SIG = mujoco.mjtState.mjSTATE_INTEGRATION
-
-
-def check_input(name: str, value, size: int) -> np.ndarray:
-    """Validated float copy of an input vector: right size and finite, else ValueError naming it."""
-    return finite_vector(f"input '{name}'", np.ravel(value), size)
 
 
 class MujocoQuadrotor(LeafSystem):
@@ -69,8 +65,8 @@ class MujocoQuadrotor(LeafSystem):
         x0 = hover_state() if initial_state is None else initial_state
         self._x0 = check_state(x0, "initial_state")
         self._state_index = self.DeclareDiscreteState(self.mj_state_from_x(x0))
-        self.DeclareVectorInputPort("rotor_thrust", NU)
-        self.DeclareVectorInputPort("disturbance_wrench", ND)
+        self._u_in = self.DeclareVectorInputPort("rotor_thrust", NU)
+        self._d_in = self.DeclareVectorInputPort("disturbance_wrench", ND)
         self.DeclareVectorOutputPort("state", NX, self._calc_state,
                                      prerequisites_of_calc={self.xd_ticket()})
         self.DeclarePeriodicDiscreteUpdateEvent(self.time_step, 0.0, self._update)
@@ -82,14 +78,13 @@ class MujocoQuadrotor(LeafSystem):
         q = x[3:7] / np.linalg.norm(x[3:7])
         d = self._data
         mujoco.mj_resetData(self.model, d)
-        d.qpos[:3] = x[:3]
+        R = quat_to_rot(q)
+        # x is the CoM state; MuJoCo's free joint is at the body origin (core/state_maps.py)
+        p_o, v_o = origin_from_com(x[:3], R, x[7:10], x[10:13], self._com)
+        d.qpos[:3] = p_o
         d.qpos[3:7] = q
-        d.qvel[:3] = quat_to_rot(q) @ x[7:10]
+        d.qvel[:3] = R @ v_o
         d.qvel[3:6] = x[10:13]
-        if self._com is not None:  # x is the CoM state; MuJoCo's free joint is at the body origin
-            R = quat_to_rot(q)
-            d.qpos[:3] = x[:3] - R @ self._com
-            d.qvel[:3] = R @ (x[7:10] - np.cross(x[10:13], self._com))
         s = np.empty(self._nstate)
         mujoco.mj_getState(self.model, d, s, _SIG)
         return s
@@ -100,13 +95,11 @@ class MujocoQuadrotor(LeafSystem):
         qpos = s[self._iq:self._iq + 7]
         qvel = s[self._iv:self._iv + 6]
         x = np.empty(NX)
-        x[:7] = qpos
-        x[7:10] = quat_to_rot(np.ascontiguousarray(qpos[3:7])).T @ qvel[:3]
+        R = quat_to_rot(np.ascontiguousarray(qpos[3:7]))
+        x[3:7] = qpos[3:7]
         x[10:13] = qvel[3:6]
-        if self._com is not None:  # report the CoM frame (module docstring)
-            R = quat_to_rot(np.ascontiguousarray(qpos[3:7]))
-            x[:3] = qpos[:3] + R @ self._com
-            x[7:10] += np.cross(x[10:13], self._com)
+        # report the CoM frame (module docstring; core/state_maps.py)
+        x[:3], x[7:10] = com_from_origin(qpos[:3], R, R.T @ qvel[:3], x[10:13], self._com)
         return x
 
     @property
@@ -132,11 +125,11 @@ class MujocoQuadrotor(LeafSystem):
         output.SetFromVector(self.x_from_mj_state(context.get_discrete_state(self._state_index).value()))
 
     def _update(self, context, discrete_state):
-        u_port = self.get_input_port(0)
+        u_port = self._u_in
         if not u_port.HasValue(context):
             raise RuntimeError("MujocoQuadrotor: input port 'rotor_thrust' is not connected")
         u = check_input("rotor_thrust", u_port.Eval(context), NU)
-        d_port = self.get_input_port(1)
+        d_port = self._d_in
         d_W = check_input("disturbance_wrench", d_port.Eval(context), ND) if d_port.HasValue(context) \
             else np.zeros(ND)
         m, d = self.model, self._data

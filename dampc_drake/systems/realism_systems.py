@@ -21,7 +21,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..core import estimation as est
-from ..core.params import QuadrotorParams
+from ..core.params import NU, NX, QuadrotorParams
 from ._context import own_context
 
 
@@ -33,7 +33,7 @@ class MocapSensor(LeafSystem):
         super().__init__()
         self.seed, self.period = int(seed), float(period)
         self.position_std, self.attitude_std = float(position_std), float(attitude_std)
-        self.DeclareVectorInputPort("plant_state", 13)
+        self._x_in = self.DeclareVectorInputPort("plant_state", NX)
         self._i = self.DeclareDiscreteState(np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
         self.DeclareStateOutputPort("pose", self._i)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, float(offset), self._update)
@@ -45,7 +45,7 @@ class MocapSensor(LeafSystem):
 
     def _update(self, context, discrete_state):
         seq = int(context.get_discrete_state(self._i).get_value()[7]) + 1
-        x = np.asarray(self.get_input_port(0).Eval(context), float)
+        x = np.asarray(self._x_in.Eval(context), float)
         discrete_state.get_mutable_vector(self._i).SetFromVector(self.measure(x, seq))
 
     def set_initial(self, context, x0) -> np.ndarray:
@@ -68,7 +68,7 @@ class ImuSensor(LeafSystem):
         self.gwalk = s["gyro_bias_walk"] * math.sqrt(dt)
         self.awalk = s["accel_bias_walk"] * math.sqrt(dt)
         self.gbias0, self.abias0 = s["gyro_bias_std"], s["accel_bias_std"]
-        self.DeclareVectorInputPort("plant_state", 13)
+        self._x_in = self.DeclareVectorInputPort("plant_state", NX)
         self._i = self.DeclareDiscreteState(np.zeros(13 + 6 + 6 + 1))
         self.DeclareVectorOutputPort("imu", 6, self._calc, prerequisites_of_calc={self.xd_ticket()})
         self.DeclarePeriodicDiscreteUpdateEvent(self.dt, float(offset), self._update)
@@ -78,7 +78,7 @@ class ImuSensor(LeafSystem):
 
     def _update(self, context, discrete_state):
         s = np.array(context.get_discrete_state(self._i).get_value())
-        x = np.asarray(self.get_input_port(0).Eval(context), float)
+        x = np.asarray(self._x_in.Eval(context), float)
         tick = int(s[25]) + 1
         n = est.normals(self.seed, est.STREAM_IMU, tick, 12)
         bg = s[13:16] + self.gwalk * n[6:9]
@@ -105,8 +105,8 @@ class StateEstimatorSystem(LeafSystem):
     def __init__(self, estimator: est.StateEstimator, offset: float):
         super().__init__()
         self.estimator = estimator
-        self.DeclareVectorInputPort("imu", 6)
-        self.DeclareVectorInputPort("pose", 8)
+        self._imu_in = self.DeclareVectorInputPort("imu", 6)
+        self._pose_in = self.DeclareVectorInputPort("pose", 8)
         self._i = self.DeclareDiscreteState(np.zeros(est.EST_SIZE))
         self.DeclareVectorOutputPort("state_estimate", 13, self._calc, prerequisites_of_calc={self.xd_ticket()})
         self.DeclarePeriodicDiscreteUpdateEvent(estimator.dt, float(offset), self._update)
@@ -116,8 +116,8 @@ class StateEstimatorSystem(LeafSystem):
 
     def _update(self, context, discrete_state):
         s = context.get_discrete_state(self._i).get_value()
-        imu = self.get_input_port(0).Eval(context)
-        pose = self.get_input_port(1).Eval(context)
+        imu = self._imu_in.Eval(context)
+        pose = self._pose_in.Eval(context)
         s1 = self.estimator.update(s, imu[0:3], imu[3:6], pose[0:3], pose[3:7], pose[7])
         if np.all(np.isfinite(s1)):
             discrete_state.get_mutable_vector(self._i).SetFromVector(s1)
@@ -146,8 +146,8 @@ class LatencyBuffer(LeafSystem):
                  u0=None, offset: float = 0.0, capacity: int = 64):
         super().__init__()
         self.dt, self.nper, self.n, self.measured, self.cap = float(dt), int(nper), int(fixed_steps), bool(measured), int(capacity)
-        self.DeclareVectorInputPort("u_in", 4)
-        self.DeclareVectorInputPort("solver_stats", 6)
+        self._u_in = self.DeclareVectorInputPort("u_in", NU)
+        self._stats_in = self.DeclareVectorInputPort("solver_stats", 6)
         init = np.full(4 + 6 * self.cap, -1.0)
         init[0:4] = np.zeros(4) if u0 is None else np.asarray(u0, float)
         self._i = self.DeclareDiscreteState(init)
@@ -167,11 +167,11 @@ class LatencyBuffer(LeafSystem):
         k = int(round(context.get_time() / self.dt - 0.5))  # plant step of this event (offset < dt)
         slots = s[4:].reshape(self.cap, 6)
         if k % self.nper == 0:
-            n = self.delay_steps(self.get_input_port(1).Eval(context)[2])
+            n = self.delay_steps(self._stats_in.Eval(context)[2])
             free = np.flatnonzero(slots[:, 0] < 0)
             j = int(free[0]) if free.size else int(np.argmin(slots[:, 0]))
             slots[j, 0], slots[j, 1] = k, k + n
-            slots[j, 2:6] = self.get_input_port(0).Eval(context)
+            slots[j, 2:6] = self._u_in.Eval(context)
         due = np.flatnonzero((slots[:, 0] >= 0) & (slots[:, 1] <= k))
         if due.size:
             j = int(due[np.argmax(slots[due, 0])])
@@ -194,14 +194,14 @@ class RotorLag(LeafSystem):
         self.tau, self.dt = float(tau), float(dt)
         self.alpha = 1.0 - math.exp(-self.dt / self.tau)
         self.u_min, self.u_max = float(u_min), float(u_max)
-        self.DeclareVectorInputPort("u_cmd", 4)
+        self._u_in = self.DeclareVectorInputPort("u_cmd", NU)
         self._i = self.DeclareDiscreteState(np.asarray(u0, float))
         self.DeclareStateOutputPort("thrust", self._i)
         self.DeclarePeriodicDiscreteUpdateEvent(self.dt, float(offset), self._update)
 
     def _update(self, context, discrete_state):
         T = context.get_discrete_state(self._i).get_value()
-        u = np.clip(self.get_input_port(0).Eval(context), self.u_min, self.u_max)
+        u = np.clip(self._u_in.Eval(context), self.u_min, self.u_max)
         discrete_state.get_mutable_vector(self._i).SetFromVector(T + self.alpha * (u - T))
 
 
