@@ -75,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "the MPC knots only (intersample false)")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.add_argument("--no-replay", action="store_true", help="skip the Meshcat HTML replays")
-    c = sub.add_parser("campaign", help="Monte Carlo campaign of a scenario family on Dask (see dampc_drake/campaign.py)")
+    c = sub.add_parser("campaign", help="Monte Carlo campaign of a scenario family on Dask (see dampc_drake/campaign/)")
     c.add_argument("spec", help="campaign spec .yaml/.json")
     c.add_argument("--out", default=None, help="output directory (default: campaigns/<spec stem>); re-running resumes")
     c.add_argument("--workers", type=int, default=None, help="LocalCluster process workers (default: one per core)")
