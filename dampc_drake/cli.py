@@ -44,7 +44,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from dampc_drake.scenario import CONTROLLERS, PLANTS
+    from dampc_drake.controllers import NAMES as CONTROLLERS
+    from dampc_drake.scenario import PLANTS
 
     p = _Parser(
         prog="dampc",
@@ -77,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "body = eq. 37b)")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.add_argument("--no-replay", action="store_true", help="skip the Meshcat HTML replays")
-    c = sub.add_parser("campaign", help="Monte Carlo campaign of a scenario family on Dask (see dampc_drake/campaign.py)")
+    c = sub.add_parser("campaign", help="Monte Carlo campaign of a scenario family on Dask (see dampc_drake/campaign/)")
     c.add_argument("spec", help="campaign spec .yaml/.json")
     c.add_argument("--out", default=None, help="output directory (default: campaigns/<spec stem>); re-running resumes")
     c.add_argument("--workers", type=int, default=None, help="LocalCluster process workers (default: one per core)")

@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 from .params import QuadrotorParams
+from .validation import check_plant_extras
 
 _INTEGRATORS = ("RK4", "Euler", "implicit", "implicitfast")
 
@@ -35,21 +36,10 @@ def _vec(v) -> str:
     return " ".join(_f(x) for x in v)
 
 
-def _check_extras(com_offset, thrust_gain):
-    com = None
-    if com_offset is not None:
-        com = np.asarray(com_offset, dtype=float)
-        if com.shape != (3,) or not np.all(np.isfinite(com)):
-            raise ValueError(f"com_offset must be 3 finite numbers [m], got {com_offset!r}")
-    gain = None
-    if thrust_gain is not None:
-        gain = np.asarray(thrust_gain, dtype=float)
-        if gain.shape != (4,) or not np.all(np.isfinite(gain)) or np.any(gain <= 0):
-            raise ValueError(f"thrust_gain must be 4 positive finite numbers, got {thrust_gain!r}")
-    return com, gain
+_check_extras = check_plant_extras  # shared with systems/drake_plant.py (core/validation.py)
 
 
-def quadrotor_mjcf(params: QuadrotorParams | None = None, time_step: float = 1e-3,
+def quadrotor_mjcf(params: QuadrotorParams, time_step: float = 1e-3,
                    integrator: str = "RK4", com_offset=None, thrust_gain=None) -> str:
     """MJCF string of the quadrotor (see module docstring).
 
@@ -58,7 +48,6 @@ def quadrotor_mjcf(params: QuadrotorParams | None = None, time_step: float = 1e-
     origin, the rotor sites staying at the geometric ``params.rotor_positions``; ``thrust_gain`` (4)
     scales motor i's gear (thrust and yaw torque) so rotor i produces gain_i times its (clipped) ctrl.
     """
-    params = params or QuadrotorParams()
     com, gain = _check_extras(com_offset, thrust_gain)
     if not (np.isfinite(time_step) and time_step > 0):
         raise ValueError(f"time_step must be a positive finite number [s], got {time_step!r}")
@@ -111,7 +100,7 @@ def quadrotor_mjcf(params: QuadrotorParams | None = None, time_step: float = 1e-
 """
 
 
-def load_model(params: QuadrotorParams | None = None, time_step: float = 1e-3,
+def load_model(params: QuadrotorParams, time_step: float = 1e-3,
                integrator: str = "RK4", com_offset=None, thrust_gain=None) -> mujoco.MjModel:
     """Compiled ``MjModel`` of :func:`quadrotor_mjcf`."""
     return mujoco.MjModel.from_xml_string(quadrotor_mjcf(params, time_step, integrator, com_offset, thrust_gain))
