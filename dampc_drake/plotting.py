@@ -60,6 +60,46 @@ def _save(fig, out_dir: Path, stem: str) -> list:
     return paths
 
 
+save_figure = _save  # public name: robot_runner saves its figures the same way
+
+
+def fig_robot_state_input(scenario, logs: dict, nq: int) -> Figure:
+    """Any robot (``robot_runner``): each state coordinate (q then v) and the inputs against time,
+    one line per controller, the regulation target dashed."""
+    nx = next(iter(logs.values()))["x"].shape[1]
+    fig = Figure(figsize=(7, 1.8 * (nx + 1)))
+    axes = fig.subplots(nx + 1, 1, sharex=True)
+    for c, log in logs.items():
+        for i in range(nx):
+            axes[i].plot(log["t"], log["x"][:, i], label=c)
+            axes[i].axhline(log["x_ref"][i], color="k", lw=0.6, ls="--")
+            axes[i].set_ylabel(f"{'q' if i < nq else 'v'}{i % nq}")
+        axes[nx].plot(log["t"], log["u"], label=c)
+    axes[nx].set_ylabel("u")
+    axes[nx].set_xlabel("t [s]")
+    axes[0].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
+    fig.suptitle(f"{scenario.name}: state and input")
+    return fig
+
+
+def fig_robot_estimate(scenario, logs: dict, nq: int) -> Figure | None:
+    """Any robot: the NDOB's generalised-force estimate (eq. 13-18) against the applied one."""
+    da = {c: log for c, log in logs.items() if not np.all(np.isnan(log["d_hat"]))}
+    if not da:
+        return None
+    fig = Figure(figsize=(7, 2.2 * nq))
+    axes = np.atleast_1d(fig.subplots(nq, 1, sharex=True))
+    for c, log in da.items():
+        for i in range(nq):
+            axes[i].plot(log["t"], log["tau_d"][:, i], "k", lw=1.0, label="applied tau_d")
+            axes[i].plot(log["t"], log["d_hat"][:, i], "--", label=f"d_hat ({c})")
+            axes[i].set_ylabel(f"generalized force {i}")
+    axes[0].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"{scenario.name}: NDOB estimate (eq. 13-18) vs applied disturbance")
+    return fig
+
+
 def _title(scenario, text):
     fast = " (--fast)" if getattr(scenario, "is_fast", False) else ""
     return f"{scenario.name}{fast}: {text}"

@@ -40,42 +40,13 @@ def robot_metrics(log: dict, nq: int, duration: float) -> dict:
 
 
 def robot_figures(scenario, logs: dict, nq: int, out: Path) -> list:
-    from dampc_drake.plotting import plt  # the one module that imports matplotlib
+    """``state_input`` and (with an observer) ``estimate``, as PNG and PDF (``plotting``)."""
+    from dampc_drake.plotting import fig_robot_estimate, fig_robot_state_input, save_figure
 
-    files = []
-    nx = next(iter(logs.values()))["x"].shape[1]
-    fig, axes = plt.subplots(nx + 1, 1, figsize=(7, 1.8 * (nx + 1)), sharex=True)
-    for c, log in logs.items():
-        for i in range(nx):
-            axes[i].plot(log["t"], log["x"][:, i], label=c)
-            axes[i].axhline(log["x_ref"][i], color="k", lw=0.6, ls="--")
-            axes[i].set_ylabel(f"{'q' if i < nq else 'v'}{i % nq}")
-        axes[nx].plot(log["t"], log["u"], label=c)
-    axes[nx].set_ylabel("u")
-    axes[nx].set_xlabel("t [s]")
-    axes[0].legend()
-    fig.suptitle(f"{scenario.name}: state and input")
-    for ext in ("png", "pdf"):
-        p = out / f"state_input.{ext}"
-        fig.savefig(p, dpi=120)
-        files.append(p)
-    plt.close(fig)
-    da = {c: log for c, log in logs.items() if not np.all(np.isnan(log["d_hat"]))}
-    if da:
-        fig, axes = plt.subplots(nq, 1, figsize=(7, 2.2 * nq), sharex=True)
-        for c, log in da.items():
-            for i in range(nq):
-                axes[i].plot(log["t"], log["tau_d"][:, i], "k", lw=1.0, label="applied tau_d")
-                axes[i].plot(log["t"], log["d_hat"][:, i], "--", label=f"d_hat ({c})")
-                axes[i].set_ylabel(f"generalized force {i}")
-        axes[0].legend()
-        axes[-1].set_xlabel("t [s]")
-        fig.suptitle(f"{scenario.name}: NDOB estimate (eq. 13-18) vs applied disturbance")
-        for ext in ("png", "pdf"):
-            p = out / f"estimate.{ext}"
-            fig.savefig(p, dpi=120)
-            files.append(p)
-        plt.close(fig)
+    files = save_figure(fig_robot_state_input(scenario, logs, nq), out, "state_input")
+    fig = fig_robot_estimate(scenario, logs, nq)
+    if fig is not None:
+        files += save_figure(fig, out, "estimate")
     return files
 
 
