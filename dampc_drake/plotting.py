@@ -423,4 +423,32 @@ def campaign_figures(spec, rows, out_dir) -> list:
     if spec.base.obstacles:
         paths += _save(fig_campaign_clearance(spec, rows), out_dir, "campaign_clearance")
     paths += _save(fig_campaign_success(spec, rows), out_dir, "campaign_success")
+    if getattr(spec, "noise_levels", None):
+        paths += _save(fig_campaign_noise(spec, rows), out_dir, "campaign_noise")
     return paths
+
+
+def fig_campaign_noise(spec, rows):
+    """Position RMSE against the sensor-noise level (``noise_levels`` campaigns): median and the
+    10-90 % range per controller."""
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
+    levels = sorted(set(spec.noise_levels))
+    for c in spec.controllers:
+        med, lo, hi = [], [], []
+        for lv in levels:
+            v = np.array([float(r["position_rmse_m"]) for r in rows if r["controller"] == c and r["status"] == "ok"
+                          and r.get("position_rmse_m", "") != "" and float(r["noise_scale"]) == lv])
+            v = v[np.isfinite(v)]
+            med.append(np.median(v) if v.size else np.nan)
+            lo.append(np.percentile(v, 10) if v.size else np.nan)
+            hi.append(np.percentile(v, 90) if v.size else np.nan)
+        ax.plot(levels, med, "o-", color=_color(c), label=_label(c))
+        ax.fill_between(levels, lo, hi, color=_color(c) or "tab:gray", alpha=0.15, lw=0)
+    ax.set_xscale("log")
+    ax.set_xlabel("sensor noise (x the realistic preset)")
+    ax.set_ylabel("position RMSE [m] (median, 10-90 %)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(f"{spec.name}: tracking against sensor noise ({spec.base.name})")
+    return fig

@@ -484,6 +484,9 @@ class CampaignDoc(BaseModel):
     disturbance: CampaignDisturbanceDoc | None = None
     mismatch: CampaignMismatchDoc | None = None
     obstacle_field: CampaignObstacleFieldDoc | None = None
+    # realistic-loop campaigns: sample i flies noise_levels[i % len] x the sensor noise, with its own
+    # sensor seed; the base's realism block (or the --realistic preset when it has none)
+    noise_levels: Annotated[list[_num(0.0, 100.0)], Field(min_length=1, max_length=20)] | None = None
     fail_samples: Annotated[list[Annotated[int, Field(ge=0, le=MAX_SAMPLES)]], Field(max_length=MAX_SAMPLES)] = []
 
     @model_validator(mode="after")

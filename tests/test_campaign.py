@@ -304,3 +304,19 @@ def test_running_scheduler_is_used_unchanged(serial_run, tmp_path):
         res = campaign.run_campaign(spec, tmp_path, scheduler=cl.scheduler_address, progress=False, figures=False)
         assert cl.scheduler.status.name == "running"
     assert res.executed == 4 and campaign.compare_tables(serial_run.rows[:4], res.rows) == []
+
+
+def test_noise_levels_cycle_with_their_own_sensor_seeds():
+    """``noise_levels``: sample i flies level i % n of the realistic preset with its own seed."""
+    from dampc_drake.campaign import CampaignSpec
+    from dampc_drake.realism import REALISTIC
+
+    spec = CampaignSpec.from_dict({"base": "scenario2", "n_samples": 6, "seed": 3, "duration": 0.2,
+                                   "noise_levels": [0.3, 1.0, 3.0]})
+    scen = [spec.sample_scenario(i) for i in range(6)]
+    assert [s.realism.noise_scale for s in scen] == [0.3, 1.0, 3.0, 0.3, 1.0, 3.0]
+    assert len({s.realism.seed for s in scen}) == 6, "every sample has its own sensor seed"
+    assert scen[0].realism.model_copy(update={"noise_scale": 1.0, "seed": REALISTIC.seed}) == REALISTIC
+    again = CampaignSpec.from_dict({"base": "scenario2", "n_samples": 6, "seed": 3, "duration": 0.2,
+                                    "noise_levels": [0.3, 1.0, 3.0]})
+    assert [again.sample_scenario(i).realism.seed for i in range(6)] == [s.realism.seed for s in scen]

@@ -37,6 +37,9 @@ Spec (YAML or JSON; unknown, mistyped, non-finite or out-of-range fields are one
       along: [0.2, 0.8]          # each centre at the fraction U(lo, hi) of the line from p0 to p1 ...
       lateral: 0.3               # ... plus U(-l, l) [m] in y (and in z for a sphere)
       start_clearance: 0.1       # m; an obstacle closer than radius + vehicle radius + this to p(0) is dropped
+    noise_levels: [0.3, 1.0, 3.0]  # realistic loop: sample i flies noise_levels[i % 3] x the sensor noise of
+                                 # the base's realism block (the --realistic preset if it has none), with
+                                 # its own sensor seed (columns noise_scale, sensor_seed)
     fail_samples: []             # testing aid: the tasks of these samples raise (recorded as failed)
 
 Determinism: sample i's random numbers come from ``default_rng(SeedSequence(seed, spawn_key=(i,)))``

@@ -15,7 +15,7 @@ import numpy as np
 from dampc_drake.scenario import Scenario
 
 from .spec import CampaignSpec
-from .summary import summarize, summary_markdown
+from .summary import summarize, summarize_by_noise, summary_markdown
 from .table import (CSV_NAME, FAILED_SOLVE_CODE, HASH_COLUMN, METRIC_COLUMNS, RESULT_COLUMNS, _cell,
                     _write_table, check_table)
 
@@ -212,12 +212,15 @@ def run_campaign(spec: CampaignSpec, out_dir, workers: int | None = None, schedu
                    key=lambda r: (int(r["sample"]), order[r["controller"]]))
     _write_table(table, columns, final)
     summary = summarize(spec, final)
+    by_noise = summarize_by_noise(spec, final)
     wall = time.perf_counter() - wall0
     files = [table, out / "spec.json", out / "summary.json", out / "summary.md"]
-    (out / "summary.json").write_text(json.dumps({"spec": spec.raw, "controllers": summary,
-                                                  "executed_tasks": counts["tasks"], "skipped_tasks": skipped},
-                                                 indent=2) + "\n")
-    (out / "summary.md").write_text(summary_markdown(spec, summary, wall))
+    doc = {"spec": spec.raw, "controllers": summary, "executed_tasks": counts["tasks"], "skipped_tasks": skipped,
+           "wall_time_s": wall, "runs_per_hour": 3600.0 * counts["tasks"] / wall if counts["tasks"] else None}
+    if by_noise is not None:
+        doc["by_noise_level"] = by_noise
+    (out / "summary.json").write_text(json.dumps(doc, indent=2) + "\n")
+    (out / "summary.md").write_text(summary_markdown(spec, summary, wall, by_noise))
     if figures and final:
         from dampc_drake.plotting import campaign_figures
 

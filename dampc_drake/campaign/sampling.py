@@ -61,6 +61,9 @@ def sample_params(spec, i: int) -> dict:
     f = spec.obstacle_field
     if f:  # drawn after everything else, so campaigns without a field keep their samples
         out.update(_field_params(spec, f, rng))
+    if spec.noise_levels:
+        out["noise_scale"] = spec.noise_levels[int(i) % len(spec.noise_levels)]
+        out["sensor_seed"] = int(rng.integers(0, 2 ** 31 - 1))
     return {k: float(v) for k, v in out.items()}
 
 def _field_params(spec, f: dict, rng) -> dict:
@@ -116,6 +119,9 @@ def sample_scenario(spec, i: int) -> Scenario:
             Obstacle("sphere" if p[f"obs{k}_kind"] == 1 else "cylinder",
                      (p[f"obs{k}_x"], p[f"obs{k}_y"], p[f"obs{k}_z"]), p[f"obs{k}_r"])
             for k in range(n_max) if p[f"obs{k}_kind"] > 0)
+    if spec.noise_levels:
+        changes["realism"] = spec.base.realism.model_copy(
+            update={"noise_scale": p["noise_scale"], "seed": int(p["sensor_seed"])})
     if spec.disturbance:
         ax = ("fx", "fy", "fz", "tx", "ty", "tz")
         changes["disturbance"] = profiles.SinusoidalWrench(

@@ -29,6 +29,7 @@ class CampaignSpec:
     fail_samples: tuple
     raw: dict  # the resolved spec as plain data (spec.json)
     obstacle_field: dict | None = None  # normalised ranges (module docstring), None = the base's obstacles
+    noise_levels: tuple | None = None  # realistic loop: sample i flies noise_levels[i % len] (module docstring)
 
     @classmethod
     def from_dict(cls, data, default_name: str = "campaign") -> "CampaignSpec":
@@ -66,10 +67,19 @@ class CampaignSpec:
                "fail_samples": list(fails), "n_samples": doc.n_samples}
         if field is not None:  # only when given, so that older campaigns keep their spec hash
             raw["obstacle_field"] = field
+        levels = None
+        if doc.noise_levels is not None:
+            levels = tuple(float(v) for v in doc.noise_levels)
+            if base.realism is None:
+                from dampc_drake.realism import REALISTIC
+
+                base = base.replace(realism=REALISTIC)
+                raw["base_scenario"] = base.to_dict()
+            raw["noise_levels"] = list(levels)
         spec = cls(name=name, base=base, n_samples=doc.n_samples, seed=doc.seed, controllers=tuple(ctrls),
                    success_rmse_m=doc.success_rmse_m, max_solver_failure_frac=doc.max_solver_failure_frac,
                    save_logs=doc.save_logs, disturbance=dist, mismatch=mism, fail_samples=fails, raw=raw,
-                   obstacle_field=field)
+                   obstacle_field=field, noise_levels=levels)
         spec.sample_scenario(0)  # a range that makes an invalid scenario fails here, as bad input
         return spec
 

@@ -13,6 +13,15 @@ if TYPE_CHECKING:
     from .spec import CampaignSpec
 
 
+def summarize_by_noise(spec: "CampaignSpec", rows) -> dict | None:
+    """``noise_levels`` campaigns: {level: {controller: statistics of ``summarize``}}; else None."""
+    if not getattr(spec, "noise_levels", None):
+        return None
+    return {f"{lv:g}": summarize(spec, [r for r in rows if r.get("noise_scale", "") != ""
+                                        and float(r["noise_scale"]) == lv])
+            for lv in sorted(set(spec.noise_levels))}
+
+
 def summarize(spec: "CampaignSpec", rows) -> dict:
     """Per controller: counts, success rate, RMSE and clearance statistics (from table rows)."""
     out = {}
@@ -41,7 +50,7 @@ def summarize(spec: "CampaignSpec", rows) -> dict:
     return out
 
 
-def summary_markdown(spec: "CampaignSpec", summary: dict, wall_s: float | None) -> str:
+def summary_markdown(spec: "CampaignSpec", summary: dict, wall_s: float | None, by_noise: dict | None = None) -> str:
     b = spec.base
     lines = [f"# campaign {spec.name}", "",
              f"- base scenario {b.name}{' (fast)' if b.is_fast else ''}, {b.duration:g} s, MPC {b.mpc_rate_hz:g} Hz, "
@@ -61,6 +70,13 @@ def summary_markdown(spec: "CampaignSpec", summary: dict, wall_s: float | None) 
         lines.append(f"| {c} | {s['tasks']} | {s['ok']} | {s['failed']} | {s['solver_failed']} | {s['collided']} | "
                      f"{f(s['success_rate'], '.1%')} | {f(s['rmse_median_m'])} | {f(s['rmse_p90_m'])} | "
                      f"{f(s['clearance_min_m'])} |")
+    if by_noise:
+        lines += ["", "| noise level | controller | samples | RMSE median [m] | RMSE p90 [m] | success rate |",
+                  "|---|---|---|---|---|---|"]
+        for lv, per in by_noise.items():
+            for c, s in per.items():
+                lines.append(f"| {lv} | {c} | {s['ok']} | {f(s['rmse_median_m'])} | {f(s['rmse_p90_m'])} | "
+                             f"{f(s['success_rate'], '.1%')} |")
     return "\n".join(lines) + "\n"
 
 
