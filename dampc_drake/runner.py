@@ -309,12 +309,15 @@ def run_scenario(
         if logs:
             from dampc_drake.plotting import make_figures
 
-            figures = make_figures(scenario, logs, tmp)
+            try:
+                figures = make_figures(scenario, logs, tmp)
+            except Exception as exc:  # noqa: BLE001 - the metrics are still written; the run failed
+                failures["figures"] = one_line(exc)
         files += figures
         if replay and logs:
             files += _write_replays(scenario, logs, tmp)
         doc = {"scenario": scenario.to_dict(), "controllers": metrics,
-               "failed": {c: failures[c] for c in controllers if c in failures},
+               "failed": {c: failures[c] for c in (*controllers, "figures") if c in failures},
                "solver_failed_fraction_limit": SOLVER_FAILED_FRACTION_LIMIT}
         (tmp / "metrics.json").write_text(
             json.dumps(_clean_nan(doc), indent=2, default=_json_default, allow_nan=False) + "\n"

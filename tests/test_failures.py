@@ -345,3 +345,23 @@ def _cmdline(pid) -> str:
             return f.read().replace(b"\0", b" ").decode(errors="replace")
     except FileNotFoundError:
         return ""
+
+
+def test_figure_failure_still_writes_metrics_and_fails_the_run(tmp_path, monkeypatch, capsys):
+    """A crash while drawing the figures: metrics.json is written with the cause under 'failed'
+    and the run exits 1."""
+    import dampc_drake.plotting as plotting
+
+    def boom(scenario, logs, out_dir):
+        raise RuntimeError("synthetic figure failure")
+
+    monkeypatch.setattr(plotting, "make_figures", boom)
+    sys.path.insert(0, str(Path(__file__).parent))
+    import fake_sim
+
+    monkeypatch.setattr(runner, "default_simulate_fn", lambda: fake_sim.fake_simulate)
+    rc = cli.main(["run", "scenario1", "--fast", "--jobs", "1", "--quiet", "--no-replay", "--out", str(tmp_path)])
+    assert rc == 1
+    doc = json.loads((tmp_path / "scenario1" / "metrics.json").read_text())
+    assert "synthetic figure failure" in doc["failed"]["figures"] and doc["controllers"], doc["failed"]
+    assert "figures" in capsys.readouterr().err
