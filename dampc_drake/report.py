@@ -175,6 +175,22 @@ def safety_table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def frame_table(body: dict, world: dict) -> str:
+    """DA-MPC with the estimate held in the body frame (eq. 37b, the default) against the world
+    frame, per scenario (ideal loop, airframe): RMSE, steady-state errors, min clearance."""
+    lines = ["| scenario | held frame | position RMSE | steady-state error(s) | min clearance |", "|---|---|---|---|---|"]
+    for s in SCENARIOS:
+        for name, r in (("body (eq. 37b)", body), ("world", world)):
+            m = _c(r, s, "da-mpc")
+            if m is None:
+                lines.append(f"| {s} | {name} | not run | | |")
+                continue
+            ss = ", ".join(_mm(x["norm"]) for x in m["steady_state_error_m"])
+            lines.append(f"| {s} | {name} | {_mm(m['position_rmse_m']['norm'])} | {ss} "
+                         f"| {_mm(m['min_obstacle_clearance_m'])} |")
+    return "\n".join(lines)
+
+
 def campaign_table(folder: str) -> str:
     """Markdown from a committed campaign summary (``docs/<folder>/summary.json``)."""
     f = ROOT / "docs" / folder / "summary.json"
@@ -190,10 +206,29 @@ def campaign_table(folder: str) -> str:
     return "\n".join(lines)
 
 
+def noise_table(folder: str) -> str:
+    """Markdown from a committed ``noise_levels`` campaign summary: RMSE per level and controller."""
+    f = ROOT / "docs" / folder / "summary.json"
+    if not f.is_file():
+        return f"(no committed campaign in docs/{folder}/)"
+    s = json.loads(f.read_text())
+    by = s.get("by_noise_level") or {}
+    ctrls = list(s["controllers"])
+    lines = ["| sensor noise (x preset) | " + " | ".join(f"{c} RMSE median (p90)" for c in ctrls) + " |",
+             "|---|" + "---|" * len(ctrls)]
+    for lv, per in by.items():
+        cells = [f"{_mm(per[c].get('rmse_median_m'))} ({_mm(per[c].get('rmse_p90_m'))}), n = {per[c].get('ok')}"
+                 for c in ctrls]
+        lines.append(f"| {lv} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def blocks() -> dict:
     results = {k: load(folder) for k, folder, *_ in SETTINGS}
     return {"claims": claims_table(results), "safety": safety_table(results),
-            "campaign_obstacle_field": campaign_table("campaign_obstacle_field")}
+            "held_frame": frame_table(results["ideal"], load("world")),
+            "campaign_obstacle_field": campaign_table("campaign_obstacle_field"),
+            "campaign_noise": noise_table("campaign_noise_scenario2")}
 
 
 _BLOCK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- /generated: (?P=name) -->)", re.S)
