@@ -151,6 +151,10 @@ class MpcController:
         # unless a caller deliberately gives it one (benchmarks/ablation_tightening.py)
         self.obstacles = settings.tightened_obstacles()
         self.hover = np.full(4, self.params.hover_thrust)
+        # recovery_profile returned None: no constraint is violated at the start, so the
+        # relaxation ``core.ocp.start_relaxation`` would compute is all zeros (a constant, never
+        # written: QuadrotorOcp only reads it)
+        self._no_relax = np.zeros((settings.N, len(self.obstacles)))
 
     def initial_plan(self, x0, t0: float = 0.0, max_iter: int = 200) -> MpcStep:
         """A converged cold solve from ``x0`` (the plan a vehicle computes before it starts), so
@@ -223,7 +227,7 @@ class MpcController:
         return QuadrotorOcp(x0=x_start, p_ref=P, v_ref=V, N=S.N, dt=S.knot_dt, params=self.params,
                             weights=S.weights, d_W=d_W, obstacles=self.obstacles, d_B=d_B, intersample=S.intersample,
                             intersample_method=S.intersample_method,
-                            relax=None if recovery is None else
+                            relax=self._no_relax if recovery is None else
                             relaxation_from_profile(recovery, t - recovery_t0, S.N, S.knot_dt, S.intersample))
 
     def fallback_input(self, x, t: float, warm: WarmStart | None = None) -> np.ndarray:

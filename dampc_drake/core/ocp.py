@@ -420,7 +420,7 @@ class QuadrotorOcp:
         if k is None:
             from .quadrotor_eval import QuadrotorKernels
 
-            k = QuadrotorKernels(self, obstacle_array(self.obstacles))
+            k = QuadrotorKernels(self)
             self.__dict__["_kernel_cache"] = k
         return k
 

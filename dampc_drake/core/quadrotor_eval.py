@@ -3,8 +3,16 @@
 constraints, fused forward pass). ``QuadrotorOcp`` builds one ``QuadrotorKernels`` on first use and
 delegates the ``core.ocp_model.OcpModel`` methods to it; the problem data are read at that moment
 (a ``QuadrotorOcp`` is not to be changed once it has been evaluated).
+
+The packed read-only data that depend only on immutable inputs (``model_arrays`` of the frozen
+``QuadrotorParams``, the packed weights of the frozen ``QuadrotorCostWeights``, the packed
+obstacle tuple) are computed once per distinct value (``packed_constants``) instead of once per
+problem: the MPC builds one problem per tick with the same parameters. The kernels never write
+to them.
 """
 from __future__ import annotations
+
+from functools import lru_cache
 
 import numpy as np
 
@@ -17,17 +25,40 @@ from .quadrotor import step as _step_kernel
 from .quadrotor import step_jac as _step_jac_kernel
 
 
+@lru_cache(maxsize=64)
+def _params_arrays(params):
+    return model_arrays(params)
+
+
+@lru_cache(maxsize=64)
+def _weights_packed(weights):
+    return weights.packed()
+
+
+@lru_cache(maxsize=256)
+def _obstacles_packed(obstacles: tuple):
+    from .ocp import obstacle_array
+
+    return obstacle_array(obstacles)
+
+
+def packed_constants(params, weights, obstacles: tuple):
+    """(model_arrays(params), weights.packed(), obstacle_array(obstacles)), each computed once per
+    distinct (hashable, frozen) value and shared; read-only by convention (the kernels only read
+    them)."""
+    return _params_arrays(params), _weights_packed(weights), _obstacles_packed(tuple(obstacles))
+
+
 class QuadrotorKernels:
     """Packed data and scratch buffers of one ``QuadrotorOcp`` (shapes: ``core.ocp_model``)."""
 
-    def __init__(self, ocp, obstacles_packed: np.ndarray):
+    def __init__(self, ocp, obstacles_packed: np.ndarray | None = None):
         self.ocp = ocp
         self.N, self.nc, self.n_box = ocp.N, ocp.nc, ocp.n_box
-        self.arr = model_arrays(ocp.params)
-        self.obs = obstacles_packed
+        self.arr, self.W, obs = packed_constants(ocp.params, ocp.weights, ocp.obstacles)
+        self.obs = obs if obstacles_packed is None else obstacles_packed
         self.relax = np.ascontiguousarray(ocp.relax)
         self.chord = int(ocp.chord_code)
-        self.W = ocp.weights.packed()
         self.dB = np.asarray(ocp.d_B, float)
         P = ocp.params
         self.umin, self.umax = float(P.u_min), float(P.u_max)

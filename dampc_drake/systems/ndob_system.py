@@ -103,16 +103,24 @@ class _NdobSystemBase(LeafSystem):
         return x_r
 
     def _update(self, context, discrete_state):
-        x_n, d_hat = self._split(context)
-        x_r = np.array(self._x_port.Eval(context), dtype=float)
-        u = np.array(self._u_port.Eval(context), dtype=float)
-        if not (np.all(np.isfinite(x_r)) and np.all(np.isfinite(u))):
+        # The ports fix the sizes and Eval returns fresh float64 arrays, so the only check left per
+        # tick is finiteness (the documented hold); one copy of the state gives writable views.
+        s = np.array(context.get_discrete_state(self._state_index).value())
+        x_r = self._x_port.Eval(context)
+        u = self._u_port.Eval(context)
+        if not (np.isfinite(x_r).all() and np.isfinite(u).all()):
             return EventStatus.DidNothing()  # hold x_n and d_hat (module docstring)
-        x1, d1 = self._step(x_n, d_hat, self._clean(x_r), u)
-        if not (np.all(np.isfinite(x1)) and np.all(np.isfinite(d1))):
+        x1, d1 = self._step(s[:self.nx], s[self.nx:], self._clean_inplace(x_r), u)
+        if not (np.isfinite(x1).all() and np.isfinite(d1).all()):
             return EventStatus.DidNothing()
-        discrete_state.get_mutable_vector(self._state_index).SetFromVector(np.concatenate([x1, d1]))
+        s[:self.nx] = x1
+        s[self.nx:] = d1
+        discrete_state.get_mutable_vector(self._state_index).SetFromVector(s)
         return EventStatus.Succeeded()
+
+    def _clean_inplace(self, x_r):
+        """``_clean`` on an array this system owns (may modify it)."""
+        return self._clean(x_r)
 
 
 class NdobSystem(_NdobSystemBase):
@@ -130,6 +138,10 @@ class NdobSystem(_NdobSystemBase):
 
     def _clean(self, x_r):
         x_r = x_r.copy()
+        x_r[3:7] /= np.linalg.norm(x_r[3:7])
+        return x_r
+
+    def _clean_inplace(self, x_r):
         x_r[3:7] /= np.linalg.norm(x_r[3:7])
         return x_r
 
