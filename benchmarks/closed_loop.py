@@ -42,6 +42,9 @@ from dampc_drake.systems.l1_system import L1AugmentationSystem  # noqa: E402
 from dampc_drake.systems.mujoco_plant import MujocoQuadrotor  # noqa: E402
 from dampc_drake.systems.ndob_system import NdobSystem  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _meta  # noqa: E402
+
 
 def _alone(system_factory, inputs, duration):
     _alone_once(system_factory, inputs, 0.02)  # compile numba kernels / warm caches first
@@ -102,6 +105,7 @@ def main(argv=None):
     if not (np.isfinite(args.duration) and args.duration > 0):
         print(f"closed_loop.py: --duration must be > 0, got {args.duration}", file=sys.stderr)
         return 2
+    started = _meta.start()
     D = args.duration
     sc = SCENARIO1.with_duration(D)
     if args.realistic:
@@ -145,6 +149,7 @@ def main(argv=None):
               f"{report['estimator_us_per_tick']:.1f} us per {sc.plant_dt * 1e3:g} ms tick")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
+        report["_meta"] = _meta.run_meta(started)
         args.json.write_text(json.dumps(report, indent=2))
         print(f"wrote {args.json}")
     return 0

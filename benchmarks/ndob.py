@@ -7,10 +7,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
+import sys
 import time
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _meta  # noqa: E402
 
 from dampc_drake.core.ndob import NdobParams, QuadrotorNdob, ndob_update_kernel
 from dampc_drake.core.params import QuadrotorParams, hover_state
@@ -85,6 +90,7 @@ def main():
     ap.add_argument("--n", type=int, default=20000, help="updates per timing repeat")
     ap.add_argument("--json", type=str, default=None, help="write results to this JSON file")
     a = ap.parse_args()
+    started = _meta.start()
     rows = bench_quadrotor(a.n) + bench_generic(a.n)
     print(f"{'case':48s} {'median us':>10s} {'min us':>10s}")
     for name, (med, mn) in rows:
@@ -92,7 +98,8 @@ def main():
     print("target: quadrotor update <= 50 us (1 kHz at <= 5 % of real time)")
     if a.json:
         out = {"machine": platform.platform(), "python": platform.python_version(),
-               "results": [{"case": nme, "median_us": med, "min_us": mn} for nme, (med, mn) in rows]}
+               "results": [{"case": nme, "median_us": med, "min_us": mn} for nme, (med, mn) in rows],
+               "_meta": _meta.run_meta(started)}
         with open(a.json, "w") as f:
             json.dump(out, f, indent=2)
 

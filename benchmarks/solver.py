@@ -53,6 +53,9 @@ from dampc_drake.core.params import QuadrotorParams, hover_state
 from dampc_drake.core.quadrotor import QuadrotorModel
 from dampc_drake.core.warmstart import shift_array, shifted_warm_start
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _meta import run_meta, start as _run_start  # noqa: E402
+
 SOLVERS = ("ours", "ipopt", "crocoddyl", "csqp")
 N, DT = 20, 0.05
 SPHERE = ObstacleConstraint("sphere", (0.5, 0.0, 0.75), 0.2)
@@ -747,6 +750,7 @@ def main(argv=None) -> int:
     if args.repeats < 1 or args.mpc_repeats < 1:
         ap.error(f"--repeats and --mpc-repeats must be >= 1, got {args.repeats}, {args.mpc_repeats}")
 
+    started = _run_start()
     meta = {"python": sys.version.split()[0], "machine": platform.machine(), "processor": platform.processor(),
             "threads": "1 (OMP/OPENBLAS/MKL/NUMBA_NUM_THREADS=1)", "repeats": args.repeats,
             "mpc_repeats": args.mpc_repeats, "skipped": {}}
@@ -789,6 +793,7 @@ def main(argv=None) -> int:
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
         with open(args.json, "w") as f:
+            meta.update(run_meta(started, **{k: v for k, v in meta.items() if k not in ("python", "machine")}))
             json.dump({"_meta": meta, "_comparison": comp, **results}, f, indent=2, default=float)
         print(f"wrote {args.json}")
     return 0

@@ -60,6 +60,7 @@ Stopping (all documented, each tested):
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -159,7 +160,13 @@ def _all_finite(*values) -> bool:
     """True when every scalar / array in ``values`` is finite (the solver's guard against overflow:
     an infinite cost makes the barrier parameter mu = |J| / (N nc) infinite, and mu = min(0.2 mu,
     mu^1.2) would then never decrease)."""
-    return all(bool(np.all(np.isfinite(v))) for v in values)
+    for v in values:  # scalars through math.isfinite, arrays through one ufunc each (same result)
+        if isinstance(v, float):
+            if not math.isfinite(v):
+                return False
+        elif not np.isfinite(v).all():
+            return False
+    return True
 
 
 @dataclass
@@ -243,8 +250,8 @@ class IpddpSolver:
         nb = model.n_box
         if y.size == 0:
             return J, 0.0
-        phi = J - mu * float(np.sum(np.log(y)))
-        theta = float(np.sum(np.abs(c[:, nb:] + y[:, nb:]))) if c.shape[1] > nb else 0.0
+        phi = J - mu * float(np.log(y).sum())
+        theta = float(np.abs(c[:, nb:] + y[:, nb:]).sum()) if c.shape[1] > nb else 0.0
         return phi, theta
 
     @staticmethod
@@ -277,7 +284,7 @@ class IpddpSolver:
             if not okf:
                 continue
             if nc:
-                if np.any(yn < (1.0 - tau) * it.y) or np.any(sn < (1.0 - tau) * it.s):
+                if (yn < (1.0 - tau) * it.y).any() or (sn < (1.0 - tau) * it.s).any():
                     continue
             Jn = model.cost(Xn, Un)
             if not np.isfinite(Jn):
@@ -293,7 +300,7 @@ class IpddpSolver:
         (dominated entries removed) and shrink rho by 10 (to 0 below 10 rho_min)."""
         Xn, Un, sn, yn, cn, Jn, phin, thetan = trial
         it.X, it.U, it.s, it.y, it.c, it.J = Xn, Un, sn, yn, cn, Jn
-        viol = float(np.max(it.c)) if it.c.size else 0.0
+        viol = float(it.c.max()) if it.c.size else 0.0
         if viol < it.best[0]:
             it.best = (viol, it.X, it.U, it.s, it.y)
         if model.nc > model.n_box:
@@ -410,7 +417,7 @@ class IpddpSolver:
                 if not ok:
                     break
                 gains = gains_try
-                kkt = float(np.max(err)) if nc else float(err[0])
+                kkt = float(err.max()) if nc else float(err[0])
                 if not _all_finite(it.mu, kkt, dV, gains_try[0], gains_try[2], gains_try[4]):
                     ok, nonfinite = False, True  # non-finite barrier, residual or step: stop, never loop
                     break
