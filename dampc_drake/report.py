@@ -4,7 +4,9 @@
     python -m dampc_drake.report --check README.md   # exit 1 if the README disagrees with the files
 
 Sources (all committed): ``docs/results/<setting>/<scenario>/metrics.json``, copies of the
-``metrics.json`` files of full ``dampc run all`` runs in each setting of ``SETTINGS``. A block in
+``metrics.json`` files of full ``dampc run all`` runs in each setting of ``SETTINGS``, and the
+benchmark results ``benchmarks/results/*.json`` (``benchmarks_table``; each file records the
+commit, machine and load average of its run, ``benchmarks/_meta.py``). A block in
 the README is the text between ``<!-- generated: NAME -->`` and ``<!-- /generated: NAME -->``;
 ``tests/test_report.py`` fails when a block differs from what this module makes of the files.
 
@@ -190,10 +192,79 @@ def campaign_table(folder: str) -> str:
     return "\n".join(lines)
 
 
+BENCH = ROOT / "benchmarks" / "results"
+
+
+def _bench(name: str, root: Path = BENCH):
+    f = root / f"{name}.json"
+    return json.loads(f.read_text()) if f.is_file() else None
+
+
+def _run_line(name: str, data: dict | None) -> str:
+    """Where a benchmark file comes from: commit, CPUs and the load average at both ends."""
+    meta = (data or {}).get("_meta") or {}
+    if "commit" not in meta:
+        return f"`{name}.json`: commit and load not recorded (run before benchmarks/_meta.py)"
+    m = meta.get("machine", {})
+    load = lambda k: "/".join(f"{v:.1f}" for v in meta.get(k, [])) or "?"
+    return (f"`{name}.json`: commit `{meta['commit'][:12]}`, {meta.get('date_utc', '?')}, "
+            f"{m.get('cpu_count', '?')} CPUs, load average (1/5/15 min) {load('loadavg_start')} at the start, "
+            f"{load('loadavg_end')} at the end")
+
+
+def _ms(r, key="median") -> str:
+    return "-" if r is None or "time_ms" not in r else f"{r['time_ms'][key]:.2f}"
+
+
+def benchmarks_table(root: Path = BENCH) -> str:
+    """Markdown from ``benchmarks/results/{solver,closed_loop,ndob}.json``: solver instances with
+    the peers run in the same process (and ours / peer time ratios), the closed loop's wall time
+    per simulated second with its split, the NDOB per update, and where each file comes from."""
+    lines = []
+    sol = _bench("solver", root)
+    if sol:
+        lines += ["| instance | ours, ms median / p95 (iterations) | Crocoddyl BoxFDDP | IPOPT | CSQP "
+                  "| ours / Crocoddyl | ours / IPOPT |", "|---|---|---|---|---|---|---|"]
+        ratios = sol.get("_comparison", {}).get("ratios", {})
+        for inst, row in sol.items():
+            if inst.startswith("_"):
+                continue
+            o = row.get("ours")
+            cell = lambda r: "-" if r is None or "time_ms" not in r else f"{_ms(r)} / {_ms(r, 'p95')}"
+            ratio = lambda peer: (f"{ratios[f'{inst}/{peer}']['time_median_ratio']:.2f}"
+                                  if f"{inst}/{peer}" in ratios else "-")
+            its = "" if o is None else f" ({o.get('iterations', float('nan')):.1f})"
+            lines.append(f"| {inst} | {cell(o)}{its} | {cell(row.get('crocoddyl'))} | {cell(row.get('ipopt'))} "
+                         f"| {cell(row.get('csqp'))} | {ratio('crocoddyl')} | {ratio('ipopt')} |")
+        lines.append("")
+    cl = _bench("closed_loop", root)
+    if cl:
+        rates = cl.get("rates_hz", {})
+        lines += [f"Closed loop, {cl.get('scenario')} for {cl.get('simulated_s')} simulated s (plant "
+                  f"{rates.get('plant', 0):g} Hz, NDOB {rates.get('ndob', 0):g} Hz, MPC {rates.get('mpc', 0):g} Hz), "
+                  "wall seconds per simulated second:", "",
+                  "| controller | wall / sim | solver | plant | NDOB | L1 | framework | solve ms median / p95 |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for c, r in cl["controllers"].items():
+            sp = r["split_wall_per_sim_s"]
+            lines.append(f"| {c} | {r['rtf']:.3f} | {sp['solver']:.3f} | {sp['plant']:.3f} | {sp['observer']:.3f} "
+                         f"| {sp['l1']:.3f} | {sp['framework']:.3f} | {r['solve_time_ms']['median']:.2f} / "
+                         f"{r['solve_time_ms']['p95']:.2f} |")
+        lines.append("")
+    nd = _bench("ndob", root)
+    if nd:
+        lines += ["| NDOB | us per update, median (min) |", "|---|---|"]
+        lines += [f"| {r['case']} | {r['median_us']:.1f} ({r['min_us']:.1f}) |" for r in nd["results"]]
+        lines.append("")
+    lines += [f"- {_run_line(n, d)}" for n, d in (("solver", sol), ("closed_loop", cl), ("ndob", nd)) if d]
+    return "\n".join(lines)
+
+
 def blocks() -> dict:
     results = {k: load(folder) for k, folder, *_ in SETTINGS}
     return {"claims": claims_table(results), "safety": safety_table(results),
-            "campaign_obstacle_field": campaign_table("campaign_obstacle_field")}
+            "campaign_obstacle_field": campaign_table("campaign_obstacle_field"),
+            "benchmarks": benchmarks_table()}
 
 
 _BLOCK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- /generated: (?P=name) -->)", re.S)
