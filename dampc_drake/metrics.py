@@ -219,9 +219,13 @@ def compute_metrics(scenario, log: dict) -> dict:
 
     st = np.asarray(log["solve_time_s"], float).reshape(-1)
     codes = np.asarray(log.get("solver_status", np.zeros(0)), float).reshape(-1)
+    its = np.asarray(log.get("solver_iterations", np.zeros(0)), float).reshape(-1)
+    keep = np.ones(st.shape, bool)
     if codes.shape == st.shape:
-        st = st[codes != 4]  # unsafe-state ticks ran no solve
-    st = st[np.isfinite(st)] * 1e3
+        keep &= codes != 4  # unsafe-state ticks ran no solve
+    keep &= np.isfinite(st)
+    its = its[keep] if its.shape == st.shape else None
+    st = st[keep] * 1e3
     if st.size:
         m["solve_time_ms"] = {
             "median": float(np.median(st)),
@@ -229,6 +233,14 @@ def compute_metrics(scenario, log: dict) -> dict:
             "max": float(np.max(st)),
             "count": int(st.size),
         }
+        if its is not None:
+            # a solve that takes 0 iterations only checks the warm start's optimality (one
+            # linearisation and backward pass): its time says little about the solver
+            zero = its == 0
+            m["solve_time_ms"]["zero_iteration_count"] = int(zero.sum())
+            m["solve_time_ms"]["zero_iteration_fraction"] = float(zero.mean())
+            m["solve_time_ms"]["median_iterating"] = float(np.median(st[~zero])) if (~zero).any() else None
+            m["solve_time_ms"]["iterations_median"] = float(np.median(its))
     else:
         m["solve_time_ms"] = None
     m["wall_time_s"] = _none_if_nan(log["wall_time_s"])

@@ -102,6 +102,14 @@ def test_estimate_rmse_solve_times_realtime_factor():
     assert m["estimate_rmse_N"] == pytest.approx(0.5, rel=1e-12)
     st = m["solve_time_ms"]
     np.testing.assert_allclose([st["median"], st["p95"], st["max"]], [2.0, 2.9, 3.0], rtol=1e-9)
+    assert "zero_iteration_count" not in st  # no iteration log: nothing claimed
+    its = np.zeros(201, int)
+    its[150:] = 3  # the slowest 51 solves iterated, the others took 0 iterations
+    log.update(solver_iterations=its)
+    st = compute_metrics(s, log)["solve_time_ms"]
+    assert st["zero_iteration_count"] == 150 and st["zero_iteration_fraction"] == pytest.approx(150 / 201)
+    assert st["median_iterating"] == pytest.approx(np.median(np.linspace(1.0, 3.0, 201)[150:]), rel=1e-12)
+    assert st["iterations_median"] == 0.0
     assert m["realtime_factor"] == pytest.approx(30.0 / 20.0, rel=1e-12) and m["samples"] == T
 
 

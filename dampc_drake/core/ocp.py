@@ -321,7 +321,7 @@ class QuadrotorOcp:
         x0 = np.asarray(self.x0, float)
         if x0.shape != (13,):
             raise ValueError(f"x0 must have shape (13,), got {x0.shape}")
-        if not np.all(np.isfinite(x0)):
+        if not np.isfinite(x0).all():
             raise ValueError(f"x0 must be finite, got {x0}")
         x0 = x0.copy()
         nq = np.linalg.norm(x0[3:7])
@@ -334,11 +334,11 @@ class QuadrotorOcp:
         uh = self.params.hover_thrust
         self.u_ref = self._traj("u_ref", np.full(4, uh) if self.u_ref is None else self.u_ref, self.N, 4)
         d = np.zeros(6) if self.d_W is None else np.asarray(self.d_W, float)
-        if d.shape != (6,) or not np.all(np.isfinite(d)):
+        if d.shape != (6,) or not np.isfinite(d).all():
             raise ValueError(f"d_W must be 6 finite numbers, got {self.d_W!r}")
         self.d_W = d
         dB = np.zeros(6) if self.d_B is None else np.asarray(self.d_B, float)
-        if dB.shape != (6,) or not np.all(np.isfinite(dB)):
+        if dB.shape != (6,) or not np.isfinite(dB).all():
             raise ValueError(f"d_B must be 6 finite numbers, got {self.d_B!r}")
         self.d_B = dB
         self.obstacles = tuple(self.obstacles)
@@ -354,18 +354,18 @@ class QuadrotorOcp:
             self.relax = start_relaxation(self.x0, self.obstacles, self.N, self.dt, self.intersample)
         else:
             self.relax = np.ascontiguousarray(self.relax, dtype=float)
-            if self.relax.shape != (self.N, len(self.obstacles)) or not np.all(np.isfinite(self.relax)) \
-                    or np.any(self.relax < 0):
+            if self.relax.shape != (self.N, len(self.obstacles)) or not np.isfinite(self.relax).all() \
+                    or (self.relax < 0).any():
                 raise ValueError(f"relax must be ({self.N}, {len(self.obstacles)}) finite numbers >= 0")
 
     @staticmethod
     def _traj(name, value, n, m):
         a = np.asarray(value, float)
         if a.shape == (m,):
-            a = np.tile(a, (n, 1))
+            a = np.broadcast_to(a, (n, m))  # copied by ascontiguousarray below
         if a.shape != (n, m):
             raise ValueError(f"{name} must have shape ({m},) or ({n}, {m}), got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise ValueError(f"{name} must be finite")
         return np.ascontiguousarray(a)
 

@@ -1,0 +1,169 @@
+"""Warm MPC step time against the horizon N and against the number of obstacles.
+
+Each configuration is the B4 problem of ``benchmarks/solver.py`` (hover at (1, 0, 1) to the set
+point (0, 0, 0.5), RK4 knots of 50 ms, the MPC cost ``core.mpc.MPC_WEIGHTS``) run as a receding
+horizon on the nominal model: one converged cold solve, then ``--steps`` warm steps at 100 Hz
+(shift + solve, as ``benchmarks/solver.py`` times B4), each warm-started from the shifted previous
+solution (``core.warmstart.shifted_warm_start``, tol 1e-4, barrier floor 1e-4, at most 30
+iterations).
+
+* horizon: N in {10, 20, 40, 80, 160} at a fixed knot spacing (the horizon grows with N), no
+  obstacles;
+* obstacles: N = 20 and 0, 1, 4, 12, 50 spheres (radius 0.1 m) on a ring of radius 0.6 m about
+  the path's midpoint, with the MPC's default constraints between knots
+  (``core.ocp``, "Between knots": two rows per obstacle and stage), so nc = 8 + 2 n_obstacles.
+
+Reported per configuration: the median and p95 warm step [ms], the median iterations, and the
+time per iteration (total time / total iterations over the steps that iterated). Fits: least
+squares t = a + b x of the step time and of the time per iteration, with R^2; linear growth is
+expected (one backward and forward sweep over the knots; each stage's work is linear in its
+constraint rows, plus the 12x12 / 4x4 algebra that does not depend on them).
+
+Usage: python benchmarks/scaling.py [--steps S] [--json PATH] [--figure PATH]
+"""
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from dampc_drake.core.ipddp import IpddpOptions, IpddpSolver  # noqa: E402
+from dampc_drake.core.mpc import MPC_WEIGHTS  # noqa: E402
+from dampc_drake.core.ocp import ObstacleConstraint, QuadrotorOcp  # noqa: E402
+from dampc_drake.core.params import QuadrotorParams, hover_state  # noqa: E402
+from dampc_drake.core.quadrotor import QuadrotorModel  # noqa: E402
+from dampc_drake.core.warmstart import shifted_warm_start  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _meta  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+HORIZONS = (10, 20, 40, 80, 160)
+OBSTACLE_COUNTS = (0, 1, 4, 12, 50)
+DT, MPC_DT = 0.05, 0.01
+X0, P_REF = (1.0, 0.0, 1.0), (0.0, 0.0, 0.5)
+COLD = IpddpOptions(tol=1e-7)
+WARM = IpddpOptions(tol=1e-4, max_iter=30, fail_on_violation=False)
+
+
+def ring(n: int) -> tuple:
+    """n spheres of radius 0.1 m on a ring of radius 0.6 m about the path's midpoint (in the
+    plane y = const), off the straight path: constraints present but mostly inactive."""
+    mid = 0.5 * (np.array(X0) + np.array(P_REF))
+    out = []
+    for i in range(n):
+        a = 2 * np.pi * (i + 0.5) / max(n, 1)
+        out.append(ObstacleConstraint("sphere", tuple(mid + 0.6 * np.array([np.cos(a), 0.4, np.sin(a)])), 0.1))
+    return tuple(out)
+
+
+def run(N: int, obstacles: tuple, steps: int) -> dict:
+    P = QuadrotorParams()
+    mdl = QuadrotorModel(P)
+    make = lambda x: QuadrotorOcp(x0=x, p_ref=np.array(P_REF), N=N, dt=DT, params=P, weights=MPC_WEIGHTS,
+                                  obstacles=obstacles, intersample=bool(obstacles))
+    x = hover_state(X0)
+    res = IpddpSolver(COLD).solve(make(x))
+    warm = IpddpSolver(WARM)
+    times, its = [], []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        ws = shifted_warm_start(res, MPC_DT, DT, mu_floor=1e-4)
+        res = warm.solve(make(x), warm=ws)
+        times.append(time.perf_counter() - t0)
+        its.append(res.iterations)
+        x = mdl.step(x, np.clip(res.U[0], P.u_min, P.u_max), MPC_DT)
+    t, it = np.array(times), np.array(its)
+    iterating = it > 0
+    per_it = float(t[iterating].sum() / it[iterating].sum() * 1e3) if iterating.any() else float("nan")
+    zero = float(np.median(t[~iterating]) * 1e3) if (~iterating).any() else float("nan")
+    return {"N": N, "obstacles": len(obstacles), "nc": 8 + 2 * len(obstacles), "steps": steps,
+            "step_ms": {"median": float(np.median(t) * 1e3), "p95": float(np.percentile(t, 95) * 1e3)},
+            "iterations_median": float(np.median(it)), "zero_iteration_solves": int((~iterating).sum()),
+            "ms_per_iteration": per_it, "zero_iteration_step_ms": zero}
+
+
+def fit(x, y) -> dict:
+    """Least squares y = a + b x, R^2, and the log-log slope (1 for linear growth at large x)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    b, a = np.polyfit(x, y, 1)
+    r2 = 1.0 - np.sum((y - (a + b * x)) ** 2) / max(np.sum((y - y.mean()) ** 2), 1e-300)
+    pos = x > 0
+    slope = float(np.polyfit(np.log(x[pos]), np.log(y[pos]), 1)[0]) if pos.sum() >= 2 else float("nan")
+    return {"intercept_ms": float(a), "slope_ms_per_unit": float(b), "r2": float(r2), "loglog_slope": slope}
+
+
+def figure(out: dict):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9, 3.6))
+    for ax, key, xs, label in ((fig.add_subplot(1, 2, 1), "horizon", "N", "horizon N (knots)"),
+                               (fig.add_subplot(1, 2, 2), "obstacles", "obstacles", "obstacles (N = 20)")):
+        rows = out[key]["rows"]
+        x = np.array([r[xs] for r in rows], float)
+        for what, style, name in (("step", "o-", "warm step, median"), ("iter", "s--", "per iteration")):
+            y = np.array([r["step_ms"]["median"] if what == "step" else r["ms_per_iteration"] for r in rows])
+            f = out[key]["fit_step" if what == "step" else "fit_iteration"]
+            ax.plot(x, y, style, label=f"{name} (fit {f['intercept_ms']:.3f} + {f['slope_ms_per_unit']:.4f} x, "
+                                       f"R$^2$ {f['r2']:.3f})")
+        ax.set_xlabel(label)
+        ax.set_ylabel("ms")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    load = out["_meta"].get("loadavg_start", [])
+    fig.suptitle(f"IP-DDP warm MPC step (B4), load average {load[0] if load else '?'} on "
+                 f"{out['_meta']['machine']['cpu_count']} CPUs", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=int, default=60, help="warm steps per configuration (default 60)")
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--figure", type=Path, default=None, help="PNG path (e.g. docs/figures/scaling.png)")
+    args = ap.parse_args(argv)
+    if args.steps < 2:
+        ap.error("--steps must be >= 2")
+    started = _meta.start()
+    run(10, ring(1), 3)  # compile / warm the kernels (not timed)
+    out = {"horizon": {"rows": [run(N, (), args.steps) for N in HORIZONS]},
+           "obstacles": {"rows": [run(20, ring(n), args.steps) for n in OBSTACLE_COUNTS]}}
+    for key, xs in (("horizon", "N"), ("obstacles", "obstacles")):
+        rows = out[key]["rows"]
+        x = [r[xs] for r in rows]
+        out[key]["fit_step"] = fit(x, [r["step_ms"]["median"] for r in rows])
+        out[key]["fit_iteration"] = fit(x, [r["ms_per_iteration"] for r in rows])
+    out["_meta"] = _meta.run_meta(started, steps=args.steps)
+    print(f"{'N':>4s} {'obst':>5s} {'nc':>4s} {'step ms med':>12s} {'p95':>7s} {'iters':>6s} {'0-it':>5s} {'ms/iter':>8s}")
+    for key in ("horizon", "obstacles"):
+        for r in out[key]["rows"]:
+            print(f"{r['N']:4d} {r['obstacles']:5d} {r['nc']:4d} {r['step_ms']['median']:12.3f} {r['step_ms']['p95']:7.3f} "
+                  f"{r['iterations_median']:6.1f} {r['zero_iteration_solves']:5d} {r['ms_per_iteration']:8.3f}")
+        for f in ("fit_step", "fit_iteration"):
+            v = out[key][f]
+            print(f"  {key} {f}: {v['intercept_ms']:.4f} + {v['slope_ms_per_unit']:.5f} x ms, R^2 {v['r2']:.4f}, "
+                  f"log-log slope {v['loglog_slope']:.2f}")
+    print("load average (1/5/15 min):", out["_meta"].get("loadavg_start"), "->", out["_meta"]["loadavg_end"])
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out, indent=2))
+        print(f"wrote {args.json}")
+    if args.figure:
+        args.figure.parent.mkdir(parents=True, exist_ok=True)
+        figure(out).savefig(args.figure, dpi=150, bbox_inches="tight")
+        print(f"wrote {args.figure}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
