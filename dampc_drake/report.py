@@ -256,7 +256,24 @@ def benchmarks_table(root: Path = BENCH) -> str:
         lines += ["| NDOB | us per update, median (min) |", "|---|---|"]
         lines += [f"| {r['case']} | {r['median_us']:.1f} ({r['min_us']:.1f}) |" for r in nd["results"]]
         lines.append("")
-    lines += [f"- {_run_line(n, d)}" for n, d in (("solver", sol), ("closed_loop", cl), ("ndob", nd)) if d]
+    sc = _bench("scaling", root)
+    if sc:
+        lines += ["Scaling of the warm MPC step (B4 as a receding horizon; `benchmarks/scaling.py`, figure "
+                  "`docs/figures/scaling.png`):", "",
+                  "| N | obstacles | rows per stage | step ms median / p95 | iterations | ms per iteration |",
+                  "|---|---|---|---|---|---|"]
+        for key in ("horizon", "obstacles"):
+            for r in sc[key]["rows"]:
+                lines.append(f"| {r['N']} | {r['obstacles']} | {r['nc']} | {r['step_ms']['median']:.3f} / "
+                             f"{r['step_ms']['p95']:.3f} | {r['iterations_median']:.1f} | {r['ms_per_iteration']:.3f} |")
+        lines.append("")
+        for key, x in (("horizon", "N"), ("obstacles", "obstacle")):
+            f = sc[key]["fit_iteration"]
+            lines.append(f"- time per iteration against {key}: {f['intercept_ms']:.3f} + {f['slope_ms_per_unit']:.4f} "
+                         f"ms per {x}, R^2 {f['r2']:.3f}, log-log slope {f['loglog_slope']:.2f}")
+        lines.append("")
+    lines += [f"- {_run_line(n, d)}" for n, d in (("solver", sol), ("closed_loop", cl), ("ndob", nd),
+                                                  ("scaling", sc)) if d]
     return "\n".join(lines)
 
 
