@@ -1,6 +1,19 @@
-"""Same-process A/B: baseline (dampc_base = HEAD of main copy) vs ours (dampc_drake)."""
+"""Same-process A/B of the Python around each MPC solve and of the NDOB tick: a baseline copy of
+the package against this tree, interleaved round by round, so both see the same machine load.
+
+The baseline is the package of another commit copied under the name ``dampc_base`` (its core
+and systems modules import each other relatively, so they load under that name)::
+
+    mkdir -p /tmp/basepkg && git archive main dampc_drake | tar -x -C /tmp/basepkg
+    mv /tmp/basepkg/dampc_drake /tmp/basepkg/dampc_base
+    BASE_PKG_DIR=/tmp/basepkg python benchmarks/overhead_ab.py [ROUNDS] [JSON]
+
+Rows: building the OCP and its compiled evaluator (``MpcController.build_ocp`` + kernels) with 0
+and 1 obstacle, one warm DA-MPC step (``MpcController.step``) and one ``NdobSystem`` tick in a
+Simulator; medians over the rounds and the median of the per-round ratios ours / base.
+"""
 import sys, os, time, importlib, json, numpy as np
-sys.path.insert(0, "/tmp/basepkg")
+sys.path.insert(0, os.environ.get("BASE_PKG_DIR", "/tmp/basepkg"))
 def load(pkg):
     m = lambda n: importlib.import_module(f"{pkg}.{n}")
     return dict(mpc=m("core.mpc"), ocp=m("core.ocp"), params=m("core.params"), quad=m("core.quadrotor"),
