@@ -13,7 +13,8 @@ iterations).
   the path's midpoint, with the MPC's default constraints between knots
   (``core.ocp``, "Between knots": two rows per obstacle and stage), so nc = 8 + 2 n_obstacles.
 
-Reported per configuration: the median and p95 warm step [ms], the median iterations, and the
+The configurations are run interleaved in ``--rounds`` rounds (each round a fresh receding
+horizon of steps / rounds steps per configuration). Reported per configuration: the median and p95 warm step [ms], the median iterations, and the
 time per iteration (total time / total iterations over the steps that iterated). Fits: least
 squares t = a + b x of the step time and of the time per iteration, with R^2; linear growth is
 expected (one backward and forward sweep over the knots; each stage's work is linear in its
@@ -66,7 +67,8 @@ def ring(n: int) -> tuple:
     return tuple(out)
 
 
-def run(N: int, obstacles: tuple, steps: int) -> dict:
+def run(N: int, obstacles: tuple, steps: int) -> tuple:
+    """(step times [s], iterations) of ``steps`` warm steps after a cold solve."""
     P = QuadrotorParams()
     mdl = QuadrotorModel(P)
     make = lambda x: QuadrotorOcp(x0=x, p_ref=np.array(P_REF), N=N, dt=DT, params=P, weights=MPC_WEIGHTS,
@@ -82,11 +84,15 @@ def run(N: int, obstacles: tuple, steps: int) -> dict:
         times.append(time.perf_counter() - t0)
         its.append(res.iterations)
         x = mdl.step(x, np.clip(res.U[0], P.u_min, P.u_max), MPC_DT)
-    t, it = np.array(times), np.array(its)
+    return np.array(times), np.array(its)
+
+
+def summarise(N: int, n_obstacles: int, t: np.ndarray, it: np.ndarray) -> dict:
+    steps = int(t.size)
     iterating = it > 0
     per_it = float(t[iterating].sum() / it[iterating].sum() * 1e3) if iterating.any() else float("nan")
     zero = float(np.median(t[~iterating]) * 1e3) if (~iterating).any() else float("nan")
-    return {"N": N, "obstacles": len(obstacles), "nc": 8 + 2 * len(obstacles), "steps": steps,
+    return {"N": N, "obstacles": n_obstacles, "nc": 8 + 2 * n_obstacles, "steps": steps,
             "step_ms": {"median": float(np.median(t) * 1e3), "p95": float(np.percentile(t, 95) * 1e3)},
             "iterations_median": float(np.median(it)), "zero_iteration_solves": int((~iterating).sum()),
             "ms_per_iteration": per_it, "zero_iteration_step_ms": zero}
@@ -129,21 +135,32 @@ def figure(out: dict):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=60, help="warm steps per configuration (default 60)")
+    ap.add_argument("--rounds", type=int, default=4, help="interleaved rounds (steps are split over them)")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--figure", type=Path, default=None, help="PNG path (e.g. docs/figures/scaling.png)")
     args = ap.parse_args(argv)
-    if args.steps < 2:
-        ap.error("--steps must be >= 2")
+    if args.steps < 2 or args.rounds < 1:
+        ap.error("--steps must be >= 2 and --rounds >= 1")
     started = _meta.start()
     run(10, ring(1), 3)  # compile / warm the kernels (not timed)
-    out = {"horizon": {"rows": [run(N, (), args.steps) for N in HORIZONS]},
-           "obstacles": {"rows": [run(20, ring(n), args.steps) for n in OBSTACLE_COUNTS]}}
+    # the configurations are interleaved in rounds, so that a change of the machine's load
+    # during the run falls on all of them alike
+    configs = [("horizon", N, 0) for N in HORIZONS] + [("obstacles", 20, n) for n in OBSTACLE_COUNTS]
+    raw = {c: ([], []) for c in configs}
+    per_round = max(2, args.steps // args.rounds)
+    for _ in range(args.rounds):
+        for c in configs:
+            t, it = run(c[1], ring(c[2]), per_round)
+            raw[c][0].append(t)
+            raw[c][1].append(it)
+    out = {key: {"rows": [summarise(c[1], c[2], np.concatenate(raw[c][0]), np.concatenate(raw[c][1]))
+                          for c in configs if c[0] == key]} for key in ("horizon", "obstacles")}
     for key, xs in (("horizon", "N"), ("obstacles", "obstacles")):
         rows = out[key]["rows"]
         x = [r[xs] for r in rows]
         out[key]["fit_step"] = fit(x, [r["step_ms"]["median"] for r in rows])
         out[key]["fit_iteration"] = fit(x, [r["ms_per_iteration"] for r in rows])
-    out["_meta"] = _meta.run_meta(started, steps=args.steps)
+    out["_meta"] = _meta.run_meta(started, steps=args.steps, rounds=args.rounds)
     print(f"{'N':>4s} {'obst':>5s} {'nc':>4s} {'step ms med':>12s} {'p95':>7s} {'iters':>6s} {'0-it':>5s} {'ms/iter':>8s}")
     for key in ("horizon", "obstacles"):
         for r in out[key]["rows"]:
