@@ -272,8 +272,22 @@ def benchmarks_table(root: Path = BENCH) -> str:
             lines.append(f"- time per iteration against {key}: {f['intercept_ms']:.3f} + {f['slope_ms_per_unit']:.4f} "
                          f"ms per {x}, R^2 {f['r2']:.3f}, log-log slope {f['loglog_slope']:.2f}")
         lines.append("")
+    tl = _bench("tolerance", root)
+    if tl:
+        lines += [f"Solver tolerance in the closed loop (`benchmarks/tolerance.py`, "
+                  f"{'`--fast` scenarios' if tl.get('fast') else 'full scenarios'}):", "",
+                  "| scenario | controller | tol | RMSE | min clearance | solve ms median | 0-iteration solves "
+                  "| iterations median | at the cap | failed |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in tl["rows"]:
+            st = r["solve_time_ms"] or {}
+            z = st.get("zero_iteration_fraction")
+            lines.append(f"| {r['scenario']} | {r['controller']} | {r['tol']:.0e} | {_mm(r['position_rmse_m'])} "
+                         f"| {_mm(r['min_obstacle_clearance_m'])} | {st.get('median', float('nan')):.2f} "
+                         f"| {'-' if z is None else f'{100 * z:.1f} %'} | {st.get('iterations_median', float('nan')):.1f} "
+                         f"| {r['iteration_cap']} | {r['failed']} |")
+        lines.append("")
     lines += [f"- {_run_line(n, d)}" for n, d in (("solver", sol), ("closed_loop", cl), ("ndob", nd),
-                                                  ("scaling", sc)) if d]
+                                                  ("scaling", sc), ("tolerance", tl)) if d]
     return "\n".join(lines)
 
 
