@@ -15,7 +15,10 @@ directory and imported from there), the results of:
 
 and compares every array exactly (NaN equal to NaN). Exit status 1 when any array differs.
 
-Usage: python benchmarks/equivalence.py [--base main] [--closed]
+Usage: python benchmarks/equivalence.py [--base REF] [--closed]
+
+Give the branch's merge base as ``REF`` (``git merge-base main HEAD``) when main has moved on,
+so that only this branch's changes are compared.
 """
 from __future__ import annotations
 
