@@ -235,9 +235,11 @@ class ClosedLoop:
     bound: float
 
 
-def build_diagram(scenario, controller: str, tightening: float | None = None, fault_windows=()) -> ClosedLoop:
+def build_diagram(scenario, controller: str, tightening: float | None = None, fault_windows=(),
+                  controller_cls=None) -> ClosedLoop:
     """The closed loop of ``controller`` on ``scenario``. ``tightening``: see :func:`mpc_settings_for`;
-    ``fault_windows`` ((t0, t1), ...) [s]: MPC solves forced to fail there (fault injection)."""
+    ``fault_windows`` ((t0, t1), ...) [s]: MPC solves forced to fail there (fault injection);
+    ``controller_cls``: an ``MpcController`` subclass (e.g. ``core.generic_quadrotor``), default the analytic one."""
     entry = registry.get(controller)
     params = scenario.vehicle
     settings = mpc_settings_for(scenario, controller, params, tightening, fault_windows)
@@ -287,7 +289,7 @@ def build_diagram(scenario, controller: str, tightening: float | None = None, fa
         b.Connect(mocap.GetOutputPort("pose"), estimator.GetInputPort("pose"))
         measured = estimator.GetOutputPort("state_estimate")
         logs["x_est"] = LogVectorOutput(measured, b, dtp)
-    mpc = b.AddNamedSystem("mpc", MpcSystem(MpcController(settings, scenario.reference, params),
+    mpc = b.AddNamedSystem("mpc", MpcSystem((controller_cls or MpcController)(settings, scenario.reference, params),
                                             offset=0.5 * dtp, state_time_shift=0.5 * dtp))
     b.Connect(measured, mpc.GetInputPort("plant_state"))
     # Compute latency between the MPC and whatever consumes its input (plant, NDOB, L1). No
@@ -328,9 +330,11 @@ def initialize_realism(loop: ClosedLoop, ctx, x0) -> None:
 
 
 def simulate(scenario, controller: str, progress_cb=None, chunk_s: float = 0.1, tightening: float | None = None,
-             fault_windows=()) -> dict:
-    """Simulate one controller on one scenario; return the log dict (module docstring)."""
-    loop = build_diagram(scenario, controller, tightening=tightening, fault_windows=fault_windows)
+             fault_windows=(), controller_cls=None) -> dict:
+    """Simulate one controller on one scenario; return the log dict (module docstring).
+    ``controller_cls``: see :func:`build_diagram`."""
+    loop = build_diagram(scenario, controller, tightening=tightening, fault_windows=fault_windows,
+                         controller_cls=controller_cls)
     sim = Simulator(loop.diagram)
     ctx = sim.get_mutable_context()
     set_plant_state(loop.plant, loop.plant.GetMyMutableContextFromRoot(ctx), hover_state(scenario.p0))

@@ -184,3 +184,23 @@ def test_generic_ndob_acrobot_settles_at_its_gravity_offset(acrobot):
     predicted = d + dyn.bias(xn[:2], np.zeros(2)) - dyn.bias(x[:2], np.zeros(2))
     assert np.max(np.abs(dh - predicted)) < 0.02 * 0.4, f"d_hat {dh} vs d + g(q_n) - g(q_r) = {predicted}"
     assert np.max(np.abs(dh - d)) > 0.02, "the offset should be visible (else this test shows nothing)"
+
+
+def test_generic_quadrotor_closed_loop_scenario1_matches_analytic():
+    """Scenario 1 (paper Fig. 6-8, shortened by ``Scenario.fast``), DA-MPC with its NDOB and the
+    body-frame held estimate (eq. 37b): the closed loop with the OCP built on the URDF free body
+    (``core.generic_quadrotor``) flies the analytic loop's path to within 1 mm."""
+    from dampc_drake.builtin_scenarios import SCENARIO1
+    from dampc_drake.closed_loop import simulate
+    from dampc_drake.core.generic_quadrotor import GenericQuadrotorController
+
+    sc = SCENARIO1.fast()
+    ana = simulate(sc, "da-mpc")
+    gen = simulate(sc, "da-mpc", controller_cls=GenericQuadrotorController)
+    assert ana["x_real"].shape == gen["x_real"].shape
+    dp = np.max(np.abs(ana["x_real"][:, :3] - gen["x_real"][:, :3]))
+    assert dp <= 1e-3, f"generic vs analytic closed loop: max position difference {dp:.3g} m"
+    moved = np.max(np.linalg.norm(ana["x_real"][:, :3] - ana["x_real"][0, :3], axis=1))
+    assert moved > 0.1, f"the vehicle should fly towards p_des (moved {moved:.3g} m)"
+    assert not np.any(gen["solver_status"] == 3), "generic path: failed solves"
+    assert np.array_equal(ana["solver_iterations"], gen["solver_iterations"]), "iteration counts differ"

@@ -18,6 +18,14 @@ E(q) (in) and E⁺(q_n)(I - q_n q_nᵀ)/|q_n| (out) of ``core.quadrotor.tangent_
 """
 from __future__ import annotations
 
+import hashlib
+import importlib.util
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numba
 import numpy as np
 from numba import njit
 
@@ -220,11 +228,115 @@ def forward(f, x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, d, dt, quat, Xn, U
     return True
 
 
+class BoundKernels:
+    """The kernels above with ``f`` bound (no disk cache: compiled once per process and ``f``)."""
+
+    def __init__(self, f):
+        self.f = f
+
+    def cs_jacobian(self, x, u, d, want_d):
+        return cs_jacobian(self.f, x, u, d, want_d)
+
+    def rk4_step(self, x, u, d, dt, quat):
+        return rk4_step(self.f, x, u, d, dt, quat)
+
+    def rk4_step_jac(self, x, u, d, dt, quat, ndx, want_d):
+        return rk4_step_jac(self.f, x, u, d, dt, quat, ndx, want_d)
+
+    def rollout(self, x0, U, d, dt, quat):
+        return rollout(self.f, x0, U, d, dt, quat)
+
+    def linearize(self, X, U, d, dt, quat, ndx):
+        return linearize(self.f, X, U, d, dt, quat, ndx)
+
+    def forward(self, *args):
+        return forward(self.f, *args)
+
+
+_KERNELS = ("cs_jacobian", "rk4_step", "rk4_step_jac", "rollout", "linearize", "forward")
+
+
+def _kernel_sources() -> str:
+    """The kernels taking ``f`` above, as source text calling a module-level ``f`` instead (numba
+    lowers a function passed as an argument to a process-specific address: not cacheable)."""
+    import inspect
+    import re
+
+    out = []
+    for name in _KERNELS:
+        src = inspect.getsource(globals()[name].py_func)
+        src = re.sub(r"\b(" + "|".join(_KERNELS) + r")\(f, ", r"\1(", src)
+        out.append(src)
+    return "\n\n" + "\n\n".join(out)
+
+
+_LOADED: dict = {}
+
+
+def kernel_cache_dir() -> Path:
+    """Where generated robot kernels live: $DAMPC_KERNEL_CACHE, else ~/.cache/dampc_drake/kernels
+    (a temporary directory if that is not writable)."""
+    d = Path(os.environ.get("DAMPC_KERNEL_CACHE", Path.home() / ".cache" / "dampc_drake" / "kernels"))
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        if os.access(d, os.W_OK):
+            return d
+    except OSError:
+        pass
+    d = Path(tempfile.gettempdir()) / "dampc_drake_kernels"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def cached_kernels(prelude: str, f_source: str):
+    """The kernels of this module specialised to one ``f``, as a generated module on disk whose
+    functions are all ``njit(cache=True)``: numba cannot cache a kernel that takes a function as an
+    argument, but it can cache the same kernels written against a module-level ``f``, so a robot's
+    complex-step dynamics are compiled once per machine instead of once per process.
+
+    ``prelude``: imports / constants for ``f_source`` (which defines ``def f(x, u, d)``, analytic,
+    module docstring). The file name hashes the source, this module's own source and the numba
+    version (numba does not invalidate a cached caller when a callee changes). Returns the module
+    (attributes ``f``, ``cs_jacobian``, ``rk4_step``, ``rk4_step_jac``, ``rollout``, ``linearize``,
+    ``forward``: the kernels above without their first argument)."""
+    body = ("import numpy as np\nfrom numba import njit\n"
+            "from dampc_drake.core.generic_model import H_CS, _normalise, tangent_in, difference\n"
+            + prelude + "\n\n@njit(cache=True)\n" + f_source + _kernel_sources())
+    h = hashlib.sha256((body + Path(__file__).read_text() + numba.__version__).encode()).hexdigest()[:20]
+    name = f"dampc_robot_kernels_{h}"
+    if name in _LOADED:
+        return _LOADED[name]
+    path = kernel_cache_dir() / f"{name}.py"
+    if not path.is_file() or path.read_text() != body:
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(body)
+        os.replace(tmp, path)  # atomic: concurrent processes see a whole file (same text, same hash)
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    try:
+        spec.loader.exec_module(mod)
+    except RuntimeError as exc:  # numba found no writable cache location: compile without a cache
+        if "cannot cache" not in str(exc):
+            raise
+        mod = type(sys)(name)
+        mod.__file__ = str(path)
+        sys.modules[name] = mod
+        exec(compile(body.replace("@njit(cache=True)", "@njit"), str(path), "exec"), mod.__dict__)  # noqa: S102
+    _LOADED[name] = mod
+    return mod
+
+
 class ContinuousModel:
-    """A robot for ``core.generic_ocp.ManifoldOcp``: f (numba, module docstring), sizes nx, nu,
-    nd, the quaternion index ``quat`` (-1: Euclidean) and the input box (u_lo, u_hi) (nu,)."""
+    """A robot for ``core.generic_ocp.ManifoldOcp``: f (numba, module docstring) or a module of
+    ``cached_kernels``, sizes nx, nu, nd, the quaternion index ``quat`` (-1: Euclidean) and the
+    input box (u_lo, u_hi) (nu,). ``kern``: the kernels bound to f."""
 
     def __init__(self, f, nx: int, nu: int, nd: int, u_lo, u_hi, quat: int = -1, name: str = "robot"):
+        if hasattr(f, "rk4_step_jac"):
+            self.kern, f = f, f.f
+        else:
+            self.kern = BoundKernels(f)
         self.f, self.nx, self.nu, self.nd, self.quat, self.name = f, int(nx), int(nu), int(nd), int(quat), name
         self.ndx = self.nx - (1 if self.quat >= 0 else 0)
         self.u_lo = np.asarray(u_lo, float).reshape(self.nu)
@@ -234,21 +346,22 @@ class ContinuousModel:
 
     def continuous(self, x, u, d=None):
         d = np.zeros(self.nd) if d is None else np.asarray(d, float)
-        return cs_jacobian(self.f, np.asarray(x, float), np.asarray(u, float), d)[0]
+        return self.kern.cs_jacobian(np.asarray(x, float), np.asarray(u, float), d, True)[0]
 
     def continuous_jacobians(self, x, u, d=None):
         """(x_dot, Fx, Fu, Fd) in raw coordinates."""
         d = np.zeros(self.nd) if d is None else np.asarray(d, float)
-        return cs_jacobian(self.f, np.asarray(x, float), np.asarray(u, float), d)
+        return self.kern.cs_jacobian(np.asarray(x, float), np.asarray(u, float), d, True)
 
     def step(self, x, u, dt, d=None):
         d = np.zeros(self.nd) if d is None else np.asarray(d, float)
-        return rk4_step(self.f, np.asarray(x, float), np.asarray(u, float), d, float(dt), self.quat)
+        return self.kern.rk4_step(np.asarray(x, float), np.asarray(u, float), d, float(dt), self.quat)
 
     def step_jacobians(self, x, u, dt, d=None):
         """(x_next, A, B, Bd) in tangent coordinates."""
         d = np.zeros(self.nd) if d is None else np.asarray(d, float)
-        return rk4_step_jac(self.f, np.asarray(x, float), np.asarray(u, float), d, float(dt), self.quat, self.ndx)
+        return self.kern.rk4_step_jac(np.asarray(x, float), np.asarray(u, float), d, float(dt), self.quat, self.ndx,
+                                      True)
 
     def difference(self, x0, x1):
         return difference(np.asarray(x0, float), np.asarray(x1, float), self.quat)

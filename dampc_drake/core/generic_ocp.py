@@ -124,15 +124,15 @@ class ManifoldOcp:
 
     # -- dynamics
     def step(self, x, u):
-        return gm.rk4_step(self.robot.f, np.asarray(x, float), np.asarray(u, float), self.d, self.dt, self.robot.quat)
+        return self.robot.kern.rk4_step(np.asarray(x, float), np.asarray(u, float), self.d, self.dt, self.robot.quat)
 
     def step_jacobians(self, x, u):
-        _, A, B, _ = gm.rk4_step_jac(self.robot.f, np.asarray(x, float), np.asarray(u, float), self.d, self.dt,
+        _, A, B, _ = self.robot.kern.rk4_step_jac(np.asarray(x, float), np.asarray(u, float), self.d, self.dt,
                                      self.robot.quat, self.ndx, False)
         return A, B
 
     def rollout(self, U):
-        return gm.rollout(self.robot.f, self.x0, np.ascontiguousarray(U, dtype=float), self.d, self.dt, self.robot.quat)
+        return self.robot.kern.rollout(self.x0, np.ascontiguousarray(U, dtype=float), self.d, self.dt, self.robot.quat)
 
     # -- cost and constraints
     def cost(self, X, U) -> float:
@@ -142,7 +142,7 @@ class ManifoldOcp:
         return np.hstack([U - self.u_hi, self.u_lo - U])
 
     def derivatives(self, X, U) -> Derivatives:
-        A, B = gm.linearize(self.robot.f, X, U, self.d, self.dt, self.robot.quat, self.ndx)
+        A, B = self.robot.kern.linearize(X, U, self.d, self.dt, self.robot.quat, self.ndx)
         lx, lu, lxx, luu, lux, VxN, VxxN = self.cost_fn.derivatives(X, U)
         N, nu = self.N, self.nu
         cu = np.zeros((N, self.nc, nu))
@@ -154,7 +154,7 @@ class ManifoldOcp:
     def forward(self, X, U, s, y, gains, alpha):
         k, K, ks, Ks, ky, Ky = gains
         Xn = np.empty_like(X); Un = np.empty_like(U); sn = np.empty_like(s); yn = np.empty_like(y)
-        ok = gm.forward(self.robot.f, self.x0, X, U, s, y, k, K, ks, Ks, ky, Ky, float(alpha), self.d, self.dt,
+        ok = self.robot.kern.forward(self.x0, X, U, s, y, k, K, ks, Ks, ky, Ky, float(alpha), self.d, self.dt,
                         self.robot.quat, Xn, Un, sn, yn)
         if not ok:
             return False, Xn, Un, sn, yn, None

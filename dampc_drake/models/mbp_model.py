@@ -26,7 +26,11 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from ..core.generic_model import ContinuousModel
+from ..core.generic_model import ContinuousModel, cached_kernels
+
+# names the generated Euclidean f uses (``euclidean_source``, Drake's printing of Expressions)
+_EUCLIDEAN_PRELUDE = ("from numpy import sin, cos, sqrt, exp\n"
+                      "from dampc_drake.models.mbp_model import _pow as pow, _solve_spd\n")
 
 
 def load_plant(path, time_step: float = 0.0, scene_graph: bool = False):
@@ -161,8 +165,20 @@ def _solve_spd(M, h):
     return b
 
 
+_COMPILED: dict = {}
+
+
 def compile_source(src: str, name: str = "f"):
-    """njit function from generated source (sin, cos, sqrt, exp, pow available)."""
+    """njit function from generated source (sin, cos, sqrt, exp, pow available). One dispatcher per
+    distinct source and process: the ``core.generic_model`` kernels that take it as an argument are
+    specialised (compiled) once per dispatcher, so two models of the same robot share them."""
+    key = (src, name)
+    if key not in _COMPILED:
+        _COMPILED[key] = _compile_source(src, name)
+    return _COMPILED[key]
+
+
+def _compile_source(src: str, name: str):
     ns = {"np": np, "sin": np.sin, "cos": np.cos, "sqrt": np.sqrt, "exp": np.exp, "pow": _pow, "_solve_spd": _solve_spd}
     exec(compile(src, f"<generated {name}>", "exec"), ns)  # noqa: S102 - our own generated code
     return njit(ns[name])
@@ -171,7 +187,7 @@ def compile_source(src: str, name: str = "f"):
 def euclidean_model(plant, u_lo, u_hi, actuated_joints=None, actuation=None, name: str = "robot"):
     """``ContinuousModel`` of a Euclidean plant (nd = nv generalized-force disturbance)."""
     B = actuation_matrix(plant, actuated_joints, actuation)
-    f = compile_source(euclidean_source(plant, B))
+    f = cached_kernels(_EUCLIDEAN_PRELUDE, euclidean_source(plant, B))
     nv = plant.num_velocities()
     m = ContinuousModel(f, 2 * nv, B.shape[1], nv, u_lo, u_hi, quat=-1, name=name)
     m.B, m.nq, m.nv = B, nv, nv
@@ -195,60 +211,74 @@ def free_body_parameters(plant, body_name: str | None = None):
     return float(body.default_mass()), J, g
 
 
-def free_body_function(m: float, J: np.ndarray, g: float, W: np.ndarray):
-    """f(x, u, d) of a free rigid body (module docstring); d = world wrench (6,) at the CoM."""
+def free_body_function(m: float, J: np.ndarray, g: float, W: np.ndarray, body_disturbance: bool = False):
+    """f(x, u, d) of a free rigid body (module docstring); d = world wrench (6,) at the CoM, or with
+    ``body_disturbance`` a body-frame wrench (the generalised force held by eq. 37b, as ``d_B`` of
+    ``core.quadrotor``). Returns the ``core.generic_model.cached_kernels`` module of f, the
+    parameters written into it as constants (compiled once per machine)."""
     J = np.ascontiguousarray(J, float)
-    Jinv = np.linalg.inv(J)
     W = np.ascontiguousarray(W, float)
-    nu = W.shape[1]
+    arr = lambda a: "np.array(" + repr(np.asarray(a, float).tolist()) + ")"  # noqa: E731 - repr round-trips
+    prelude = (f"m = {float(m)!r}\ng = {float(g)!r}\nnu = {W.shape[1]}\nbody = {bool(body_disturbance)}\n"
+               f"J = {arr(J)}\nJinv = {arr(np.linalg.inv(J))}\nW = {arr(W)}\n")
+    return cached_kernels(prelude, _FREE_BODY_F)
 
-    @njit
-    def f(x, u, d):
-        out = np.empty_like(x)
-        qw, qx, qy, qz = x[3], x[4], x[5], x[6]
-        R00 = 1 - 2 * (qy * qy + qz * qz); R01 = 2 * (qx * qy - qw * qz); R02 = 2 * (qx * qz + qw * qy)
-        R10 = 2 * (qx * qy + qw * qz); R11 = 1 - 2 * (qx * qx + qz * qz); R12 = 2 * (qy * qz - qw * qx)
-        R20 = 2 * (qx * qz - qw * qy); R21 = 2 * (qy * qz + qw * qx); R22 = 1 - 2 * (qx * qx + qy * qy)
-        vx, vy, vz = x[7], x[8], x[9]
-        wx, wy, wz = x[10], x[11], x[12]
-        out[0] = R00 * vx + R01 * vy + R02 * vz
-        out[1] = R10 * vx + R11 * vy + R12 * vz
-        out[2] = R20 * vx + R21 * vy + R22 * vz
-        out[3] = 0.5 * (-qx * wx - qy * wy - qz * wz)
-        out[4] = 0.5 * (qw * wx + qy * wz - qz * wy)
-        out[5] = 0.5 * (qw * wy - qx * wz + qz * wx)
-        out[6] = 0.5 * (qw * wz + qx * wy - qy * wx)
-        Wu = np.zeros(6) + 0.0 * u[0]
+
+_FREE_BODY_F = '''\
+def f(x, u, d):
+    out = np.empty_like(x)
+    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    R00 = 1 - 2 * (qy * qy + qz * qz); R01 = 2 * (qx * qy - qw * qz); R02 = 2 * (qx * qz + qw * qy)
+    R10 = 2 * (qx * qy + qw * qz); R11 = 1 - 2 * (qx * qx + qz * qz); R12 = 2 * (qy * qz - qw * qx)
+    R20 = 2 * (qx * qz - qw * qy); R21 = 2 * (qy * qz + qw * qx); R22 = 1 - 2 * (qx * qx + qy * qy)
+    vx, vy, vz = x[7], x[8], x[9]
+    wx, wy, wz = x[10], x[11], x[12]
+    out[0] = R00 * vx + R01 * vy + R02 * vz
+    out[1] = R10 * vx + R11 * vy + R12 * vz
+    out[2] = R20 * vx + R21 * vy + R22 * vz
+    out[3] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    out[4] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    out[5] = 0.5 * (qw * wy - qx * wz + qz * wx)
+    out[6] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    Wu = np.zeros(6) + 0.0 * u[0]
+    for i in range(6):
+        for j in range(nu):
+            Wu[i] += W[i, j] * u[j]
+    if body:  # body-frame wrench: added as is, gravity rotated into the body frame
         for i in range(6):
-            for j in range(nu):
-                Wu[i] += W[i, j] * u[j]
+            Wu[i] += d[i]
+        f0, f1, f2 = 0.0 * d[0], 0.0 * d[1], 0.0 * d[2] - m * g
+        t0, t1, t2 = 0.0 * d[3], 0.0 * d[4], 0.0 * d[5]
+    else:
         f0, f1, f2 = d[0], d[1], d[2] - m * g
         t0, t1, t2 = d[3], d[4], d[5]
-        out[7] = (Wu[0] + R00 * f0 + R10 * f1 + R20 * f2) / m - (wy * vz - wz * vy)
-        out[8] = (Wu[1] + R01 * f0 + R11 * f1 + R21 * f2) / m - (wz * vx - wx * vz)
-        out[9] = (Wu[2] + R02 * f0 + R12 * f1 + R22 * f2) / m - (wx * vy - wy * vx)
-        jw0 = J[0, 0] * wx + J[0, 1] * wy + J[0, 2] * wz
-        jw1 = J[1, 0] * wx + J[1, 1] * wy + J[1, 2] * wz
-        jw2 = J[2, 0] * wx + J[2, 1] * wy + J[2, 2] * wz
-        tau0 = -(wy * jw2 - wz * jw1) + Wu[3] + R00 * t0 + R10 * t1 + R20 * t2
-        tau1 = -(wz * jw0 - wx * jw2) + Wu[4] + R01 * t0 + R11 * t1 + R21 * t2
-        tau2 = -(wx * jw1 - wy * jw0) + Wu[5] + R02 * t0 + R12 * t1 + R22 * t2
-        for i in range(3):
-            out[10 + i] = Jinv[i, 0] * tau0 + Jinv[i, 1] * tau1 + Jinv[i, 2] * tau2
-        return out
+    out[7] = (Wu[0] + R00 * f0 + R10 * f1 + R20 * f2) / m - (wy * vz - wz * vy)
+    out[8] = (Wu[1] + R01 * f0 + R11 * f1 + R21 * f2) / m - (wz * vx - wx * vz)
+    out[9] = (Wu[2] + R02 * f0 + R12 * f1 + R22 * f2) / m - (wx * vy - wy * vx)
+    jw0 = J[0, 0] * wx + J[0, 1] * wy + J[0, 2] * wz
+    jw1 = J[1, 0] * wx + J[1, 1] * wy + J[1, 2] * wz
+    jw2 = J[2, 0] * wx + J[2, 1] * wy + J[2, 2] * wz
+    tau0 = -(wy * jw2 - wz * jw1) + Wu[3] + R00 * t0 + R10 * t1 + R20 * t2
+    tau1 = -(wz * jw0 - wx * jw2) + Wu[4] + R01 * t0 + R11 * t1 + R21 * t2
+    tau2 = -(wx * jw1 - wy * jw0) + Wu[5] + R02 * t0 + R12 * t1 + R22 * t2
+    for i in range(3):
+        out[10 + i] = Jinv[i, 0] * tau0 + Jinv[i, 1] * tau1 + Jinv[i, 2] * tau2
+    return out
+'''
 
-    return f
 
-
-def free_body_model(plant, wrench_matrix, u_lo, u_hi, body_name: str | None = None, name: str = "robot"):
-    """``ContinuousModel`` of a single free body (quaternion state, nd = 6 world wrench)."""
+def free_body_model(plant, wrench_matrix, u_lo, u_hi, body_name: str | None = None, name: str = "robot",
+                    body_disturbance: bool = False):
+    """``ContinuousModel`` of a single free body (quaternion state, nd = 6: world wrench, or a
+    body-frame wrench with ``body_disturbance``)."""
     W = np.asarray(wrench_matrix, float)
     if W.ndim != 2 or W.shape[0] != 6 or W.shape[1] < 1:
         raise ValueError(f"robot.wrench_matrix: must be 6 rows (force xyz, torque xyz) of nu >= 1 columns "
                          f"(got shape {W.shape})")
     m, J, g = free_body_parameters(plant, body_name)
-    model = ContinuousModel(free_body_function(m, J, g, W), 13, W.shape[1], 6, u_lo, u_hi, quat=3, name=name)
+    model = ContinuousModel(free_body_function(m, J, g, W, body_disturbance), 13, W.shape[1], 6, u_lo, u_hi, quat=3, name=name)
     model.mass, model.J, model.gravity, model.W = m, J, g, W
+    model.body_disturbance = bool(body_disturbance)
     return model
 
 
