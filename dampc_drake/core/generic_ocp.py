@@ -45,6 +45,8 @@ class TrackingCost:
 
     def _errors(self, X):
         q = self.model.quat
+        if q < 0:  # Euclidean: x ⊖ x_ref = x - x_ref, one array operation
+            return np.asarray(X, float) - self.x_ref
         return np.array([gm.difference(self.x_ref[k], X[k], q) for k in range(self.N + 1)])
 
     def value(self, X, U) -> float:
