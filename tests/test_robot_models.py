@@ -204,3 +204,20 @@ def test_generic_quadrotor_closed_loop_scenario1_matches_analytic():
     assert moved > 0.1, f"the vehicle should fly towards p_des (moved {moved:.3g} m)"
     assert not np.any(gen["solver_status"] == 3), "generic path: failed solves"
     assert np.array_equal(ana["solver_iterations"], gen["solver_iterations"]), "iteration counts differ"
+
+
+def test_robot_kernels_are_one_generated_module_per_robot(cart_pole, acrobot):
+    """Two models of the same robot share one generated kernel module (``core.generic_model.
+    cached_kernels``, compiled once per machine); another robot gets its own."""
+    from pathlib import Path
+
+    from dampc_drake.core.generic_model import kernel_cache_dir
+
+    plant, model = cart_pole
+    again = euclidean_model(plant, [-1.0], [1.0], ["CartSlider"])
+    assert again.kern is model.kern and again.f is model.kern.f
+    assert acrobot[1].kern is not model.kern
+    path = Path(model.kern.__file__)
+    assert path.is_file() and path.parent == kernel_cache_dir(), path
+    x, u = np.array([0.1, 3.0, 0.2, -0.1]), np.array([1.5])
+    np.testing.assert_array_equal(again.step(x, u, 0.02), model.step(x, u, 0.02))
