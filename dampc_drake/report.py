@@ -193,12 +193,17 @@ def frame_table(body: dict, world: dict) -> str:
     return "\n".join(lines)
 
 
+def _summary(folder: str) -> dict | None:
+    """A committed campaign summary (``docs/<folder>/summary.json``), or None."""
+    f = ROOT / "docs" / folder / "summary.json"
+    return json.loads(f.read_text()) if f.is_file() else None
+
+
 def campaign_table(folder: str) -> str:
     """Markdown from a committed campaign summary (``docs/<folder>/summary.json``)."""
-    f = ROOT / "docs" / folder / "summary.json"
-    if not f.is_file():
+    s = _summary(folder)
+    if s is None:
         return f"(no committed campaign in docs/{folder}/)"
-    s = json.loads(f.read_text())
     lines = ["| controller | samples | collided | min clearance (min / median) | success | RMSE median |",
              "|---|---|---|---|---|---|"]
     for c, v in s["controllers"].items():
@@ -210,10 +215,9 @@ def campaign_table(folder: str) -> str:
 
 def noise_table(folder: str) -> str:
     """Markdown from a committed ``noise_levels`` campaign summary: RMSE per level and controller."""
-    f = ROOT / "docs" / folder / "summary.json"
-    if not f.is_file():
+    s = _summary(folder)
+    if s is None:
         return f"(no committed campaign in docs/{folder}/)"
-    s = json.loads(f.read_text())
     by = s.get("by_noise_level") or {}
     ctrls = list(s["controllers"])
     lines = ["| sensor noise (x preset) | " + " | ".join(f"{c} RMSE median (p90)" for c in ctrls) + " |",

@@ -169,17 +169,26 @@ def test_pool_workers_die_with_their_parent(tmp_path):
             break
         time.sleep(0.1)
     workers = [int(p) for p in pids.read_text().split()]
+    alive = _kill_parent_and_wait(proc, workers, 10.0)
+    assert alive == [], f"orphan workers {alive}"
+
+
+def _kill_parent_and_wait(proc, workers, seconds: float) -> list:
+    """SIGKILL ``proc``; the ``workers`` still alive after ``seconds`` (then killed, so that a
+    failing test leaves no orphans behind)."""
+    import time
+
     proc.kill()
     proc.wait(timeout=30)
     alive = workers
-    for _ in range(100):
+    for _ in range(int(seconds / 0.1)):
         alive = [p for p in workers if _alive(p)]
         if not alive:
             break
         time.sleep(0.1)
     for p in alive:
         os.kill(p, signal.SIGKILL)
-    assert alive == [], f"orphan workers {alive}"
+    return alive
 
 
 def _alive(pid) -> bool:
@@ -313,16 +322,7 @@ def test_dask_workers_die_with_their_parent(tmp_path):
         time.sleep(0.1)
     assert workers, "no Dask worker process started"
     time.sleep(1.0)
-    proc.kill()
-    proc.wait(timeout=30)
-    alive = workers
-    for _ in range(150):
-        alive = [p for p in workers if _alive(p)]
-        if not alive:
-            break
-        time.sleep(0.1)
-    for p in alive:
-        os.kill(p, signal.SIGKILL)
+    alive = _kill_parent_and_wait(proc, workers, 15.0)
     assert alive == [], f"orphan Dask workers {alive}"
 
 
