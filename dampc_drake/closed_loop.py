@@ -130,17 +130,11 @@ def ndob_params_for(scenario, params: QuadrotorParams | None = None, controller:
     return scenario.controller_config(controller).ndob_params(base)
 
 
-def vehicle_radius(scenario, params: QuadrotorParams) -> float:
-    """The vehicle's collision radius [m]: the scenario's ``vehicle_radius``, or by default the
-    airframe's bounding sphere (``QuadrotorParams.collision_radius``). Used by every
-    controller's obstacle constraints, by the metrics and by the figures."""
-    return scenario.resolved_vehicle_radius(params)
-
-
 def obstacle_constraints(scenario, params: QuadrotorParams) -> tuple:
-    """The obstacles grown by the vehicle radius (every controller); DA-MPC's eq. 45 tightening
-    is added on top by ``MpcSettings.tightening``."""
-    rv = vehicle_radius(scenario, params)
+    """The obstacles grown by the vehicle radius (``Scenario.resolved_vehicle_radius``, every
+    controller; the metrics and figures use the same radius); DA-MPC's eq. 45 tightening is
+    added on top by ``MpcSettings.tightening``."""
+    rv = scenario.resolved_vehicle_radius(params)
     return tuple(o.constraint(rv) for o in scenario.obstacles)
 
 
@@ -394,7 +388,7 @@ def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float) -> dict:
     out["solver_iterations"] = st[ticks, 1].astype(int)
     out["fallback"] = st[ticks, 4].astype(bool)  # per MPC tick: fallback applied
     out["cold_restart"] = st[ticks, 5].astype(bool)
-    out["vehicle_radius_m"] = float(vehicle_radius(scenario, scenario.vehicle))
+    out["vehicle_radius_m"] = scenario.resolved_vehicle_radius()
     out["p_ref"] = np.asarray(scenario.reference.values(t), float)
     out["bound_eq45"] = np.full(n, loop.bound)
     out["tightening_m"] = float(loop.settings.tightening)

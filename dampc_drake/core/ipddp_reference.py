@@ -11,7 +11,7 @@ from typing import Callable
 
 import numpy as np
 
-from .ocp_model import Derivatives, Gains
+from .ocp_model import Derivatives, Gains, forward_reference
 
 
 def backward_pass_reference(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, reg):
@@ -175,18 +175,5 @@ class GenericOcp:
         return Derivatives(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu)
 
     def forward(self, X, U, s, y, gains, alpha):
-        k, K, ks, Ks, ky, Ky = gains
-        Xn = np.empty_like(X); Un = np.empty_like(U)
-        sn = np.empty_like(s); yn = np.empty_like(y)
-        Xn[0] = self.x0
-        for t in range(self.N):
-            dx = Xn[t] - X[t]
-            Un[t] = U[t] + alpha * k[t] + K[t] @ dx
-            sn[t] = s[t] + alpha * ks[t] + Ks[t] @ dx
-            yn[t] = y[t] + alpha * ky[t] + Ky[t] @ dx
-            Xn[t + 1] = self.step(Xn[t], Un[t])
-            if not np.all(np.isfinite(Xn[t + 1])):
-                return False, Xn, Un, sn, yn, None
-        cn = self.constraint_values(Xn, Un)
-        yn[:, : self.n_box] = -cn[:, : self.n_box]
-        return True, Xn, Un, sn, yn, cn
+        """The readable forward pass through this OCP's own ``step`` and ``difference``."""
+        return forward_reference(self, X, U, s, y, gains, alpha)

@@ -135,6 +135,12 @@ class MpcStep:
     cold_restart: bool = False  # this tick solved cold (warm start discarded after an invalid solve)
 
 
+def _usable_state(x: np.ndarray) -> bool:
+    """A state the controller can plan (or fall back) from: 13 finite numbers, a quaternion that
+    normalises (norm > 0.5)."""
+    return x.shape == (13,) and bool(np.all(np.isfinite(x))) and np.linalg.norm(x[3:7]) > 0.5
+
+
 class MpcController:
     """Pure MPC logic: ``step(x_start, t, warm, last_u, d_hat_B)`` returns an ``MpcStep``."""
 
@@ -280,11 +286,9 @@ class MpcController:
         S = self.settings
         x_start = np.asarray(x_start, float)
         x_fb = x_start if x_meas is None else np.asarray(x_meas, float)
-        ok_state = x_start.shape == (13,) and np.all(np.isfinite(x_start)) and np.linalg.norm(x_start[3:7]) > 0.5
-        if d_hat_B is not None and not np.all(np.isfinite(d_hat_B)):
-            ok_state = False
+        ok_state = _usable_state(x_start) and (d_hat_B is None or bool(np.all(np.isfinite(d_hat_B))))
         if not ok_state:
-            fb_ok = x_fb.shape == (13,) and np.all(np.isfinite(x_fb)) and np.linalg.norm(x_fb[3:7]) > 0.5
+            fb_ok = _usable_state(x_fb)
             u = self.fallback_input(x_fb, t, warm) if fb_ok else self.safe_input(last_u)
             return MpcStep(u=u, x_pred=np.full(13, np.nan), warm=self._fallback_warm(warm),
                            status="unsafe_state", iterations=0, solve_time_s=0.0, cost=np.nan, fallback=fb_ok)
