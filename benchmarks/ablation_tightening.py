@@ -22,7 +22,7 @@ import numpy as np
 
 from dampc_drake.builtin_scenarios import SCENARIO3, SCENARIO4
 from dampc_drake.closed_loop import eq45_bound, simulate
-from dampc_drake.core.params import QuadrotorParams
+from dampc_drake.core.model.params import QuadrotorParams
 from dampc_drake.metrics import compute_metrics, normalize_log
 
 

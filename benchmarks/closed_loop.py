@@ -35,8 +35,8 @@ from pydrake.systems.primitives import ConstantVectorSource  # noqa: E402
 
 from dampc_drake.builtin_scenarios import SCENARIO1  # noqa: E402
 from dampc_drake.closed_loop import ndob_params_for, simulate  # noqa: E402
-from dampc_drake.core.l1 import L1Params  # noqa: E402
-from dampc_drake.core.params import QuadrotorParams, hover_state  # noqa: E402
+from dampc_drake.core.control.l1 import L1Params  # noqa: E402
+from dampc_drake.core.model.params import QuadrotorParams, hover_state  # noqa: E402
 from dampc_drake.realism import REALISTIC  # noqa: E402
 from dampc_drake.systems.l1_system import L1AugmentationSystem  # noqa: E402
 from dampc_drake.systems.mujoco_plant import MujocoQuadrotor  # noqa: E402

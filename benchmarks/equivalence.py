@@ -6,7 +6,7 @@ directory and imported from there), the results of:
 * the cold instances B1, B2, B2-cross, B3 of ``benchmarks/solver.py`` (inputs, states, cost,
   iterations, KKT error, barrier parameter);
 * B4, B4-obs, B4-obs-seg as 60-step receding horizons (every plan, cost and iteration count);
-* ``core.mpc.MpcController`` ticks (vanilla and DA-MPC, body and world held frame, a sphere and a
+* ``core.control.mpc.MpcController`` ticks (vanilla and DA-MPC, body and world held frame, a sphere and a
   pillar, a start inside the tightened margin so that the infeasible-start relaxation is used):
   cost, iterations, fallback and cold-restart flags, input and prediction of every tick;
 * with ``--closed``: the ``--fast`` closed loops of scenarios 1 and 3 (vanilla and DA-MPC): every
@@ -38,12 +38,12 @@ def dump(out: str, closed: bool) -> None:
     sys.path.insert(0, os.environ.get("EQ_BENCH_DIR", str(Path(__file__).resolve().parent)))
     from solver import DT, INSTANCES, MPC_DT, OURS_COLD, OURS_MPC, OURS_MU_FLOOR
 
-    from dampc_drake.core.ipddp import IpddpSolver
-    from dampc_drake.core.mpc import MpcController, MpcSettings
-    from dampc_drake.core.ocp import ObstacleConstraint
-    from dampc_drake.core.params import QuadrotorParams, hover_state
-    from dampc_drake.core.quadrotor import QuadrotorModel
-    from dampc_drake.core.warmstart import shifted_warm_start
+    from dampc_drake.core.solver.ipddp import IpddpSolver
+    from dampc_drake.core.control.mpc import MpcController, MpcSettings
+    from dampc_drake.core.solver.ocp import ObstacleConstraint
+    from dampc_drake.core.model.params import QuadrotorParams, hover_state
+    from dampc_drake.core.model.quadrotor import QuadrotorModel
+    from dampc_drake.core.solver.warmstart import shifted_warm_start
 
     res_all = {}
     cold, mpc = IpddpSolver(OURS_COLD), IpddpSolver(OURS_MPC)

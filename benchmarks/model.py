@@ -19,8 +19,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from dampc_drake.core import quadrotor as qm
-from dampc_drake.core.params import QuadrotorParams, hover_state
+from dampc_drake.core.model import quadrotor as qm
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
 from dampc_drake.systems.plants import make_plant, set_plant_state
 
 

@@ -17,8 +17,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _meta  # noqa: E402
 
-from dampc_drake.core.ndob import NdobParams, QuadrotorNdob, ndob_update_kernel
-from dampc_drake.core.params import QuadrotorParams, hover_state
+from dampc_drake.core.estimation.ndob import NdobParams, QuadrotorNdob, ndob_update_kernel
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
 
 
 def _time(fn, n, repeats=5):
@@ -67,7 +67,7 @@ def bench_quadrotor(n):
 def bench_generic(n):
     from pydrake.all import FindResourceOrThrow, MultibodyPlant, Parser
 
-    from dampc_drake.core.ndob_generic import EulerLagrangeNdob
+    from dampc_drake.core.estimation.ndob_generic import EulerLagrangeNdob
     from dampc_drake.systems.mbp_dynamics import MultibodyDynamics
     rows = []
     for name, res, K in [("cart-pole", "drake/examples/multibody/cart_pole/cart_pole.sdf", (100.0, 50.0)),

@@ -2,9 +2,9 @@
 
 Plant: the nominal model (RK4, 1 kHz) hovering open loop under scenario 2's world force
 d(t) = [1.2 + 0.15 sin(0.4 pi t), 0.5 + 0.2 sin(2 pi t), 2 + 0.4 sin(pi t)] N. Sensors and the
-estimator are those of the realistic loop (``dampc_drake/core/estimation.py``) with every noise
+estimator are those of the realistic loop (``dampc_drake/core/estimation/state_estimator.py``) with every noise
 level scaled by 0.3, 1 (the defaults of ``dampc_drake/realism.py``) and 3. The NDOB runs on the
-estimated state with rotational gains from ``core.ndob.design_gains`` and translational one-step
+estimated state with rotational gains from ``core.estimation.ndob.design_gains`` and translational one-step
 gains g = dt (K + 1/gamma^2) / m swept over [1e-3, 1]; RMSE of the world force estimate over
 t in [1, 4] s. The gains the rule picks for each level are marked.
 
@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from dampc_drake.closed_loop import _gain_design, make_estimator, sensor_figures
-from dampc_drake.core import estimation as E
-from dampc_drake.core.ndob import NdobParams, QuadrotorNdob
-from dampc_drake.core.params import QuadrotorParams, hover_state
-from dampc_drake.core.quadrotor import QuadrotorModel
+from dampc_drake.core.estimation import state_estimator as E
+from dampc_drake.core.estimation.ndob import NdobParams, QuadrotorNdob
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
+from dampc_drake.core.model.quadrotor import QuadrotorModel
 from dampc_drake.realism import Realism
 
 DT = 1e-3

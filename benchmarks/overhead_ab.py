@@ -16,8 +16,8 @@ import sys, os, time, importlib, json, numpy as np
 sys.path.insert(0, os.environ.get("BASE_PKG_DIR", "/tmp/basepkg"))
 def load(pkg):
     m = lambda n: importlib.import_module(f"{pkg}.{n}")
-    return dict(mpc=m("core.mpc"), ocp=m("core.ocp"), params=m("core.params"), quad=m("core.quadrotor"),
-                ndobsys=m("systems.ndob_system"), ndob=m("core.ndob"))
+    return dict(mpc=m("core.control.mpc"), ocp=m("core.solver.ocp"), params=m("core.model.params"), quad=m("core.model.quadrotor"),
+                ndobsys=m("systems.ndob_system"), ndob=m("core.estimation.ndob"))
 PK = {"base": load("dampc_base"), "ours": load("dampc_drake")}
 from pydrake.systems.analysis import Simulator
 class Ref:

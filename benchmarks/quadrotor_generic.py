@@ -1,7 +1,7 @@
 """Scenario 1 (paper Fig. 6-8) through the generic path against the analytic path, in one run:
-the same closed loop (``closed_loop.simulate``) with the default ``core.mpc.MpcController``
-(``core.ocp.QuadrotorOcp``, hand-written quadrotor kernels) and with
-``core.generic_quadrotor.GenericQuadrotorController`` (``ManifoldOcp`` of the free body read from
+the same closed loop (``closed_loop.simulate``) with the default ``core.control.mpc.MpcController``
+(``core.solver.ocp.QuadrotorOcp``, hand-written quadrotor kernels) and with
+``core.control.generic_quadrotor.GenericQuadrotorController`` (``ManifoldOcp`` of the free body read from
 ``robots/quadrotor.urdf``, complex-step derivatives). Prints, per controller, the largest
 position difference between the two runs and the median / mean MPC solve time of each path.
 
@@ -16,7 +16,7 @@ import numpy as np
 
 from dampc_drake.builtin_scenarios import SCENARIO1
 from dampc_drake.closed_loop import simulate
-from dampc_drake.core.generic_quadrotor import GenericQuadrotorController
+from dampc_drake.core.control.generic_quadrotor import GenericQuadrotorController
 
 
 def compare(scenario, controller: str) -> dict:

@@ -58,7 +58,7 @@ def derivative_options(spec):
 
 
 def warm_mpc(spec, N=25, dt=0.04, period=0.01, ticks=300):
-    from dampc_drake.core.robot_mpc import RobotMpc, RobotMpcSettings
+    from dampc_drake.core.control.robot_mpc import RobotMpc, RobotMpcSettings
     mpc = RobotMpc(spec.model, RobotMpcSettings(N=N, knot_dt=dt, period=period), spec.x_ref, spec.Q, spec.R, spec.QN)
     x, warm, u = spec.x0.copy(), None, np.zeros(spec.model.nu)
     times = []
@@ -72,10 +72,10 @@ def warm_mpc(spec, N=25, dt=0.04, period=0.01, ticks=300):
 
 
 def quadrotor_paths():
-    from dampc_drake.core.generic_ocp import ManifoldOcp, QuadrotorTrackingCost
-    from dampc_drake.core.ipddp import IpddpSolver
-    from dampc_drake.core.ocp import QuadrotorOcp
-    from dampc_drake.core.params import QuadrotorParams, hover_state
+    from dampc_drake.core.solver.generic_ocp import ManifoldOcp, QuadrotorTrackingCost
+    from dampc_drake.core.solver.ipddp import IpddpSolver
+    from dampc_drake.core.solver.ocp import QuadrotorOcp
+    from dampc_drake.core.model.params import QuadrotorParams, hover_state
     from dampc_drake.models.mbp_model import free_body_model, load_plant
     from dampc_drake.robots.catalog import QUADROTOR_URDF
     P = QuadrotorParams()

@@ -1,17 +1,17 @@
 """Warm MPC step time against the horizon N and against the number of obstacles.
 
 Each configuration is the B4 problem of ``benchmarks/solver.py`` (hover at (1, 0, 1) to the set
-point (0, 0, 0.5), RK4 knots of 50 ms, the MPC cost ``core.mpc.MPC_WEIGHTS``) run as a receding
+point (0, 0, 0.5), RK4 knots of 50 ms, the MPC cost ``core.control.mpc.MPC_WEIGHTS``) run as a receding
 horizon on the nominal model: one converged cold solve, then ``--steps`` warm steps at 100 Hz
 (shift + solve, as ``benchmarks/solver.py`` times B4), each warm-started from the shifted previous
-solution (``core.warmstart.shifted_warm_start``, tol 1e-4, barrier floor 1e-4, at most 30
+solution (``core.solver.warmstart.shifted_warm_start``, tol 1e-4, barrier floor 1e-4, at most 30
 iterations).
 
 * horizon: N in {10, 20, 40, 80, 160} at a fixed knot spacing (the horizon grows with N), no
   obstacles;
 * obstacles: N = 20 and 0, 1, 4, 12, 50 spheres (radius 0.1 m) on a ring of radius 0.6 m about
   the path's midpoint, with the MPC's default constraints between knots
-  (``core.ocp``, "Between knots": two rows per obstacle and stage), so nc = 8 + 2 n_obstacles.
+  (``core.solver.ocp``, "Between knots": two rows per obstacle and stage), so nc = 8 + 2 n_obstacles.
 
 The configurations are run interleaved in ``--rounds`` rounds (each round a fresh receding
 horizon of steps / rounds steps per configuration). Reported per configuration: the median and p95 warm step [ms], the median iterations, and the
@@ -37,12 +37,12 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from dampc_drake.core.ipddp import IpddpOptions, IpddpSolver  # noqa: E402
-from dampc_drake.core.mpc import MPC_WEIGHTS  # noqa: E402
-from dampc_drake.core.ocp import ObstacleConstraint, QuadrotorOcp  # noqa: E402
-from dampc_drake.core.params import QuadrotorParams, hover_state  # noqa: E402
-from dampc_drake.core.quadrotor import QuadrotorModel  # noqa: E402
-from dampc_drake.core.warmstart import shifted_warm_start  # noqa: E402
+from dampc_drake.core.solver.ipddp import IpddpOptions, IpddpSolver  # noqa: E402
+from dampc_drake.core.control.mpc import MPC_WEIGHTS  # noqa: E402
+from dampc_drake.core.solver.ocp import ObstacleConstraint, QuadrotorOcp  # noqa: E402
+from dampc_drake.core.model.params import QuadrotorParams, hover_state  # noqa: E402
+from dampc_drake.core.model.quadrotor import QuadrotorModel  # noqa: E402
+from dampc_drake.core.solver.warmstart import shifted_warm_start  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _meta  # noqa: E402

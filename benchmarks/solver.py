@@ -7,7 +7,7 @@ a spin), B4 / B4-obs (2 s receding horizon at 100 Hz on the nominal model, warm 
 
 Solvers, side by side in one run:
 
-* ``ours``      IP-DDP of ``dampc_drake.core.ipddp`` (cold: tol 1e-7; MPC: tol 1e-4, 30 iterations,
+* ``ours``      IP-DDP of ``dampc_drake.core.solver.ipddp`` (cold: tol 1e-7; MPC: tol 1e-4, 30 iterations,
                 warm start shifted by the elapsed fraction of a knot, barrier floor 1e-4);
 * ``ipopt``     CasADi + IPOPT, exact Hessian, multiple shooting with the same RK4 step
                 (quaternion renormalised), box on u, ||p_k - c||^2 >= r^2 at knots 1..N;
@@ -47,11 +47,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dampc_drake.core.ipddp import IpddpOptions, IpddpSolver
-from dampc_drake.core.ocp import ObstacleConstraint, QuadrotorOcp
-from dampc_drake.core.params import QuadrotorParams, hover_state
-from dampc_drake.core.quadrotor import QuadrotorModel
-from dampc_drake.core.warmstart import shift_array, shifted_warm_start
+from dampc_drake.core.solver.ipddp import IpddpOptions, IpddpSolver
+from dampc_drake.core.solver.ocp import ObstacleConstraint, QuadrotorOcp
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
+from dampc_drake.core.model.quadrotor import QuadrotorModel
+from dampc_drake.core.solver.warmstart import shift_array, shifted_warm_start
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _meta import run_meta, start as _run_start  # noqa: E402
@@ -102,7 +102,7 @@ INSTANCES = (
     Instance("B3", _x0_b3(), (0.0, 0.0, 1.0)),
     Instance("B4", hover_state((1.0, 0.0, 1.0)), (0.0, 0.0, 0.5), mpc=True),
     Instance("B4-obs", hover_state((1.0, 0.0, 1.0)), (0.0, 0.0, 0.5), (SPHERE,), mpc=True),
-    # B4-obs with the constraints between knots that the MPC uses by default (core/ocp.py)
+    # B4-obs with the constraints between knots that the MPC uses by default (core/solver/ocp.py)
     Instance("B4-obs-seg", hover_state((1.0, 0.0, 1.0)), (0.0, 0.0, 0.5), (SPHERE,), mpc=True, intersample=True),
 )
 # Which solvers run which instance (BoxFDDP: no state constraints; CSQP: obstacle instances).

@@ -2,7 +2,7 @@
 
 For each built-in scenario (``--fast`` variants by default: at most ``scenario.FAST_DURATION``
 simulated seconds, MPC at 100 Hz) and each controller of the scenario, the closed loop is run with
-the MPC's KKT tolerance ``tol`` (``core.mpc.MpcSettings.tol``) in ``--tols`` (default 1e-4, 1e-6,
+the MPC's KKT tolerance ``tol`` (``core.control.mpc.MpcSettings.tol``) in ``--tols`` (default 1e-4, 1e-6,
 1e-8); everything else keeps its default, including the warm start's barrier floor
 ``mu_floor`` = 1e-4 (so below tol = 1e-4 every warm solve has to take the barrier down itself).
 Reported per run (``dampc_drake.metrics.compute_metrics``): position RMSE, minimum obstacle
@@ -24,7 +24,7 @@ import numpy as np
 from dampc_drake.builtin_scenarios import BUILTIN
 from dampc_drake.closed_loop import simulate
 from dampc_drake.controllers import ControllerConfig
-from dampc_drake.core.mpc import STATUS_CODES
+from dampc_drake.core.control.mpc import STATUS_CODES
 from dampc_drake.metrics import compute_metrics
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -3,7 +3,7 @@
 ``build_diagram(scenario, controller)`` assembles the loop every controller shares (plant,
 disturbance, realism chain, MPC) and lets the controller's entry in ``dampc_drake/controllers.py``
 add its own systems (vanilla MPC: none; DA-MPC: the NDOB; L1-NMPC: the L1 augmentation).
-The nominal vehicle is the scenario's ``vehicle`` (``core.params.QuadrotorParams``), the gains
+The nominal vehicle is the scenario's ``vehicle`` (``core.model.params.QuadrotorParams``), the gains
 the scenario's controller config (``controllers.ControllerConfig``).
 
 Realistic loop (``scenario.realism``, ``dampc_drake/realism.py``): motion capture + IMU + state
@@ -14,13 +14,13 @@ first-order rotor lag with saturation before the plant (the rotors' thrust is lo
 ``thrust_applied``). Latency: no controller predicts forward over it; each plans from the state it
 was given, and the input it computes waits in the buffer (L1's inner loop runs after the buffer,
 on fresh estimates, at 1 kHz). The NDOB reads the input after the buffer and, with a rotor lag,
-the rotors' thrust (ESC rotor-speed telemetry). NDOB gains: ``core.ndob.design_gains`` from the
+the rotors' thrust (ESC rotor-speed telemetry). NDOB gains: ``core.estimation.ndob.design_gains`` from the
 sensors (``observer.gains: rule``); the eq. 45 radius adds the eq. 26 modelling-error terms of
 :func:`modelling_error_terms`. With zero noise, the ``exact`` estimator, no lag, no latency, the
 paper's gains and the world frame (``Realism.ideal_equivalent()``) the logs equal the ideal loop's
 bit for bit (``tests/test_realism.py``).
 
-Every controller shares the cost (``core.mpc.MPC_WEIGHTS`` unless the scenario's controller config
+Every controller shares the cost (``core.control.mpc.MPC_WEIGHTS`` unless the scenario's controller config
 overrides it), the solver and its settings, the horizon and the MPC rate; they differ only in what
 the paper says they differ in.
 
@@ -39,7 +39,7 @@ exists, NaN elsewhere), ``u``, ``d_true_world``, ``d_hat_world`` (NaN without ob
 ``p_ref``, ``solve_time_s``, ``solver_status``, ``solver_iterations`` (one per MPC solve),
 ``bound_eq45`` (eq. 45 bound for DA-MPC, NaN otherwise), ``tightening_m``, ``wall_time_s``,
 ``fallback`` and ``cold_restart`` (one per MPC tick: the closed-loop fallback was applied / the
-tick solved cold after discarding its warm start, ``core.mpc``), ``vehicle_radius_m``.
+tick solved cold after discarding its warm start, ``core.control.mpc``), ``vehicle_radius_m``.
 """
 from __future__ import annotations
 
@@ -55,10 +55,10 @@ from functools import lru_cache
 
 from . import controllers as registry
 from .core import bounds
-from .core import estimation as est_core
-from .core.mpc import MpcController, MpcSettings
-from .core.ndob import NdobParams, design_gains
-from .core.params import QuadrotorParams, hover_state
+from .core.estimation import state_estimator as est_core
+from .core.control.mpc import MpcController, MpcSettings
+from .core.estimation.ndob import NdobParams, design_gains
+from .core.model.params import QuadrotorParams, hover_state
 from .core.profiles import PiecewiseConstantReference
 from .systems.mpc_system import MpcSystem
 from .systems.plants import make_plant, set_plant_state
@@ -96,7 +96,7 @@ def make_estimator(realism, plant_dt: float, params: QuadrotorParams) -> est_cor
 
 @lru_cache(maxsize=32)
 def _gain_design(realism, plant_dt: float, ndob_dt: float, params: QuadrotorParams):
-    """``core.ndob.design_gains`` for the sensors of ``realism``: translational channels see the
+    """``core.estimation.ndob.design_gains`` for the sensors of ``realism``: translational channels see the
     Kalman velocity's increments, rotational ones the gyro's white noise (exact estimator: none)."""
     f = sensor_figures(realism)
     M = np.diag(params.mass_matrix)
@@ -121,8 +121,8 @@ def gain_design_for(scenario, params: QuadrotorParams):
 
 
 def ndob_params_for(scenario, params: QuadrotorParams | None = None, controller: str = "da-mpc") -> NdobParams:
-    """Ideal loop: the documented gains of ``core.ndob`` with the scenario's gamma^2. Realistic loop
-    with ``observer.gains: rule``: K, kp and gamma^2 from ``core.ndob.design_gains``. Either way the
+    """Ideal loop: the documented gains of ``core.estimation.ndob`` with the scenario's gamma^2. Realistic loop
+    with ``observer.gains: rule``: K, kp and gamma^2 from ``core.estimation.ndob.design_gains``. Either way the
     ``ndob`` fields of ``controller``'s config (``scenario.controller_settings``) replace those.
     ``params``: the nominal vehicle (None: ``scenario.vehicle``)."""
     design = gain_design_for(scenario, scenario.vehicle if params is None else params)
@@ -160,7 +160,7 @@ def modelling_error_terms(scenario, params: QuadrotorParams) -> dict:
       rotor for commands changing at most rho N/s (``realism.rotor.assumed_thrust_rate_N_per_s``),
       so ||B (u - T)|| <= sigma_max(B) 2 rho tau (2: the four rotors, ||(1,1,1,1)|| = 2);
     * sensor noise: 3 x the norm of the estimate-noise std predicted by the gain rule
-      (``core.ndob.estimate_noise_std``), the part of d_hat that is noise, not disturbance.
+      (``core.estimation.ndob.estimate_noise_std``), the part of d_hat that is noise, not disturbance.
 
     Compute latency adds no term: the NDOB reads the input actually applied (after the latency)."""
     d_bar, _ = disturbance_bound_terms(scenario)
@@ -233,7 +233,7 @@ def build_diagram(scenario, controller: str, tightening: float | None = None, fa
                   controller_cls=None) -> ClosedLoop:
     """The closed loop of ``controller`` on ``scenario``. ``tightening``: see :func:`mpc_settings_for`;
     ``fault_windows`` ((t0, t1), ...) [s]: MPC solves forced to fail there (fault injection);
-    ``controller_cls``: an ``MpcController`` subclass (e.g. ``core.generic_quadrotor``), default the analytic one."""
+    ``controller_cls``: an ``MpcController`` subclass (e.g. ``core.control.generic_quadrotor``), default the analytic one."""
     entry = registry.get(controller)
     params = scenario.vehicle
     settings = mpc_settings_for(scenario, controller, params, tightening, fault_windows)

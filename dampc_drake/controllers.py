@@ -1,7 +1,7 @@
 """The controllers compared in the paper (Sec. V-A), as one registry: name -> wiring function.
 
 Every controller shares the MPC system (``systems/mpc_system.py``, the cost and solver of
-``core/mpc.py``); the registry says what each adds around it:
+``core/control/mpc.py``); the registry says what each adds around it:
 
 * ``vanilla-mpc``: Problem 1 (measured start state, no disturbance model): MPC -> plant;
 * ``l1-nmpc``: the vanilla MPC -> L1 adaptive augmentation (``systems/l1_system.py``, 1 kHz) -> plant;
@@ -29,11 +29,11 @@ class ControllerConfig:
     """Gains of one controller as data: overrides of the typed defaults in the core.
 
     Each mapping holds fields of one core dataclass and replaces them on its defaults, so the
-    defaults stay written once: ``mpc`` -> ``core.mpc.MpcSettings`` (``weights``: fields of
-    ``core.ocp.QuadrotorCostWeights`` replaced on ``core.mpc.MPC_WEIGHTS``; ``tol``,
+    defaults stay written once: ``mpc`` -> ``core.control.mpc.MpcSettings`` (``weights``: fields of
+    ``core.solver.ocp.QuadrotorCostWeights`` replaced on ``core.control.mpc.MPC_WEIGHTS``; ``tol``,
     ``max_iter``, ``cold_max_iter``, ``mu_floor``, ``time_budget_s``), ``ndob`` ->
-    ``core.ndob.NdobParams`` (``K``, ``kp``; gamma^2 stays the scenario's ``ndob_gamma2``),
-    ``l1`` -> ``core.l1.L1Params``. Validated by ``schema.ControllerConfigDoc``."""
+    ``core.estimation.ndob.NdobParams`` (``K``, ``kp``; gamma^2 stays the scenario's ``ndob_gamma2``),
+    ``l1`` -> ``core.control.l1.L1Params``. Validated by ``schema.ControllerConfigDoc``."""
 
     mpc: dict = field(default_factory=dict)
     ndob: dict = field(default_factory=dict)
@@ -49,22 +49,22 @@ class ControllerConfig:
         return {k: v for k, v in (("mpc", self.mpc), ("ndob", self.ndob), ("l1", self.l1)) if v}
 
     def mpc_fields(self) -> dict:
-        """Keyword arguments for ``core.mpc.MpcSettings`` (weights as a ``QuadrotorCostWeights``)."""
+        """Keyword arguments for ``core.control.mpc.MpcSettings`` (weights as a ``QuadrotorCostWeights``)."""
         out = {k: (tuple(v) if isinstance(v, list) else v) for k, v in self.mpc.items() if k != "weights"}
         if "weights" in self.mpc:
-            from .core.mpc import MPC_WEIGHTS
+            from .core.control.mpc import MPC_WEIGHTS
 
             out["weights"] = dataclasses.replace(MPC_WEIGHTS, **{k: tuple(v) for k, v in self.mpc["weights"].items()})
         return out
 
     def ndob_params(self, base):
-        """``base`` (a ``core.ndob.NdobParams``) with this config's ``ndob`` fields replaced."""
+        """``base`` (a ``core.estimation.ndob.NdobParams``) with this config's ``ndob`` fields replaced."""
         if not self.ndob:
             return base
         return dataclasses.replace(base, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in self.ndob.items()})
 
     def l1_params(self):
-        from .core.l1 import L1Params
+        from .core.control.l1 import L1Params
 
         return L1Params(**self.l1)
 
@@ -75,7 +75,7 @@ class Wiring:
 
     builder: object  # pydrake DiagramBuilder
     scenario: object  # dampc_drake.scenario.Scenario
-    params: object  # core.params.QuadrotorParams: the controllers' nominal vehicle
+    params: object  # core.model.params.QuadrotorParams: the controllers' nominal vehicle
     config: ControllerConfig
     measured: object  # OutputPort: the plant state, or the state estimate (realistic loop)
     mpc: object  # systems.mpc_system.MpcSystem
@@ -128,7 +128,7 @@ def _wire_l1(w: Wiring):
 @dataclass(frozen=True)
 class ControllerEntry:
     name: str
-    mpc_mode: str  # core.mpc.MODES: "vanilla" (Problem 1) | "da" (Problem 2)
+    mpc_mode: str  # core.control.mpc.MODES: "vanilla" (Problem 1) | "da" (Problem 2)
     tightened: bool  # obstacles tightened by the eq. 45 radius (and the bound logged)
     wire: Callable[[Wiring], object]  # adds the controller's systems; returns the applied-input port
     summary: str

@@ -65,9 +65,9 @@ def die_with_parent() -> None:
 
 
 def silence_mujoco_log() -> None:
-    """No MUJOCO_LOG.TXT is ever written (``core/mjcf.py``: ``silence_warning_log``)."""
+    """No MUJOCO_LOG.TXT is ever written (``core/model/mjcf.py``: ``silence_warning_log``)."""
     try:
-        from dampc_drake.core.mjcf import silence_warning_log
+        from dampc_drake.core.model.mjcf import silence_warning_log
     except ImportError:
         return
     silence_warning_log()

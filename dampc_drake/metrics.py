@@ -18,7 +18,7 @@ Conventions:
   collision ``time_in_collision_s``);
 - steady-state error of a disturbance interval [t0, t1): mean |e| over the half-open window
   [max(t0, t1 - 1 s), t1) (the sample at t1 already belongs to the next interval);
-- recovery (``core.mpc``): ``fallback_fraction`` = fraction of MPC ticks at which the closed-loop
+- recovery (``core.control.mpc``): ``fallback_fraction`` = fraction of MPC ticks at which the closed-loop
   fallback was applied, ``cold_restarts`` = ticks that solved cold after discarding the warm
   start; ``solver_failed_count`` / ``solver_failed_fraction`` = MPC ticks without a valid plan
   (status failed or unsafe_state, see ``solver_failure_metrics``);
@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dampc_drake.core.lie import state_difference
+from dampc_drake.core.model.lie import state_difference
 
 LOG_SHAPES = {
     "t": ("T",),
@@ -48,7 +48,7 @@ LOG_SHAPES = {
 REQUIRED_KEYS = ("t", "x_real", "u", "d_true_world", "p_ref")
 SCALAR_KEYS = ("tightening_m", "wall_time_s")
 STEADY_STATE_WINDOW = 1.0  # s, steady-state error = mean |e| over the last second of an interval
-#: ``solver_status`` codes that count as a failed MPC solve (core/mpc.py STATUS_CODES: 3 = failed,
+#: ``solver_status`` codes that count as a failed MPC solve (core/control/mpc.py STATUS_CODES: 3 = failed,
 #: 4 = unsafe_state); the other codes (converged, iteration or time cap) still give a usable plan.
 SOLVER_FAILED_CODES = (3, 4)
 #: A run whose failed solves exceed this fraction of all solves is itself a failure (exit 1 of

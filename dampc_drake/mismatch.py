@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dampc_drake import schema
-from dampc_drake.core.params import QuadrotorParams
+from dampc_drake.core.model.params import QuadrotorParams
 
 MAX_COM_OFFSET_M = schema.MAX_COM_OFFSET_M  # m, |com_offset| per axis beyond this is surely a typo
 

@@ -7,7 +7,7 @@ applied at the instant of the state it was computed from. With it, ``closed_loop
 inserts, between the plant and *every* controller (the same measurements for all three), a
 motion-capture pose sensor, an IMU and a state estimator, and between the controllers and the
 plant a compute-latency buffer and a first-order rotor-thrust lag with saturation (see
-``dampc_drake/systems/realism_systems.py`` and ``dampc_drake/core/estimation.py``).
+``dampc_drake/systems/realism_systems.py`` and ``dampc_drake/core/estimation/state_estimator.py``).
 
 Scenario file form (every key optional; the defaults are the realistic preset)::
 
@@ -67,7 +67,7 @@ class Estimator(BaseModel):
 
 
 class Observer(BaseModel):
-    """NDOB gains: ``rule`` = ``core.ndob.design_gains`` from the bandwidths and the sensor noise;
+    """NDOB gains: ``rule`` = ``core.estimation.ndob.design_gains`` from the bandwidths and the sensor noise;
     ``paper`` = the ideal loop's K, kp and the scenario's gamma^2."""
 
     model_config = _CFG

@@ -14,7 +14,7 @@ from pydrake.geometry import Box, Cylinder, Meshcat, MeshcatAnimation, Rgba, Sph
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.common.eigen_geometry import Quaternion
 
-from .core.params import QuadrotorParams
+from .core.model.params import QuadrotorParams
 
 _MESHCAT = None
 

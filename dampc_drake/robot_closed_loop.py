@@ -3,12 +3,12 @@
     Drake MultibodyPlant (discrete, plant_dt; the robot's own URDF / SDF) -> state
     RobotDisturbance: channel magnitudes = the first components of the scenario's disturbance
       profile, mapped to a generalized force tau_d(q) (``robots.robot_spec``)
-    RobotMpcSystem (``core.robot_mpc``): vanilla MPC (Problem 1) or DA-MPC (Problem 2, with the
+    RobotMpcSystem (``core.control.robot_mpc``): vanilla MPC (Problem 1) or DA-MPC (Problem 2, with the
       generic NDOB ``systems.ndob_system.EulerLagrangeNdobSystem`` at ndob_dt)
     plant input: applied generalized force B u + tau_d
 
 Event offsets inside a plant step as ``closed_loop.py``: NDOB +0.25 dt, MPC +0.5 dt. L1-NMPC is
-quadrotor-specific (``core.l1``) and is rejected for generic robots. Logs: t, x, u, tau_d, d_hat
+quadrotor-specific (``core.control.l1``) and is rejected for generic robots. Logs: t, x, u, tau_d, d_hat
 (NaN without observer), solver status / iterations / solve time per MPC tick.
 """
 from __future__ import annotations
@@ -21,8 +21,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput, MatrixGain
 
-from .core.ndob import NdobParams
-from .core.robot_mpc import RobotMpc, RobotMpcSettings
+from .core.estimation.ndob import NdobParams
+from .core.control.robot_mpc import RobotMpc, RobotMpcSettings
 from .models.mbp_model import load_plant
 from .robots.robot_spec import generalized_disturbance
 from .systems.ndob_system import EulerLagrangeNdobSystem

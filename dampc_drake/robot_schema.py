@@ -98,4 +98,4 @@ def robot_doc(value) -> RobotDoc | None:
 
 
 def _reject_quadrotor_fields():
-    raise ValueError("robot: the quadrotor takes no robot fields (its parameters are core.params.QuadrotorParams)")
+    raise ValueError("robot: the quadrotor takes no robot fields (its parameters are core.model.params.QuadrotorParams)")

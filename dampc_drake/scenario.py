@@ -19,7 +19,7 @@ NDOB gain gamma^2 of eq. 45. It round-trips through a plain dict (``to_dict`` /
     controllers: [vanilla-mpc, da-mpc]
     plant_mismatch: {mass: 2.4, thrust_gain: [0.8, 1, 1, 1], input_delay_s: 0.002}
 
-``vehicle`` (optional) is the controllers' nominal vehicle, fields of ``core.params.QuadrotorParams``
+``vehicle`` (optional) is the controllers' nominal vehicle, fields of ``core.model.params.QuadrotorParams``
 (``vehicle: {mass: 2.4}``; fields not given keep their defaults there). ``controllers`` is a list of
 names (short form) or a mapping of name to settings (long form; ``controllers.ControllerConfig``)::
 
@@ -49,8 +49,8 @@ import numpy as np
 
 from . import schema
 from .controllers import NAMES as CONTROLLERS, ControllerConfig
-from .core.ocp import OBSTACLE_KINDS, ObstacleConstraint
-from .core.params import QuadrotorParams
+from .core.solver.ocp import OBSTACLE_KINDS, ObstacleConstraint
+from .core.model.params import QuadrotorParams
 from .schema import validate
 
 PLANTS = ("mujoco", "drake")
@@ -65,7 +65,7 @@ FAST_MPC_DT = 1e-2
 
 @dataclass(frozen=True)
 class Obstacle(ObstacleConstraint):
-    """A scenario's obstacle: a ``core.ocp.ObstacleConstraint`` without margin (one obstacle type:
+    """A scenario's obstacle: a ``core.solver.ocp.ObstacleConstraint`` without margin (one obstacle type:
     geometry and ``signed_distance`` live there), checked by ``schema.ObstacleDoc``. A sphere, or a
     vertical cylinder of infinite height (a pillar; its centre's z is ignored)."""
 
@@ -80,7 +80,7 @@ class Obstacle(ObstacleConstraint):
 
     def constraint(self, grow: float = 0.0) -> ObstacleConstraint:
         """The constraint the MPC keeps: this obstacle with its radius grown by ``grow`` [m] (the
-        vehicle radius); the eq. 45 tightening is added on top as the margin (``core.mpc``)."""
+        vehicle radius); the eq. 45 tightening is added on top as the margin (``core.control.mpc``)."""
         return ObstacleConstraint(self.kind, self.center, self.radius + float(grow))
 
     def to_dict(self) -> dict:
@@ -368,9 +368,9 @@ def _vehicle_dict(params: QuadrotorParams) -> dict:
 
 def _check_config(name: str, cfg: ControllerConfig) -> None:
     """Build the core objects a controller config overrides, so a bad combination fails here."""
-    from .core.l1 import L1Params
-    from .core.mpc import MpcSettings
-    from .core.ndob import NdobParams
+    from .core.control.l1 import L1Params
+    from .core.control.mpc import MpcSettings
+    from .core.estimation.ndob import NdobParams
 
     for part, build in (("mpc", lambda: MpcSettings(**cfg.mpc_fields())), ("ndob", lambda: cfg.ndob_params(NdobParams())),
                         ("l1", lambda: cfg.l1_params() if cfg.l1 else L1Params())):

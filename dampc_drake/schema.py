@@ -243,7 +243,7 @@ def _weights(n: int):
 
 
 class CostWeightsDoc(BaseModel):
-    """Fields of ``core.ocp.QuadrotorCostWeights`` replaced on ``core.mpc.MPC_WEIGHTS``."""
+    """Fields of ``core.solver.ocp.QuadrotorCostWeights`` replaced on ``core.control.mpc.MPC_WEIGHTS``."""
 
     model_config = STRICT
     Wp: _weights(3) = None
@@ -256,7 +256,7 @@ class CostWeightsDoc(BaseModel):
 
 
 class MpcConfigDoc(BaseModel):
-    """Fields of ``core.mpc.MpcSettings`` a scenario may set (None: the default there)."""
+    """Fields of ``core.control.mpc.MpcSettings`` a scenario may set (None: the default there)."""
 
     model_config = STRICT
     weights: CostWeightsDoc | None = None
@@ -268,7 +268,7 @@ class MpcConfigDoc(BaseModel):
 
 
 class NdobConfigDoc(BaseModel):
-    """Fields of ``core.ndob.NdobParams`` (eq. 18 gains K, kp); gamma^2 is the scenario's ``ndob_gamma2``."""
+    """Fields of ``core.estimation.ndob.NdobParams`` (eq. 18 gains K, kp); gamma^2 is the scenario's ``ndob_gamma2``."""
 
     model_config = STRICT
     K: Annotated[list[_num(0.0, MAX_GAIN, gt=True)], _length(6)] | None = None
@@ -276,7 +276,7 @@ class NdobConfigDoc(BaseModel):
 
 
 class L1ConfigDoc(BaseModel):
-    """Fields of ``core.l1.L1Params`` (Nyquist and Hurwitz checks there)."""
+    """Fields of ``core.control.l1.L1Params`` (Nyquist and Hurwitz checks there)."""
 
     model_config = STRICT
     Ts: _num(0.0, MAX_RATE_DT_S, gt=True) | None = None
@@ -301,7 +301,7 @@ class ControllerConfigDoc(BaseModel):
 
 
 class VehicleDoc(BaseModel):
-    """The nominal vehicle (``core.params.QuadrotorParams``; None: its default). Cross-field rules
+    """The nominal vehicle (``core.model.params.QuadrotorParams``; None: its default). Cross-field rules
     (positive-definite inertia, u_min < u_max, a regular allocation) are checked there."""
 
     model_config = STRICT

@@ -6,7 +6,7 @@ OFFSETS[controller] [m], hover thrust, the scenario's true disturbance, an estim
 """
 import numpy as np
 
-from dampc_drake.core.params import QuadrotorParams
+from dampc_drake.core.model.params import QuadrotorParams
 
 OFFSETS = {"vanilla-mpc": (0.3, 0.0, -0.4), "l1-nmpc": (0.1, 0.0, 0.0), "da-mpc": (0.0, 0.02, 0.0)}
 DT = 0.01

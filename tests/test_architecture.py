@@ -1,5 +1,5 @@
 """The package's shape: the numeric core never imports Drake or matplotlib; only plotting.py
-imports matplotlib; mujoco only in core/mjcf.py (and the plant system)."""
+imports matplotlib; mujoco only in core/model/mjcf.py (and the plant system)."""
 import pkgutil
 import re
 import subprocess
@@ -12,8 +12,8 @@ PKG = Path(dampc_drake.core.__file__).parent.parent
 
 
 def test_core_imports_neither_drake_nor_matplotlib():
-    mods = [f"dampc_drake.core.{m.name}" for m in pkgutil.iter_modules(dampc_drake.core.__path__)]
-    assert len(mods) >= 10, mods
+    mods = [m.name for m in pkgutil.walk_packages(dampc_drake.core.__path__, "dampc_drake.core.")]
+    assert len(mods) >= 20, mods
     code = ("import sys\n" + "".join(f"import {m}\n" for m in mods)
             + "print([k for k in ('pydrake', 'matplotlib') if k in sys.modules])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -30,7 +30,7 @@ def test_only_plotting_imports_matplotlib():
 
 
 def test_mujoco_only_in_mjcf_and_plant():
-    assert set(_importers("mujoco")) <= {"core/mjcf.py", "systems/mujoco_plant.py"}, _importers("mujoco")
+    assert set(_importers("mujoco")) <= {"core/model/mjcf.py", "systems/mujoco_plant.py"}, _importers("mujoco")
 
 
 def _loaded_after_import(module: str, watch=("mujoco", "pydrake", "matplotlib", "matplotlib.pyplot")) -> list:
@@ -80,3 +80,11 @@ def test_no_hidden_vehicle_default():
     pat = re.compile(r"or QuadrotorParams\(\)")
     hits = sorted(str(p.relative_to(PKG)) for p in PKG.rglob("*.py") if pat.search(p.read_text()))
     assert hits == [], hits
+
+
+def test_core_is_grouped_by_concern():
+    """``core/`` holds subpackages named for what they hold, and no flat solver/model modules."""
+    subs = {m.name for m in pkgutil.iter_modules(dampc_drake.core.__path__) if m.ispkg}
+    assert {"model", "solver", "estimation", "control"} <= subs, subs
+    flat = {m.name for m in pkgutil.iter_modules(dampc_drake.core.__path__) if not m.ispkg}
+    assert flat <= {"bounds", "profiles", "validation"}, flat

@@ -8,11 +8,11 @@ from numpy.testing import assert_allclose
 from dampc_drake.core.bounds import (disturbance_bounds, ndob_bound, ndob_bound_unapproximated,
                                      ndob_matrices, prediction_bound, quadrotor_coriolis,
                                      riccati_residual, sigma_bar, tightening_radius)
-from dampc_drake.core.lie import hat
-from dampc_drake.core.ndob import NdobParams
-from dampc_drake.core.params import QuadrotorParams
+from dampc_drake.core.model.lie import hat
+from dampc_drake.core.estimation.ndob import NdobParams
+from dampc_drake.core.model.params import QuadrotorParams
 from dampc_drake.core.profiles import scenario3_disturbance
-from dampc_drake.core.quadrotor import QuadrotorModel
+from dampc_drake.core.model.quadrotor import QuadrotorModel
 
 P = QuadrotorParams()
 M = P.mass_matrix
@@ -94,7 +94,7 @@ def test_scenario3_bounds_and_radius():
 
 def test_position_part_of_se3_log_is_bounded_by_it():
     """||dp|| <= ||v|| for the translational part v of log(g0^-1 g1): the radius projection."""
-    from dampc_drake.core.lie import config_error, quat_exp
+    from dampc_drake.core.model.lie import config_error, quat_exp
     rng = np.random.default_rng(3)
     for _ in range(200):
         p0, p1 = rng.normal(size=3), rng.normal(size=3)

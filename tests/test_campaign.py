@@ -17,8 +17,8 @@ from pydrake.systems.framework import DiagramBuilder  # noqa: E402
 from pydrake.systems.primitives import ConstantVectorSource  # noqa: E402
 
 from dampc_drake import builtin_scenarios as bs, campaign, cli, runner  # noqa: E402
-from dampc_drake.core.params import QuadrotorParams, hover_state  # noqa: E402
-from dampc_drake.core.quadrotor import QuadrotorModel  # noqa: E402
+from dampc_drake.core.model.params import QuadrotorParams, hover_state  # noqa: E402
+from dampc_drake.core.model.quadrotor import QuadrotorModel  # noqa: E402
 from dampc_drake.metrics import compute_metrics  # noqa: E402
 from dampc_drake.mismatch import PlantMismatch  # noqa: E402
 from dampc_drake.scenario import Scenario, load_scenario_file  # noqa: E402
@@ -285,7 +285,7 @@ def test_input_delay_is_a_drake_delay_line_filled_with_hover():
     # the delay line starts full of hover thrust: for its 3 steps only the disturbance (3 N down)
     # accelerates the vehicle, z = z0 - (3 / m) t^2 / 2, while without a delay the MPC's initial
     # plan acts from the first step
-    from dampc_drake.core.params import QuadrotorParams
+    from dampc_drake.core.model.params import QuadrotorParams
 
     t = b["t"][:4]
     z_free = b["x_real"][0, 2] - 0.5 * (3.0 / QuadrotorParams().mass) * t ** 2

@@ -3,10 +3,10 @@ import numpy as np
 from pydrake.systems.analysis import InitializeParams, Simulator
 
 from dampc_drake.closed_loop import build_diagram, simulate
-from dampc_drake.core import ipddp_kernels as kern
-from dampc_drake.core.params import QuadrotorParams, hover_state
+from dampc_drake.core.solver import ipddp_kernels as kern
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
 from dampc_drake.core.profiles import PiecewiseConstantReference, PiecewiseConstantWrench
-from dampc_drake.core.quadrotor import QuadrotorModel
+from dampc_drake.core.model.quadrotor import QuadrotorModel
 from dampc_drake.scenario import Scenario
 from dampc_drake.systems.plants import set_plant_state
 
@@ -72,8 +72,8 @@ def test_theorem2_bound_holds_on_mujoco_closed_loop_scenario3():
     from dampc_drake.builtin_scenarios import SCENARIO3
     from dampc_drake.closed_loop import disturbance_bound_terms, ndob_params_for
     from dampc_drake.core import bounds
-    from dampc_drake.core.ndob import QuadrotorNdob
-    from dampc_drake.core.params import QuadrotorParams
+    from dampc_drake.core.estimation.ndob import QuadrotorNdob
+    from dampc_drake.core.model.params import QuadrotorParams
 
     sc = SCENARIO3.fast()
     log = simulate(sc, "da-mpc")

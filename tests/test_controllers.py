@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from dampc_drake.closed_loop import simulate
-from dampc_drake.core.mpc import MpcController, MpcSettings, STATUS_CODES
+from dampc_drake.core.control.mpc import MpcController, MpcSettings, STATUS_CODES
 from dampc_drake.core.profiles import PiecewiseConstantReference, PiecewiseConstantWrench
-from dampc_drake.core.params import QuadrotorParams, hover_state
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
 from dampc_drake.scenario import Scenario
 
 P0 = (0.0, 0.0, 1.0)

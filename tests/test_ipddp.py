@@ -4,15 +4,15 @@ import numpy as np
 import pytest
 from scipy.optimize import lsq_linear, minimize
 
-from dampc_drake.core import ipddp_kernels as kern
-from dampc_drake.core.ipddp import IpddpOptions, IpddpSolver, WarmStart
-from dampc_drake.core.ipddp_reference import GenericOcp, backward_pass_reference
-from dampc_drake.core.lie import quat_exp, state_integrate
-from dampc_drake.core.ocp import (BENCHMARK_WEIGHTS, ObstacleConstraint, OcpResult, QuadrotorCostWeights,
+from dampc_drake.core.solver import ipddp_kernels as kern
+from dampc_drake.core.solver.ipddp import IpddpOptions, IpddpSolver, WarmStart
+from dampc_drake.core.solver.ipddp_reference import GenericOcp, backward_pass_reference
+from dampc_drake.core.model.lie import quat_exp, state_integrate
+from dampc_drake.core.solver.ocp import (BENCHMARK_WEIGHTS, ObstacleConstraint, OcpResult, QuadrotorCostWeights,
                                   QuadrotorOcp, obstacle_array)
-from dampc_drake.core.params import QuadrotorParams, hover_state
-from dampc_drake.core.quadrotor import QuadrotorModel
-from dampc_drake.core.warmstart import shift_array, shifted_warm_start
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
+from dampc_drake.core.model.quadrotor import QuadrotorModel
+from dampc_drake.core.solver.warmstart import shift_array, shifted_warm_start
 
 # IPOPT (CasADi, exact Hessian) optima of the SPEC benchmark instances, from issue 3.
 IPOPT_B1 = 7.843673
@@ -371,7 +371,7 @@ def test_quad_constraints_values_and_jacobians(intersample, method):
     """Kernel constraint values equal the numpy reference and its Jacobians equal central finite
     differences, for knot and between-knot (segment, midpoint) constraints, with an infeasible-start
     relaxation active (the start is inside the sphere's margin)."""
-    from dampc_drake.core.ocp import segment_distance
+    from dampc_drake.core.solver.ocp import segment_distance
     rng = np.random.default_rng(99)
     N, dt = 8, 0.05
     params = QuadrotorParams()

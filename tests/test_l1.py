@@ -1,4 +1,4 @@
-"""L1 adaptive augmentation (core.l1, systems.l1_system) on the nominal quadrotor model at 1 ms.
+"""L1 adaptive augmentation (core.control.l1, systems.l1_system) on the nominal quadrotor model at 1 ms.
 
 The "MPC" is either the hover thrust (open loop) or a small PD position/attitude controller
 written here; the plant is ``QuadrotorModel.step`` with a world-frame disturbance wrench.
@@ -10,10 +10,10 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
-from dampc_drake.core.l1 import L1Augmentation, L1Params
-from dampc_drake.core.lie import quat_to_rot
-from dampc_drake.core.params import QuadrotorParams, hover_state
-from dampc_drake.core.quadrotor import QuadrotorModel
+from dampc_drake.core.control.l1 import L1Augmentation, L1Params
+from dampc_drake.core.model.lie import quat_to_rot
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
+from dampc_drake.core.model.quadrotor import QuadrotorModel
 from dampc_drake.systems.l1_system import L1AugmentationSystem
 
 P = QuadrotorParams()

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from dampc_drake import builtin_scenarios as bs
-from dampc_drake.core.lie import quat_exp
+from dampc_drake.core.model.lie import quat_exp
 from dampc_drake.metrics import clearance, compute_metrics, normalize_log
 from dampc_drake.scenario import Obstacle
 

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from dampc_drake.core.lie import quat_exp, state_difference, state_integrate
-from dampc_drake.core.params import QuadrotorParams, hover_state
-from dampc_drake.core.quadrotor import QuadrotorModel
+from dampc_drake.core.model.lie import quat_exp, state_difference, state_integrate
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
+from dampc_drake.core.model.quadrotor import QuadrotorModel
 
 EPS = 1e-6
 
@@ -83,7 +83,7 @@ def test_linearize_batch_matches_step_jac():
 
 def test_world_wrench_equals_rotated_body_wrench():
     """d_W and d_B = (R^T f_W, R^T tau_W) give the same dynamics (the NDOB's disturbance coordinates)."""
-    from dampc_drake.core.lie import quat_to_rot
+    from dampc_drake.core.model.lie import quat_to_rot
 
     model = QuadrotorModel(QuadrotorParams())
     rng = np.random.default_rng(3)

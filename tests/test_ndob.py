@@ -1,7 +1,7 @@
 """NDOB (paper eq. 13-18, Sec. V-A): quadrotor core, generic Euler-Lagrange version, Drake systems.
 
 "Real" plants: the nominal QuadrotorModel stepped at 1 ms with a known world wrench (always), MuJoCo
-via mujoco.mj_step (when dampc_drake.core.mjcf is present), and Drake's cart-pole.
+via mujoco.mj_step (when dampc_drake.core.model.mjcf is present), and Drake's cart-pole.
 All plants are stabilised near level by a small attitude/altitude PD (``_hover_ctrl``).
 """
 from __future__ import annotations
@@ -14,12 +14,12 @@ import pytest
 from numpy.testing import assert_allclose
 
 from dampc_drake.core.bounds import disturbance_bounds, ndob_bound
-from dampc_drake.core.lie import config_error, quat_exp, quat_log, quat_mul, quat_to_rot
-from dampc_drake.core.ndob import (NdobParams, QuadrotorNdob, body_to_world, discrete_spectral_radius,
+from dampc_drake.core.model.lie import config_error, quat_exp, quat_log, quat_mul, quat_to_rot
+from dampc_drake.core.estimation.ndob import (NdobParams, QuadrotorNdob, body_to_world, discrete_spectral_radius,
                                    world_to_body)
-from dampc_drake.core.params import QuadrotorParams, hover_state
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
 from dampc_drake.core.profiles import scenario2_disturbance, scenario3_disturbance
-from dampc_drake.core.quadrotor import QuadrotorModel
+from dampc_drake.core.model.quadrotor import QuadrotorModel
 
 P = QuadrotorParams()
 MODEL = QuadrotorModel(P)
@@ -242,7 +242,7 @@ def test_smaller_gamma_smaller_error():
 
 def _mujoco():
     mujoco = pytest.importorskip("mujoco")
-    mjcf = pytest.importorskip("dampc_drake.core.mjcf")
+    mjcf = pytest.importorskip("dampc_drake.core.model.mjcf")
     return mujoco, mjcf
 
 
@@ -317,7 +317,7 @@ def _cart_pole(time_step):
 def test_generic_cart_pole_pole_disturbance(integrator):
     from pydrake.all import Simulator
 
-    from dampc_drake.core.ndob_generic import EulerLagrangeNdob
+    from dampc_drake.core.estimation.ndob_generic import EulerLagrangeNdob
     from dampc_drake.systems.mbp_dynamics import MultibodyDynamics
     tau_pole = 0.5  # N m on the unactuated PolePin joint
     real = _cart_pole(1e-3)
@@ -344,7 +344,7 @@ def test_generic_cart_pole_pole_disturbance(integrator):
 
 
 def test_generic_rejects_bad_inputs():
-    from dampc_drake.core.ndob_generic import EulerLagrangeNdob
+    from dampc_drake.core.estimation.ndob_generic import EulerLagrangeNdob
     from dampc_drake.systems.mbp_dynamics import MultibodyDynamics
     dyn = MultibodyDynamics(_cart_pole(0.0))
     with pytest.raises(ValueError, match="2 diagonal gains"):
@@ -455,7 +455,7 @@ def test_generic_ndob_system_cart_pole():
 
 
 def test_core_has_no_drake_import():
-    code = ("import sys, dampc_drake.core.ndob, dampc_drake.core.ndob_generic, dampc_drake.core.bounds; "
+    code = ("import sys, dampc_drake.core.estimation.ndob, dampc_drake.core.estimation.ndob_generic, dampc_drake.core.bounds; "
             "print('pydrake' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False", out.stdout + out.stderr

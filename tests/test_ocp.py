@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from dampc_drake.core.ocp import ObstacleConstraint, QuadrotorCostWeights, QuadrotorOcp, obstacle_array
-from dampc_drake.core.params import QuadrotorParams, hover_state
+from dampc_drake.core.solver.ocp import ObstacleConstraint, QuadrotorCostWeights, QuadrotorOcp, obstacle_array
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
 
 
 def test_obstacle_validation():

@@ -12,10 +12,10 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from dampc_drake.core import profiles as P
-from dampc_drake.core.lie import quat_exp, quat_to_rot, state_difference
-from dampc_drake.core.mjcf import load_model, quadrotor_mjcf
-from dampc_drake.core.params import QuadrotorParams, hover_state
-from dampc_drake.core.quadrotor import QuadrotorModel
+from dampc_drake.core.model.lie import quat_exp, quat_to_rot, state_difference
+from dampc_drake.core.model.mjcf import load_model, quadrotor_mjcf
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
+from dampc_drake.core.model.quadrotor import QuadrotorModel
 from dampc_drake.systems.mujoco_plant import MujocoQuadrotor
 from dampc_drake.systems.plants import get_plant_state, make_plant, set_plant_state
 from dampc_drake.systems.sources import DisturbanceSource, ReferenceSource

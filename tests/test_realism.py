@@ -11,11 +11,11 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from dampc_drake import cli
 from dampc_drake.closed_loop import simulate
-from dampc_drake.core import estimation as E
-from dampc_drake.core.ndob import NdobParams, QuadrotorNdob, design_gains, one_step_gain
-from dampc_drake.core.params import QuadrotorParams, hover_state
+from dampc_drake.core.estimation import state_estimator as E
+from dampc_drake.core.estimation.ndob import NdobParams, QuadrotorNdob, design_gains, one_step_gain
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
 from dampc_drake.core.profiles import PiecewiseConstantReference, PiecewiseConstantWrench
-from dampc_drake.core.quadrotor import QuadrotorModel
+from dampc_drake.core.model.quadrotor import QuadrotorModel
 from dampc_drake.realism import Realism
 from dampc_drake.scenario import Scenario
 from dampc_drake.systems.realism_systems import LatencyBuffer, RotorLag
@@ -261,8 +261,8 @@ def test_cli_rejects_bad_realism_with_one_line_and_exit_2(tmp_path, capsys, bloc
 def test_held_estimate_frame_setting_routes_the_estimate():
     """body (eq. 37b) holds the generalised force and turns it with the predicted attitude; world
     rotates it once with the start attitude. At a 33 deg tilt the horizon's predictions differ."""
-    from dampc_drake.core.lie import quat_exp
-    from dampc_drake.core.mpc import MpcController, MpcSettings
+    from dampc_drake.core.model.lie import quat_exp
+    from dampc_drake.core.control.mpc import MpcController, MpcSettings
 
     ref = PiecewiseConstantReference(times=(0.0,), positions=((0.0, 0.0, 1.0),))
     x = hover_state((0.0, 0.0, 1.0))

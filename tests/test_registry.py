@@ -4,7 +4,7 @@ import pytest
 
 from dampc_drake import builtin_scenarios, controllers, schema
 from dampc_drake.closed_loop import build_diagram, eq45_bound, mpc_settings_for, ndob_params_for
-from dampc_drake.core.mpc import MPC_WEIGHTS
+from dampc_drake.core.control.mpc import MPC_WEIGHTS
 from dampc_drake.runner import check_controllers
 from dampc_drake.scenario import Obstacle, Scenario
 
@@ -76,7 +76,7 @@ def test_vehicle_block_is_the_nominal_model_everywhere():
 
 
 def test_obstacle_is_an_obstacle_constraint():
-    from dampc_drake.core.ocp import ObstacleConstraint
+    from dampc_drake.core.solver.ocp import ObstacleConstraint
 
     o = Obstacle("sphere", (1.0, 0.0, 2.0), 0.4)
     assert isinstance(o, ObstacleConstraint) and o.margin == 0.0

@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 from pydrake.common import FindResourceOrThrow
 
-from dampc_drake.core.generic_ocp import ManifoldOcp, QuadrotorTrackingCost, TrackingCost
-from dampc_drake.core.ipddp import IpddpOptions, IpddpSolver
-from dampc_drake.core.ipddp_reference import GenericOcp
-from dampc_drake.core.lie import quat_exp
-from dampc_drake.core.ndob import NdobParams
-from dampc_drake.core.ndob_generic import EulerLagrangeNdob
-from dampc_drake.core.ocp import QuadrotorOcp
-from dampc_drake.core.ocp_model import OcpModel
-from dampc_drake.core.params import QuadrotorParams, hover_state
-from dampc_drake.core.quadrotor import QuadrotorModel
+from dampc_drake.core.solver.generic_ocp import ManifoldOcp, QuadrotorTrackingCost, TrackingCost
+from dampc_drake.core.solver.ipddp import IpddpOptions, IpddpSolver
+from dampc_drake.core.solver.ipddp_reference import GenericOcp
+from dampc_drake.core.model.lie import quat_exp
+from dampc_drake.core.estimation.ndob import NdobParams
+from dampc_drake.core.estimation.ndob_generic import EulerLagrangeNdob
+from dampc_drake.core.solver.ocp import QuadrotorOcp
+from dampc_drake.core.solver.ocp_model import OcpModel
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
+from dampc_drake.core.model.quadrotor import QuadrotorModel
 from dampc_drake.models.mbp_model import euclidean_model, free_body_model, load_plant, ndob_dynamics
 from dampc_drake.robots.catalog import QUADROTOR_URDF
 
@@ -189,10 +189,10 @@ def test_generic_ndob_acrobot_settles_at_its_gravity_offset(acrobot):
 def test_generic_quadrotor_closed_loop_scenario1_matches_analytic():
     """Scenario 1 (paper Fig. 6-8, shortened by ``Scenario.fast``), DA-MPC with its NDOB and the
     body-frame held estimate (eq. 37b): the closed loop with the OCP built on the URDF free body
-    (``core.generic_quadrotor``) flies the analytic loop's path to within 1 mm."""
+    (``core.control.generic_quadrotor``) flies the analytic loop's path to within 1 mm."""
     from dampc_drake.builtin_scenarios import SCENARIO1
     from dampc_drake.closed_loop import simulate
-    from dampc_drake.core.generic_quadrotor import GenericQuadrotorController
+    from dampc_drake.core.control.generic_quadrotor import GenericQuadrotorController
 
     sc = SCENARIO1.fast()
     ana = simulate(sc, "da-mpc")
@@ -207,11 +207,11 @@ def test_generic_quadrotor_closed_loop_scenario1_matches_analytic():
 
 
 def test_robot_kernels_are_one_generated_module_per_robot(cart_pole, acrobot):
-    """Two models of the same robot share one generated kernel module (``core.generic_model.
+    """Two models of the same robot share one generated kernel module (``core.model.generic_model.
     cached_kernels``, compiled once per machine); another robot gets its own."""
     from pathlib import Path
 
-    from dampc_drake.core.generic_model import kernel_cache_dir
+    from dampc_drake.core.model.generic_model import kernel_cache_dir
 
     plant, model = cart_pole
     again = euclidean_model(plant, [-1.0], [1.0], ["CartSlider"])

@@ -1,17 +1,17 @@
 """Obstacle safety with a real airframe: between-knot constraints, infeasible starts, recovery from
-failed solves (``core.ocp``, ``core.ipddp``, ``core.mpc``, ``core.fallback``)."""
+failed solves (``core.solver.ocp``, ``core.solver.ipddp``, ``core.control.mpc``, ``core.control.fallback``)."""
 import numpy as np
 import pytest
 
 from dampc_drake import builtin_scenarios as bs
 from dampc_drake.cli import main
 from dampc_drake.closed_loop import simulate
-from dampc_drake.core.ipddp import IpddpOptions, IpddpSolver
-from dampc_drake.core.mpc import MPC_WEIGHTS, MpcController, MpcSettings
-from dampc_drake.core.ocp import ObstacleConstraint, QuadrotorOcp, segment_distance
-from dampc_drake.core.params import QuadrotorParams, hover_state
+from dampc_drake.core.solver.ipddp import IpddpOptions, IpddpSolver
+from dampc_drake.core.control.mpc import MPC_WEIGHTS, MpcController, MpcSettings
+from dampc_drake.core.solver.ocp import ObstacleConstraint, QuadrotorOcp, segment_distance
+from dampc_drake.core.model.params import QuadrotorParams, hover_state
 from dampc_drake.core.profiles import LinearReference
-from dampc_drake.core.quadrotor import QuadrotorModel
+from dampc_drake.core.model.quadrotor import QuadrotorModel
 from dampc_drake.metrics import compute_metrics
 from dampc_drake.scenario import Obstacle
 
@@ -141,7 +141,7 @@ def test_between_knots_cut_is_bounded_by_midpoints():
     """A pillar of the airframe's grown size (0.4 + 0.353 m) whose surface the straight line just
     touches: the knots-only plan cuts it between its 10 cm knots; with the midpoint rows (the
     default method) the knots and the chords' midpoints are clear and every chord point is at most
-    R - sqrt(R^2 - (L/4)^2) inside (core/ocp.py), L the plan's longest chord."""
+    R - sqrt(R^2 - (L/4)^2) inside (core/solver/ocp.py), L the plan's longest chord."""
     R = 0.4 + QuadrotorParams().collision_radius
     o = ObstacleConstraint("cylinder", (1.05, R - 0.002, 0.0), R)
     out = _between_knots(o, "midpoint")
@@ -212,7 +212,7 @@ def test_point_vehicle_knots_only_variant_is_the_papers_setting():
 def test_relaxation_is_never_negative():
     """Regression: a profile re-anchored mid-episode evaluated at tau = 1 gave -1.5e-19 (campaign
     sample crash 'relax must be ... >= 0'); every value must be >= 0 and vanish after the end."""
-    from dampc_drake.core.ocp import relaxation_from_profile
+    from dampc_drake.core.solver.ocp import relaxation_from_profile
 
     prof = np.array([[0.0, 0.0, 0.0, 0.0], [0.0005956, 0.00069561, 0.3, 0.065]])
     for t in np.linspace(0.0, 1.5, 3001):

@@ -27,7 +27,7 @@ METRIC_COLUMNS = (
 #: columns that depend on the machine's speed (excluded when comparing tables)
 WALL_COLUMNS = ("solve_time_median_ms", "solve_time_max_ms", "wall_time_s", "realtime_factor")
 STATUSES = ("ok", "solver_failed", "failed")
-FAILED_SOLVE_CODE = 3  # core.mpc.STATUS_CODES: >= 3 is "failed" / "unsafe_state"
+FAILED_SOLVE_CODE = 3  # core.control.mpc.STATUS_CODES: >= 3 is "failed" / "unsafe_state"
 
 if TYPE_CHECKING:
     from .spec import CampaignSpec

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .ndob import NdobParams
-from .params import QuadrotorParams
+from .estimation.ndob import NdobParams
+from .model.params import QuadrotorParams
 
 
 def _hat(w):

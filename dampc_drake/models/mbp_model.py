@@ -1,4 +1,4 @@
-"""A Drake ``MultibodyPlant`` (from URDF / SDF) as a ``core.generic_model.ContinuousModel``.
+"""A Drake ``MultibodyPlant`` (from URDF / SDF) as a ``core.model.generic_model.ContinuousModel``.
 
 Two kinds of robot:
 
@@ -10,14 +10,14 @@ Two kinds of robot:
   right) and printed as a numba function, v_dot = M^-1 (...) by ``np.linalg.solve``.
 * **Free body** (the plant is a single floating rigid body, quaternion base): Newton-Euler in the
   body frame with the plant's mass, inertia and gravity, x = (p_W, q_WB, v_B, w_B) as
-  ``core.quadrotor``; inputs act through a constant body wrench matrix (6, nu) (rows force xyz,
+  ``core.model.quadrotor``; inputs act through a constant body wrench matrix (6, nu) (rows force xyz,
   torque xyz, e.g. ``QuadrotorParams.allocation``), the disturbance is a world wrench at the CoM.
   (A floating base with joints is not supported.)
 
-Derivatives: exact, by the complex step through the generated code (``core.generic_model``); the
+Derivatives: exact, by the complex step through the generated code (``core.model.generic_model``); the
 alternatives measured in ``benchmarks/robots.py`` are Drake's ``AutoDiffXd`` plant and central
-finite differences of Drake float evaluations. Integrator: RK4 (``core.generic_model``), as the
-quadrotor model, so that a quadrotor described by a URDF reproduces ``core.quadrotor``.
+finite differences of Drake float evaluations. Integrator: RK4 (``core.model.generic_model``), as the
+quadrotor model, so that a quadrotor described by a URDF reproduces ``core.model.quadrotor``.
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from ..core.generic_model import ContinuousModel, cached_kernels
+from ..core.model.generic_model import ContinuousModel, cached_kernels
 
 # names the generated Euclidean f uses (``euclidean_source``, Drake's printing of Expressions)
 _EUCLIDEAN_PRELUDE = ("from numpy import sin, cos, sqrt, exp\n"
@@ -170,7 +170,7 @@ _COMPILED: dict = {}
 
 def compile_source(src: str, name: str = "f"):
     """njit function from generated source (sin, cos, sqrt, exp, pow available). One dispatcher per
-    distinct source and process: the ``core.generic_model`` kernels that take it as an argument are
+    distinct source and process: the ``core.model.generic_model`` kernels that take it as an argument are
     specialised (compiled) once per dispatcher, so two models of the same robot share them."""
     key = (src, name)
     if key not in _COMPILED:
@@ -214,7 +214,7 @@ def free_body_parameters(plant, body_name: str | None = None):
 def free_body_function(m: float, J: np.ndarray, g: float, W: np.ndarray, body_disturbance: bool = False):
     """f(x, u, d) of a free rigid body (module docstring); d = world wrench (6,) at the CoM, or with
     ``body_disturbance`` a body-frame wrench (the generalised force held by eq. 37b, as ``d_B`` of
-    ``core.quadrotor``). Returns the ``core.generic_model.cached_kernels`` module of f, the
+    ``core.model.quadrotor``). Returns the ``core.model.generic_model.cached_kernels`` module of f, the
     parameters written into it as constants (compiled once per machine)."""
     J = np.ascontiguousarray(J, float)
     W = np.ascontiguousarray(W, float)
@@ -283,7 +283,7 @@ def free_body_model(plant, wrench_matrix, u_lo, u_hi, body_name: str | None = No
 
 
 def ndob_dynamics(plant, B: np.ndarray):
-    """The ``dynamics`` of ``core.ndob_generic.EulerLagrangeNdob`` consistent with
+    """The ``dynamics`` of ``core.estimation.ndob_generic.EulerLagrangeNdob`` consistent with
     ``euclidean_model``: Drake's M(q) and C v + g (``systems.mbp_dynamics``) plus the joints'
     damping b v (``CalcBiasTerm`` leaves it out; without it the observer reads -b v as a
     disturbance: measured on the acrobot, 0.36 instead of 0.40 N m) and the robot's B."""

@@ -1,6 +1,6 @@
 """Built-in robots: where their model files are and what their defaults are.
 
-* ``quadrotor``: ``robots/quadrotor.urdf`` (our parameters, ``core.params.QuadrotorParams``), one
+* ``quadrotor``: ``robots/quadrotor.urdf`` (our parameters, ``core.model.params.QuadrotorParams``), one
   free body; rotors act through ``QuadrotorParams.allocation``. ``robot: quadrotor`` in a scenario
   keeps the analytic path (``closed_loop.py``); the URDF is used by the generic-path cross-checks.
 * ``cart_pole``: Drake's ``examples/multibody/cart_pole/cart_pole.sdf``; force on the cart

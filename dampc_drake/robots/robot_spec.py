@@ -16,7 +16,7 @@ class RobotSpec:
     name: str
     path: str
     plant: object  # finalized continuous MultibodyPlant (scratch evaluations)
-    model: object  # core.generic_model.ContinuousModel (nd = nv)
+    model: object  # core.model.generic_model.ContinuousModel (nd = nv)
     B: np.ndarray  # (nv, nu)
     channels: list  # dicts: kind force (body, point, axis) | dof (index)
     x0: np.ndarray

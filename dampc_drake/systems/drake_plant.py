@@ -35,9 +35,9 @@ from pydrake.multibody.plant import (ExternallyAppliedSpatialForce_, ExternallyA
 from pydrake.multibody.tree import RotationalInertia, SpatialInertia
 from pydrake.systems.framework import BasicVector, Diagram, DiagramBuilder, LeafSystem
 
-from ..core.lie import quat_to_rot
-from ..core.params import ND, NU, NX, QuadrotorParams, check_state, hover_state
-from ..core.state_maps import com_from_origin, origin_from_com
+from ..core.model.lie import quat_to_rot
+from ..core.model.params import ND, NU, NX, QuadrotorParams, check_state, hover_state
+from ..core.model.state_maps import com_from_origin, origin_from_com
 from ..core.validation import check_input, check_plant_extras
 
 ExternallyAppliedSpatialForce = ExternallyAppliedSpatialForce_[float]

@@ -1,4 +1,4 @@
-"""Drake adapter of the L1 adaptive augmentation (``core.l1``): the inner loop of L1-NMPC.
+"""Drake adapter of the L1 adaptive augmentation (``core.control.l1``): the inner loop of L1-NMPC.
 
 Ports::
 
@@ -28,8 +28,8 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from ..core.l1 import IDX_FILT, IDX_SIGMA, IDX_SKIPPED, IDX_U, L1_STATE_SIZE, L1Augmentation, L1Params
-from ..core.params import NU, NX, QuadrotorParams, hover_state
+from ..core.control.l1 import IDX_FILT, IDX_SIGMA, IDX_SKIPPED, IDX_U, L1_STATE_SIZE, L1Augmentation, L1Params
+from ..core.model.params import NU, NX, QuadrotorParams, hover_state
 from ._context import own_context
 
 

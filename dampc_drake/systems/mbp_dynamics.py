@@ -1,5 +1,5 @@
 """Adapter: a Drake ``MultibodyPlant`` as the ``dynamics`` interface of
-:class:`dampc_drake.core.ndob_generic.EulerLagrangeNdob`.
+:class:`dampc_drake.core.estimation.ndob_generic.EulerLagrangeNdob`.
 
 * ``M(q)``: ``CalcMassMatrix``;
 * ``bias(q, v)`` = C(q, v) v + g(q) = ``CalcBiasTerm`` - ``CalcGravityGeneralizedForces`` (Drake's

@@ -6,7 +6,7 @@ inputs:  ``plant_state`` (13); DA-MPC only: ``nominal_state`` (13, the NDOB's x_
          ``disturbance_estimate`` (6, body frame, eq. 46 coordinates).
 outputs: ``rotor_thrust`` (4, zero-order hold of the last solve), ``predicted_state`` (13, the
          model's prediction x_p of the state one MPC period after the last solve, eq. 40),
-         ``solver_stats`` (6: status code (see ``core.mpc.STATUS_CODES``), iterations, solve wall
+         ``solver_stats`` (6: status code (see ``core.control.mpc.STATUS_CODES``), iterations, solve wall
          time [s], cost, 1 if the closed-loop fallback was applied, 1 if the tick solved cold
          after discarding its warm start), ``predicted_trajectory`` ((N+1) * 13: the last solve's predicted states
          at the knots, row-major, NaN after a failed solve).
@@ -20,7 +20,7 @@ state (no direct feedthrough, no algebraic loop). Events at one tick read the pr
 so with the default offset of half a plant step the MPC sees the plant state and the NDOB's
 nominal state of the same physical instant.
 
-Recovery (``core.mpc``): an invalid solve is followed by a cold restart; while no valid plan
+Recovery (``core.control.mpc``): an invalid solve is followed by a cold restart; while no valid plan
 exists the closed-loop fallback (LQR about hover at the reference, from the measured plant
 state) is applied. Status, fallback and cold-restart flags go to ``solver_stats``; a ``logging``
 warning is emitted when the controller enters or leaves the fallback.
@@ -33,8 +33,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from ..core.mpc import STATUS_CODES, MpcController
-from ..core.params import ND, NX, hover_state
+from ..core.control.mpc import STATUS_CODES, MpcController
+from ..core.model.params import ND, NX, hover_state
 
 LOG = logging.getLogger("dampc_drake.mpc")
 

@@ -11,7 +11,7 @@ Ports
 
 Model mismatch: ``com_offset`` (3) [m, body frame] puts the CoM away from the body origin (the rotor
 sites stay at the geometric rotor positions); ``thrust_gain`` (4) scales each motor (see
-``core.mjcf``). With a CoM offset c the ``state`` output (and ``set_initial_state``/``get_state``)
+``core.model.mjcf``). With a CoM offset c the ``state`` output (and ``set_initial_state``/``get_state``)
 is the state of the CoM frame -- what the NDOB and the MPC model assume: p_W = p_origin + R c,
 v_B = R^T v_origin_W + w_B x c (MuJoCo's free-joint qvel[0:3] is the world velocity of the body
 origin). The disturbance wrench acts at the CoM (``xfrc_applied``). Without them (default) the
@@ -34,11 +34,11 @@ import mujoco
 import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
-from ..core.lie import quat_to_rot
-from ..core.mjcf import load_model
-from ..core.state_maps import com_from_origin, origin_from_com
+from ..core.model.lie import quat_to_rot
+from ..core.model.mjcf import load_model
+from ..core.model.state_maps import com_from_origin, origin_from_com
 from ..core.validation import check_input
-from ..core.params import ND, NU, NX, QuadrotorParams, check_state, hover_state
+from ..core.model.params import ND, NU, NX, QuadrotorParams, check_state, hover_state
 from ._context import own_context
 
 _SIG = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -79,7 +79,7 @@ class MujocoQuadrotor(LeafSystem):
         d = self._data
         mujoco.mj_resetData(self.model, d)
         R = quat_to_rot(q)
-        # x is the CoM state; MuJoCo's free joint is at the body origin (core/state_maps.py)
+        # x is the CoM state; MuJoCo's free joint is at the body origin (core/model/state_maps.py)
         p_o, v_o = origin_from_com(x[:3], R, x[7:10], x[10:13], self._com)
         d.qpos[:3] = p_o
         d.qpos[3:7] = q
@@ -98,7 +98,7 @@ class MujocoQuadrotor(LeafSystem):
         R = quat_to_rot(np.ascontiguousarray(qpos[3:7]))
         x[3:7] = qpos[3:7]
         x[10:13] = qvel[3:6]
-        # report the CoM frame (module docstring; core/state_maps.py)
+        # report the CoM frame (module docstring; core/model/state_maps.py)
         x[:3], x[7:10] = com_from_origin(qpos[:3], R, R.T @ qvel[:3], x[10:13], self._com)
         return x
 

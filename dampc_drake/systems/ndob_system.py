@@ -1,4 +1,4 @@
-"""The NDOB as a sampled Drake system (thin wrapper around :mod:`dampc_drake.core.ndob`).
+"""The NDOB as a sampled Drake system (thin wrapper around :mod:`dampc_drake.core.estimation.ndob`).
 
 ``NdobSystem`` (quadrotor)
 --------------------------
@@ -33,7 +33,7 @@ the update holds the previous x_n and d_hat (nothing NaN propagates into the sta
 resumes from where it was when the measurement is finite again). The same holds if the nominal step
 itself produced non-finite numbers.
 
-``EulerLagrangeNdobSystem``: the same for :class:`~dampc_drake.core.ndob_generic.EulerLagrangeNdob`
+``EulerLagrangeNdobSystem``: the same for :class:`~dampc_drake.core.estimation.ndob_generic.EulerLagrangeNdob`
 (ports ``plant_state`` (nq + nv), ``applied_input`` (nu), outputs ``disturbance_estimate`` (nv,
 generalized forces) and ``nominal_state`` (nq + nv)).
 """
@@ -42,9 +42,9 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
-from ..core.ndob import NdobParams, QuadrotorNdob, body_to_world
-from ..core.ndob_generic import EulerLagrangeNdob
-from ..core.params import QuadrotorParams
+from ..core.estimation.ndob import NdobParams, QuadrotorNdob, body_to_world
+from ..core.estimation.ndob_generic import EulerLagrangeNdob
+from ..core.model.params import QuadrotorParams
 
 
 class _NdobSystemBase(LeafSystem):

@@ -5,7 +5,7 @@ the CoM) and output port ``state`` (13) = [p_W, q_WB (wxyz), v_B, w_B].
 """
 from __future__ import annotations
 
-from ..core.params import QuadrotorParams
+from ..core.model.params import QuadrotorParams
 
 PLANT_KINDS = ("mujoco", "drake")
 

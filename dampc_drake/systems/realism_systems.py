@@ -1,5 +1,5 @@
 """Sensors, state estimator, compute latency and rotor dynamics of the realistic loop as thin Drake
-LeafSystems around ``dampc_drake.core.estimation`` (configuration: ``dampc_drake/realism.py``).
+LeafSystems around ``dampc_drake.core.estimation.state_estimator`` (configuration: ``dampc_drake/realism.py``).
 
 Event offsets inside a plant step (the plant steps at integer multiples of dt; Drake events at one
 time read the pre-tick Context; see ``dampc_drake/closed_loop.py``)::
@@ -20,8 +20,8 @@ import math
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from ..core import estimation as est
-from ..core.params import NU, NX, QuadrotorParams
+from ..core.estimation import state_estimator as est
+from ..core.model.params import NU, NX, QuadrotorParams
 from ._context import own_context
 
 

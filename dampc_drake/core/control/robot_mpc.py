@@ -1,4 +1,4 @@
-"""Receding-horizon controller of a generic robot (``core.generic_ocp.ManifoldOcp``).
+"""Receding-horizon controller of a generic robot (``core.solver.generic_ocp.ManifoldOcp``).
 
 Problem 1 (vanilla MPC): the OCP starts from the measured state and has no disturbance model.
 Problem 2 (DA-MPC, eq. 37b-c): it starts from the NDOB's nominal state x_n and holds the estimate
@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .generic_ocp import ManifoldOcp, TrackingCost
-from .ipddp import IpddpOptions, IpddpSolver
+from ..solver.generic_ocp import ManifoldOcp, TrackingCost
+from ..solver.ipddp import IpddpOptions, IpddpSolver
 from .mpc import STATUS_CODES
-from .warmstart import shifted_warm_start
+from ..solver.warmstart import shifted_warm_start
 
 
 @dataclass(frozen=True)

@@ -1,13 +1,13 @@
-"""The model interface of the IP-DDP solver (``core.ipddp``): the one thing the solver depends on.
+"""The model interface of the IP-DDP solver (``core.solver.ipddp``): the one thing the solver depends on.
 
 An optimal control problem is handed to ``IpddpSolver.solve`` as any object that satisfies
 ``OcpModel`` (a ``typing.Protocol``: structural, no base class needed). The solver never asks what
 type it was given. Implementations in this package:
 
-* ``core.ocp.QuadrotorOcp``: the quadrotor of eq. 46 (numba kernels, the fast path);
-* ``core.generic_ocp.ManifoldOcp``: any robot given as a continuous model ``core.generic_model``
+* ``core.solver.ocp.QuadrotorOcp``: the quadrotor of eq. 46 (numba kernels, the fast path);
+* ``core.solver.generic_ocp.ManifoldOcp``: any robot given as a continuous model ``core.model.generic_model``
   (e.g. a Drake MultibodyPlant through ``dampc_drake.models.mbp_model``), numba RK4;
-* ``core.ipddp_reference.GenericOcp``: a Euclidean OCP of numpy callables (tests, LQ problems).
+* ``core.solver.ipddp_reference.GenericOcp``: a Euclidean OCP of numpy callables (tests, LQ problems).
 
 Shapes (N knots, nx raw state size, ndx tangent size, nu inputs, nc constraints per stage)::
 
@@ -20,7 +20,7 @@ Shapes (N knots, nx raw state size, ndx tangent size, nu inputs, nc constraints 
 
 State manifold (as Crocoddyl's ``StateAbstract``): ``integrate(x, dx)`` = x ⊕ dx and
 ``difference(x0, x1)`` = x1 ⊖ x0 (so that ``integrate(x0, difference(x0, x1)) == x1``); Jacobians
-are taken with respect to dx at x (right perturbation, ``core.lie``).
+are taken with respect to dx at x (right perturbation, ``core.model.lie``).
 """
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ class Derivatives(NamedTuple):
 
 
 class Gains(NamedTuple):
-    """Backward-pass result (E3, E4 of ``core.ipddp``): feedforward / feedback of u, s and y.
+    """Backward-pass result (E3, E4 of ``core.solver.ipddp``): feedforward / feedback of u, s and y.
     k (N, nu), K (N, nu, ndx), ks (N, nc), Ks (N, nc, ndx), ky (N, nc), Ky (N, nc, ndx)."""
 
     k: np.ndarray
@@ -105,7 +105,7 @@ class OcpModel(Protocol):
     def derivatives(self, X: np.ndarray, U: np.ndarray) -> Derivatives:
         """Dynamics Jacobians, cost and constraint derivatives along (X, U)."""
 
-    # -- the closed-loop rollout of the line search (E6 of core.ipddp)
+    # -- the closed-loop rollout of the line search (E6 of core.solver.ipddp)
     def forward(self, X, U, s, y, gains: Gains, alpha: float):
         """u = U + alpha k + K (x̂ ⊖ x) (likewise s, y), x̂ rolled out from ``x0``.
 
@@ -116,7 +116,7 @@ class OcpModel(Protocol):
 
 
 def forward_reference(model: OcpModel, X, U, s, y, gains, alpha: float):
-    """Readable forward pass (E6 of ``core.ipddp``) through the Protocol's ``step`` and
+    """Readable forward pass (E6 of ``core.solver.ipddp``) through the Protocol's ``step`` and
     ``difference`` (the reference solver path, ``IpddpOptions.reference``). Same contract as
     ``OcpModel.forward``."""
     k, K, ks, Ks, ky, Ky = gains

@@ -50,8 +50,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .params import NU, NX, QuadrotorParams
-from .quadrotor import _rot
+from ..model.params import NU, NX, QuadrotorParams
+from ..model.quadrotor import _rot
 
 L1_STATE_SIZE = 21
 IDX_ZHAT = slice(0, 6)

@@ -42,7 +42,7 @@ unlike the reference MATLAB code's scaling); rho grows by 10x on a failed Choles
 line search and shrinks by 10x after a success; at ``rho_max`` the solve stops with status
 ``failed`` and the current (best) iterate instead of looping forever.
 
-Structure. The solver depends only on ``core.ocp_model.OcpModel`` (no type dispatch). One
+Structure. The solver depends only on ``core.solver.ocp_model.OcpModel`` (no type dispatch). One
 iteration of ``IpddpSolver.solve`` is: ``model.derivatives`` -> ``_backward_regularised`` (E1-E5
 with the rho loop) -> ``_barrier_update`` (may re-run the backward pass) -> ``_line_search``
 (E6 with fraction-to-boundary and ``_filter_accepts``) -> ``_accept`` or ``_reject``. An
@@ -114,8 +114,8 @@ class WarmStart:
     """Primal-dual iterate carried between MPC solves (replaced, never mutated, by the MPC).
 
     The MPC also keeps here (so that it lives in the Drake Context) the last *valid* plan, which
-    its closed-loop fallback tracks (``core.fallback``), and whether the previous tick already
-    started from a violated constraint (``core.ocp.start_relaxation``).
+    its closed-loop fallback tracks (``core.control.fallback``), and whether the previous tick already
+    started from a violated constraint (``core.solver.ocp.start_relaxation``).
     """
 
     U: np.ndarray  # (N, nu)
@@ -124,7 +124,7 @@ class WarmStart:
     mu: float | None = None
     plan_X: np.ndarray | None = None  # (N+1, nx) last valid plan's states at its knots
     plan_t0: float = float("nan")  # s, time of the plan's first knot
-    recovery: np.ndarray | None = None  # (n_obstacles, 4) anchored relaxation profile (core.ocp), or None
+    recovery: np.ndarray | None = None  # (n_obstacles, 4) anchored relaxation profile (core.solver.ocp), or None
     recovery_t0: float = float("nan")  # s, time at which ``recovery`` was anchored
 
     def __deepcopy__(self, memo):
@@ -387,7 +387,7 @@ class IpddpSolver:
 
     # ------------------------------------------------------------------ solve
     def solve(self, ocp: OcpModel, U0=None, warm: WarmStart | None = None) -> OcpResult:
-        """Solve ``ocp`` (any ``core.ocp_model.OcpModel``) from an initial input guess ``U0``
+        """Solve ``ocp`` (any ``core.solver.ocp_model.OcpModel``) from an initial input guess ``U0``
         (N, nu) or a ``WarmStart``.
 
         Returns an ``OcpResult``; never raises from inside the iteration for numerical trouble

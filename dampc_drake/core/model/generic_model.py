@@ -10,11 +10,11 @@ model (eq. 8: a generalized force on the velocities for a Euclidean robot; a wor
 CoM for a free body).
 
 State manifold. Euclidean robots: x = (q, v), tangent = R^nx. A free rigid body uses the layout of
-``core.quadrotor`` at ``quat`` = 3: x = (p_W, q_WB (wxyz), v_B, w_B), tangent 12-D with the
-right perturbation q ⊗ Exp(dθ) (``core.lie``). The RK4 step integrates the raw state (quaternion
+``core.model.quadrotor`` at ``quat`` = 3: x = (p_W, q_WB (wxyz), v_B, w_B), tangent 12-D with the
+right perturbation q ⊗ Exp(dθ) (``core.model.lie``). The RK4 step integrates the raw state (quaternion
 included, q_dot = 1/2 q ⊗ (0, w)) and renormalises the quaternion at the end, as
-``core.quadrotor.step``; its Jacobians chain the four stages exactly, with the tangent maps
-E(q) (in) and E⁺(q_n)(I - q_n q_nᵀ)/|q_n| (out) of ``core.quadrotor.tangent_maps``.
+``core.model.quadrotor.step``; its Jacobians chain the four stages exactly, with the tangent maps
+E(q) (in) and E⁺(q_n)(I - q_n q_nᵀ)/|q_n| (out) of ``core.model.quadrotor.tangent_maps``.
 """
 from __future__ import annotations
 
@@ -213,7 +213,7 @@ def linearize(f, X, U, d, dt, quat, ndx):
 
 @njit(cache=True)
 def forward(f, x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, d, dt, quat, Xn, Un, sn, yn):
-    """Closed-loop rollout of the gains (E6 of ``core.ipddp``); False on a non-finite state."""
+    """Closed-loop rollout of the gains (E6 of ``core.solver.ipddp``); False on a non-finite state."""
     N, nu = U.shape
     Xn[0] = x0
     for k in range(N):
@@ -300,7 +300,7 @@ def cached_kernels(prelude: str, f_source: str):
     (attributes ``f``, ``cs_jacobian``, ``rk4_step``, ``rk4_step_jac``, ``rollout``, ``linearize``,
     ``forward``: the kernels above without their first argument)."""
     body = ("import numpy as np\nfrom numba import njit\n"
-            "from dampc_drake.core.generic_model import H_CS, _normalise, tangent_in, difference\n"
+            "from dampc_drake.core.model.generic_model import H_CS, _normalise, tangent_in, difference\n"
             + prelude + "\n\n@njit(cache=True)\n" + f_source + _kernel_sources())
     h = hashlib.sha256((body + Path(__file__).read_text() + numba.__version__).encode()).hexdigest()[:20]
     name = f"dampc_robot_kernels_{h}"
@@ -328,7 +328,7 @@ def cached_kernels(prelude: str, f_source: str):
 
 
 class ContinuousModel:
-    """A robot for ``core.generic_ocp.ManifoldOcp``: f (numba, module docstring) or a module of
+    """A robot for ``core.solver.generic_ocp.ManifoldOcp``: f (numba, module docstring) or a module of
     ``cached_kernels``, sizes nx, nu, nd, the quaternion index ``quat`` (-1: Euclidean) and the
     input box (u_lo, u_hi) (nu,). ``kern``: the kernels bound to f."""
 

@@ -47,10 +47,10 @@ The flown path deviates from the chord by its sagitta, a dt^2 / 8 for a lateral 
 in README.md ("Obstacle safety"), and ``tests/test_safety.py`` checks plans whose knots are clear
 but whose chord cuts an obstacle.
 
-Every problem handed to the solver implements ``core.ocp_model.OcpModel``. ``QuadrotorOcp`` does
-so with the numba kernels of ``core.quadrotor_eval`` (the fast path); its ``stage_cost``,
+Every problem handed to the solver implements ``core.solver.ocp_model.OcpModel``. ``QuadrotorOcp`` does
+so with the numba kernels of ``core.solver.quadrotor_eval`` (the fast path); its ``stage_cost``,
 ``total_cost``, ``constraint_values`` and ``reference_rollout`` are the plain numpy references the
-tests compare the kernels with. Other robots: ``core.generic_ocp.ManifoldOcp``.
+tests compare the kernels with. Other robots: ``core.solver.generic_ocp.ManifoldOcp``.
 """
 from __future__ import annotations
 
@@ -59,9 +59,9 @@ from typing import Callable
 
 import numpy as np
 
-from .lie import quat_log, quat_mul, quat_conj, quat_to_rot, state_difference, state_integrate
-from .params import QuadrotorParams
-from .quadrotor import QuadrotorModel
+from ..model.lie import quat_log, quat_mul, quat_conj, quat_to_rot, state_difference, state_integrate
+from ..model.params import QuadrotorParams
+from ..model.quadrotor import QuadrotorModel
 
 OBSTACLE_KINDS = ("sphere", "cylinder")
 #: How obstacle constraints hold between knots (``QuadrotorOcp.intersample_mode``; kernel codes):
@@ -200,7 +200,7 @@ def start_relaxation(x0, obstacles, N: int, dt: float, intersample: bool,
     time 21 % of the cold solves failed (the plan cannot tilt fast enough); with these values
     fewer than 1 %. Constraints not violated at the start are not relaxed.
 
-    In the closed loop the profile is anchored in time at the first violated tick (``core.mpc``
+    In the closed loop the profile is anchored in time at the first violated tick (``core.control.mpc``
     keeps (amp, T, t_d, anchor time) in its warm start, in the Context) and only re-anchored, with
     no dead time, when the vehicle is found outside it: recomputing it from scratch at every tick
     would let each plan promise to brake later, and the vehicle coast on into the obstacle
@@ -414,7 +414,7 @@ class QuadrotorOcp:
         """Rollout through ``QuadrotorModel`` (input checks; equal to ``rollout`` to round-off)."""
         return self.model().rollout(self.x0, U, self.dt, d_W=self.d_W, d_B=self.d_B)
 
-    # ---------------- core.ocp_model.OcpModel (compiled kernels, core.quadrotor_eval) ----------
+    # ---------------- core.solver.ocp_model.OcpModel (compiled kernels, core.solver.quadrotor_eval) ----------
     def _kernels(self):
         k = self.__dict__.get("_kernel_cache")
         if k is None:

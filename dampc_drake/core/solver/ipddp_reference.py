@@ -1,8 +1,8 @@
 """Readable numpy reference of the IP-DDP backward pass and a generic Euclidean OCP.
 
 Slow but obvious; the tests compare the compiled kernels (``ipddp_kernels``) against it.
-``GenericOcp`` implements ``core.ocp_model.OcpModel`` with numpy callables (LQ test problems);
-robots use ``core.generic_ocp.ManifoldOcp``.
+``GenericOcp`` implements ``core.solver.ocp_model.OcpModel`` with numpy callables (LQ test problems);
+robots use ``core.solver.generic_ocp.ManifoldOcp``.
 """
 from __future__ import annotations
 
@@ -101,7 +101,7 @@ class GenericOcp:
         self.n_state = 0 if self.G is None else np.asarray(self.G).shape[0]
         self.nc = self.n_box + self.n_state
 
-    # ---------------- core.ocp_model.OcpModel
+    # ---------------- core.solver.ocp_model.OcpModel
     def input_bounds(self):
         return np.asarray(self.u_lo, float), np.asarray(self.u_hi, float)
 

@@ -1,6 +1,6 @@
 """Body-origin <-> CoM-frame state maps shared by both reference plants (numpy only).
 
-The package state x = [p_W, q_WB, v_B, w_B] (``core/params.py``) is the state of the CoM frame.
+The package state x = [p_W, q_WB, v_B, w_B] (``core/model/params.py``) is the state of the CoM frame.
 A simulator's free joint sits at the body origin, which is the CoM unless a plant mismatch moves
 the CoM by ``com`` (3) [m, body frame] (``dampc_drake/mismatch.py``). The two frames share the
 attitude R_WB and the angular velocity w_B; positions and linear velocities differ by the lever arm:

@@ -1,7 +1,7 @@
-"""Compiled evaluation of ``core.ocp.QuadrotorOcp`` (the solver's fast path): numba kernels of
-``core.quadrotor`` (RK4 step, exact tangent Jacobians) and ``core.ipddp_kernels`` (cost,
+"""Compiled evaluation of ``core.solver.ocp.QuadrotorOcp`` (the solver's fast path): numba kernels of
+``core.model.quadrotor`` (RK4 step, exact tangent Jacobians) and ``core.solver.ipddp_kernels`` (cost,
 constraints, fused forward pass). ``QuadrotorOcp`` builds one ``QuadrotorKernels`` on first use and
-delegates the ``core.ocp_model.OcpModel`` methods to it; the problem data are read at that moment
+delegates the ``core.solver.ocp_model.OcpModel`` methods to it; the problem data are read at that moment
 (a ``QuadrotorOcp`` is not to be changed once it has been evaluated).
 
 The packed read-only data that depend only on immutable inputs (``model_arrays`` of the frozen
@@ -18,11 +18,11 @@ import numpy as np
 
 from . import ipddp_kernels as kern
 from .ocp_model import Derivatives
-from .quadrotor import linearize as _linearize_kernel
-from .quadrotor import model_arrays
-from .quadrotor import rollout as _rollout_kernel
-from .quadrotor import step as _step_kernel
-from .quadrotor import step_jac as _step_jac_kernel
+from ..model.quadrotor import linearize as _linearize_kernel
+from ..model.quadrotor import model_arrays
+from ..model.quadrotor import rollout as _rollout_kernel
+from ..model.quadrotor import step as _step_kernel
+from ..model.quadrotor import step_jac as _step_jac_kernel
 
 
 @lru_cache(maxsize=64)
@@ -50,7 +50,7 @@ def packed_constants(params, weights, obstacles: tuple):
 
 
 class QuadrotorKernels:
-    """Packed data and scratch buffers of one ``QuadrotorOcp`` (shapes: ``core.ocp_model``)."""
+    """Packed data and scratch buffers of one ``QuadrotorOcp`` (shapes: ``core.solver.ocp_model``)."""
 
     def __init__(self, ocp, obstacles_packed: np.ndarray | None = None):
         self.ocp = ocp

@@ -1,19 +1,19 @@
-"""The MPC problem of any robot given as a ``core.generic_model.ContinuousModel`` (Problem 1 /
+"""The MPC problem of any robot given as a ``core.model.generic_model.ContinuousModel`` (Problem 1 /
 Problem 2 of the paper for a general Euler-Lagrange system, eq. 8 and 37), implementing
-``core.ocp_model.OcpModel``.
+``core.solver.ocp_model.OcpModel``.
 
 Dynamics x_{k+1} = RK4(f(., u_k, d), dt) with the disturbance ``d`` held over the horizon (zero
 for vanilla MPC, the NDOB estimate for DA-MPC, eq. 37b). Constraints: the input box
 u_lo <= u <= u_hi (feasible variant). Cost: a ``TrackingCost`` (tangent-space quadratic, below)
 or any object with ``value(X, U)`` and ``derivatives(X, U)`` of the same shapes, e.g.
-``QuadrotorTrackingCost`` (the cost of ``core.ocp.QuadrotorOcp``, for the quadrotor through this
+``QuadrotorTrackingCost`` (the cost of ``core.solver.ocp.QuadrotorOcp``, for the quadrotor through this
 generic path).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from . import generic_model as gm
+from ..model import generic_model as gm
 from . import ipddp_kernels as kern
 from .ocp_model import Derivatives
 
@@ -66,8 +66,8 @@ class TrackingCost:
 
 
 class QuadrotorTrackingCost:
-    """The cost of ``core.ocp.QuadrotorOcp`` (``QuadrotorCostWeights``, kernels of
-    ``core.ipddp_kernels``) on the 13-state layout of a free-body ``ContinuousModel``."""
+    """The cost of ``core.solver.ocp.QuadrotorOcp`` (``QuadrotorCostWeights``, kernels of
+    ``core.solver.ipddp_kernels``) on the 13-state layout of a free-body ``ContinuousModel``."""
 
     def __init__(self, p_ref, v_ref, u_ref, weights, N: int, dt: float):
         self.N, self.dt = int(N), float(dt)

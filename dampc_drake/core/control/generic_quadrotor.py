@@ -1,5 +1,5 @@
-"""The quadrotor MPC (``core.mpc.MpcController``: Problem 1 / Problem 2, eq. 37) solved through the
-generic path: the OCP is a ``core.generic_ocp.ManifoldOcp`` of the free-body model built from
+"""The quadrotor MPC (``core.control.mpc.MpcController``: Problem 1 / Problem 2, eq. 37) solved through the
+generic path: the OCP is a ``core.solver.generic_ocp.ManifoldOcp`` of the free-body model built from
 ``robots/quadrotor.urdf`` (``models.mbp_model.free_body_model``), with the analytic OCP's cost
 (``QuadrotorTrackingCost``), input box, horizon and held disturbance. Everything else (reference,
 warm start, validity checks, fallback) is the analytic controller's, so a closed loop run with this
@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..models.mbp_model import free_body_model, load_plant
-from .generic_ocp import ManifoldOcp, QuadrotorTrackingCost
+from ...models.mbp_model import free_body_model, load_plant
+from ..solver.generic_ocp import ManifoldOcp, QuadrotorTrackingCost
 from .mpc import MpcController
 
 _MODELS: dict = {}
@@ -23,7 +23,7 @@ _MODELS: dict = {}
 def quadrotor_models(params):
     """(world-wrench model, body-wrench model) of ``robots/quadrotor.urdf`` with ``params``'
     allocation and thrust box, compiled once per process and parameter set."""
-    from ..robots.catalog import QUADROTOR_URDF
+    from ...robots.catalog import QUADROTOR_URDF
 
     key = (params.allocation.tobytes(), float(params.u_min), float(params.u_max))
     if key not in _MODELS:

@@ -22,14 +22,14 @@ Recovery (documented, tested in ``tests/test_safety.py``):
   the problem is re-solved at once, cold: hover guess, fresh barrier and duals, up to
   ``cold_max_iter`` iterations (a *cold restart*);
 * while no valid plan exists the controller applies the closed-loop fallback of
-  ``core.fallback.HoverLqr`` from the measured state instead of an open-loop hold, and the next
+  ``core.control.fallback.HoverLqr`` from the measured state instead of an open-loop hold, and the next
   tick starts cold again. The fallback's set point is the last valid plan at the current time
   (position and velocity interpolated between its knots; its last knot at rest once the plan
   has run out), which was clear of the obstacles, or the reference when there was never a plan.
   Tracking the reference instead would fly an obstacle-unaware law straight at the obstacle the
   plan was going around (measured in scenario 3: clearance -0.42 m);
 * a start state that violates an obstacle constraint (inside the tightened margin, or inside the
-  obstacle) is solved with the infeasible-start relaxation of ``core.ocp.start_relaxation``;
+  obstacle) is solved with the infeasible-start relaxation of ``core.solver.ocp.start_relaxation``;
 * a non-finite start state: the fallback from the measured state when that is finite, else the
   last input (hover when there is none), status ``unsafe_state``.
 
@@ -43,13 +43,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .fallback import HoverLqr
-from .ipddp import IpddpOptions, IpddpSolver, WarmStart
-from .lie import quat_to_rot
-from .ocp import (BENCHMARK_WEIGHTS, INTERSAMPLE_METHOD, RECOVERY_DEAD_TIME, RECOVERY_EPS, ObstacleConstraint, OcpResult,
+from ..solver.ipddp import IpddpOptions, IpddpSolver, WarmStart
+from ..model.lie import quat_to_rot
+from ..solver.ocp import (BENCHMARK_WEIGHTS, INTERSAMPLE_METHOD, RECOVERY_DEAD_TIME, RECOVERY_EPS, ObstacleConstraint, OcpResult,
                   QuadrotorCostWeights, QuadrotorOcp, relaxation_from_profile, relaxation_profile)
-from .params import QuadrotorParams
-from .quadrotor import QuadrotorModel
-from .warmstart import shifted_warm_start
+from ..model.params import QuadrotorParams
+from ..model.quadrotor import QuadrotorModel
+from ..solver.warmstart import shifted_warm_start
 
 MODES = ("vanilla", "da")
 HELD_FRAMES = ("world", "body")
@@ -77,8 +77,8 @@ class MpcSettings:
     obstacles: tuple = ()  # ObstacleConstraint, un-tightened
     tightening: float = 0.0  # m, added to every obstacle radius (DA-MPC: eq. 45 radius)
     preview: bool = True  # False: hold the current reference over the horizon (set-point regulation)
-    intersample: bool = True  # obstacle constraints also between knots (core.ocp, "Between knots")
-    intersample_method: str = INTERSAMPLE_METHOD  # "midpoint" | "segment" (core.ocp)
+    intersample: bool = True  # obstacle constraints also between knots (core.solver.ocp, "Between knots")
+    intersample_method: str = INTERSAMPLE_METHOD  # "midpoint" | "segment" (core.solver.ocp)
     cold_max_iter: int = 50  # iteration cap of a cold restart after an invalid solve
     fault_windows: tuple = ()  # ((t0, t1), ...) [s]: every solve in [t0, t1) is forced to fail (fault injection)
     held_frame: str = "body"  # frame in which DA-MPC holds d_hat over the horizon: "body" (eq. 37b) | "world"
@@ -158,7 +158,7 @@ class MpcController:
         self.obstacles = settings.tightened_obstacles()
         self.hover = np.full(4, self.params.hover_thrust)
         # recovery_profile returned None: no constraint is violated at the start, so the
-        # relaxation ``core.ocp.start_relaxation`` would compute is all zeros (a constant, never
+        # relaxation ``core.solver.ocp.start_relaxation`` would compute is all zeros (a constant, never
         # written: QuadrotorOcp only reads it)
         self._no_relax = np.zeros((settings.N, len(self.obstacles)))
 
@@ -197,7 +197,7 @@ class MpcController:
     def recovery_profile(self, x_start, t: float, warm: WarmStart | None):
         """(profile, anchor time) of the infeasible-start relaxation for a solve from ``x_start``
         at t: the warm start's anchored profile while the vehicle is inside it, a new one
-        (``core.ocp.relaxation_profile``; with the dead time only when there is neither an episode
+        (``core.solver.ocp.relaxation_profile``; with the dead time only when there is neither an episode
         going on nor a previous plan, i.e. the vehicle may still have to tilt) otherwise,
         None when no constraint is violated."""
         S = self.settings
@@ -237,7 +237,7 @@ class MpcController:
                             relaxation_from_profile(recovery, t - recovery_t0, S.N, S.knot_dt, S.intersample))
 
     def fallback_input(self, x, t: float, warm: WarmStart | None = None) -> np.ndarray:
-        """The closed-loop fallback (``core.fallback.HoverLqr``) towards the last valid plan in
+        """The closed-loop fallback (``core.control.fallback.HoverLqr``) towards the last valid plan in
         ``warm`` at time t, or towards the reference without one (module docstring)."""
         if warm is not None and warm.plan_X is not None:
             X = warm.plan_X

@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .lie import quat_log, state_difference
-from .params import FASTMATH
-from .quadrotor import _step_into
+from ..model.lie import quat_log, state_difference
+from ..model.params import FASTMATH
+from ..model.quadrotor import _step_into
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -383,7 +383,7 @@ def _row_offset(pa, pb, ob, kind):
 @njit(cache=True, fastmath=FASTMATH)
 def _stage_values(p_prev, p_next, u, obs, relax, chord, umin, umax, out):
     """One stage's constraint values into out (nc,): boxes [u - umax, umin - u], then per obstacle
-    (radius + margin - relax) - distance, for the rows of ``chord`` (``core.ocp.INTERSAMPLE_MODES``):
+    (radius + margin - relax) - distance, for the rows of ``chord`` (``core.solver.ocp.INTERSAMPLE_MODES``):
     0 the next knot; 1 the segment [p_prev, p_next]; 2 the next knot, then (rows 2 nu + n_obs ..)
     the segment's midpoint."""
     nu = u.shape[0]
@@ -402,7 +402,7 @@ def quad_constraints(X, U, A, B, obs, relax, chord, umin, umax, c, cx, cu, with_
     """Stage constraints: boxes on u_k (rows 0..2nu-1), obstacles (rows 2nu..) on p_{k+1}, on the
     segment [p_k, p_{k+1}] or on both p_{k+1} and the segment's midpoint (``chord`` 0 / 1 / 2, see
     ``_stage_values``); relax (N, n_obstacles) [m] is subtracted from the radii (infeasible-start
-    relaxation, ``core.ocp.start_relaxation``)."""
+    relaxation, ``core.solver.ocp.start_relaxation``)."""
     N, nu = U.shape
     nob = obs.shape[0]
     if with_jac:

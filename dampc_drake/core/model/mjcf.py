@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 
 from .params import QuadrotorParams
-from .validation import check_plant_extras
+from ..validation import check_plant_extras
 
 _INTEGRATORS = ("RK4", "Euler", "implicit", "implicitfast")
 

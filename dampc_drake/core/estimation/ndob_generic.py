@@ -12,7 +12,7 @@ The nominal system of eq. 14, M v_dot + C v + g = B u + d_hat, is integrated one
 (``integrator="euler"``: semi-implicit Euler, v+ = v + dt M^-1 (...), q+ = q + dt v+, one M and one
 bias evaluation, the scheme of Drake's discrete MultibodyPlant; ``"rk4"``: four evaluations), then
 eq. 18 is applied with e = q_n - q_r, e_dot = v_n - v_r. Timing and order are those of
-:mod:`dampc_drake.core.ndob`: ``update(x_n(k-1), d_hat(k-1), x_r(k), u[k-1,k]) -> (x_n(k), d_hat(k))``.
+:mod:`dampc_drake.core.estimation.ndob`: ``update(x_n(k-1), d_hat(k-1), x_r(k), u[k-1,k]) -> (x_n(k), d_hat(k))``.
 State x = (q, v) (nq + nv,).
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from .ndob import NdobParams, check_discrete_stability
-from .validation import finite_vector
+from ..validation import finite_vector
 
 
 class EulerLagrangeNdob:

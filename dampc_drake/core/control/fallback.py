@@ -6,14 +6,14 @@ of holding an input open loop. Open-loop hover thrust lets the vehicle drift and
 torque, tumble; this law holds the reference position (ignoring obstacles) until the MPC has a
 plan again.
 
-Law (tangent coordinates of ``core.lie.state_difference``)::
+Law (tangent coordinates of ``core.model.lie.state_difference``)::
 
     x_ref = (p_ref(t), level attitude, v_B = v_ref(t), w_B = 0)
     u = clip(u_hover - K (x ⊖ x_ref), u_min, u_max)
 
 K is the infinite-horizon discrete LQR gain of the quadrotor's RK4 step (eq. 46) linearised at
 hover over the MPC period, with the state weights of the MPC's running cost (position, velocity,
-angular velocity; ``core.ocp.QuadrotorCostWeights``) plus a unit attitude weight (the MPC's cost
+angular velocity; ``core.solver.ocp.QuadrotorCostWeights``) plus a unit attitude weight (the MPC's cost
 has none, but the Riccati equation needs the attitude to be observable in the cost) and the
 MPC's input weight. It is computed once, at construction (SciPy's discrete algebraic Riccati
 solver; the numeric core does not import Drake).
@@ -23,10 +23,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from .lie import state_difference
-from .ocp import QuadrotorCostWeights
-from .params import QuadrotorParams, hover_state
-from .quadrotor import QuadrotorModel
+from ..model.lie import state_difference
+from ..solver.ocp import QuadrotorCostWeights
+from ..model.params import QuadrotorParams, hover_state
+from ..model.quadrotor import QuadrotorModel
 
 #: Attitude weight of the fallback LQR (the MPC cost's attitude weight may be 0).
 ATTITUDE_WEIGHT = 1.0

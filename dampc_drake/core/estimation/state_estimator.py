@@ -55,8 +55,8 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-from .lie import quat_exp, quat_log, quat_mul, quat_to_rot
-from .params import NX
+from ..model.lie import quat_exp, quat_log, quat_mul, quat_to_rot
+from ..model.params import NX
 
 NOISE_BLOCK = 1024  # samples per cached block of normal deviates
 
@@ -256,7 +256,7 @@ class StateEstimator:
         """Standard deviation per IMU sample of the velocity estimate's increments that are not
         the true velocity's (averaged over a capture period): accelerometer noise every sample plus
         the Kalman velocity correction at each capture sample. The observer gain rule
-        (``core.ndob.design_gains``) uses it as the translational measurement noise."""
+        (``core.estimation.ndob.design_gains``) uses it as the translational measurement noise."""
         P = self.P0.copy()
         n = max(1, int(round(self.T_cap / self.dt)))
         sa2 = self.Qd[1, 1]

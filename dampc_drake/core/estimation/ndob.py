@@ -67,10 +67,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .lie import config_error, quat_to_rot
-from .params import FASTMATH, ND, NU, NX, QuadrotorParams
-from .validation import finite_vector
-from .quadrotor import _step_into, model_arrays
+from ..model.lie import config_error, quat_to_rot
+from ..model.params import FASTMATH, ND, NU, NX, QuadrotorParams
+from ..validation import finite_vector
+from ..model.quadrotor import _step_into, model_arrays
 
 DEFAULT_K = (3000.0, 3000.0, 3000.0, 10.0, 10.0, 10.0)
 
