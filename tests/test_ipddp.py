@@ -1,5 +1,5 @@
 """IP-DDP solver (issue 3): LQR / QP optimality, compiled vs reference backward pass, quadrotor cost and
-constraint derivatives, the SPEC benchmark instances B1-B4, stopping rules, bad input, warm-start shifts."""
+constraint derivatives, the benchmark problems B1-B4 (benchmarks/problems.py), stopping rules, bad input, warm-start shifts."""
 import numpy as np
 import pytest
 from scipy.optimize import lsq_linear, minimize
@@ -14,25 +14,20 @@ from dampc_drake.core.model.params import QuadrotorParams, hover_state
 from dampc_drake.core.model.quadrotor import QuadrotorModel
 from dampc_drake.core.solver.warmstart import shift_array, shifted_warm_start
 
-# IPOPT (CasADi, exact Hessian) optima of the SPEC benchmark instances, from issue 3.
-IPOPT_B1 = 7.843673
-IPOPT_B2_UNDER = 8.102452
-IPOPT_B2_OVER = 8.606782
-IPOPT_B3 = 0.532543
+from benchmarks.problems import (MPC_DT, MPC_STEPS, MPC_SUBSTEPS, P_REF_B1, SPHERE, crossing_guess, ipopt_cost,
+                                 problem, side)
 
-P_REF_B1 = np.array([0.0, 0.0, 0.5])
-SPHERE_B2 = ObstacleConstraint("sphere", (0.5, 0.0, 0.75), 0.2)
+P_REF_B1 = np.array(P_REF_B1)
+SPHERE_B2 = SPHERE
 
 
 def _b1(obstacles=(), **kw):
-    return QuadrotorOcp(x0=hover_state((1.0, 0.0, 1.0)), p_ref=P_REF_B1, obstacles=obstacles, **kw)
+    """B1, or a variant of it with other obstacles / OCP fields."""
+    return problem("B1").ocp(obstacles=obstacles, **kw)
 
 
 def _b3():
-    x0 = hover_state((0.0, 0.0, 1.0))
-    x0[3:7] = quat_exp(np.array([np.deg2rad(30.0), 0.0, 0.0]))
-    x0[10:13] = (1.0, -1.0, 0.5)
-    return QuadrotorOcp(x0=x0, p_ref=np.array([0.0, 0.0, 1.0]))
+    return problem("B3").ocp()
 
 
 # ---------------------------------------------------------------- linear-quadratic problems
@@ -428,10 +423,11 @@ def test_quad_constraints_values_and_jacobians(intersample, method):
         assert np.all(cx[k, :8] == 0.0), f"box rows have no state Jacobian, stage {k}"
 
 
-# ---------------------------------------------------------------- SPEC benchmark instances
-@pytest.mark.parametrize("name, make, ipopt", [("B1", _b1, IPOPT_B1), ("B3", _b3, IPOPT_B3)])
-def test_benchmark_converges_to_ipopt_optimum(name, make, ipopt):
-    ocp = make()
+# ---------------------------------------------------------------- benchmark problems (benchmarks/problems.py)
+@pytest.mark.parametrize("name", ["B1", "B3"])
+def test_benchmark_converges_to_ipopt_optimum(name):
+    ocp = problem(name).ocp()
+    ipopt = ipopt_cost(name)
     opt = IpddpOptions()
     res = IpddpSolver(opt).solve(ocp)  # hover guess
     assert res.status == "converged", f"{name}: status {res.status} ({res.message}) after {res.iterations} it"
@@ -443,13 +439,11 @@ def test_benchmark_converges_to_ipopt_optimum(name, make, ipopt):
 
 
 def _b2_side_and_cost(res):
-    i = int(np.argmin(np.abs(res.X[:, 0] - SPHERE_B2.center[0])))
-    under = res.X[i, 2] < SPHERE_B2.center[2]
-    return ("under", IPOPT_B2_UNDER) if under else ("over", IPOPT_B2_OVER)
+    return side(res.X), ipopt_cost("B2", res.X)
 
 
 def test_b2_from_hover_guess():
-    ocp = _b1((SPHERE_B2,))
+    ocp = problem("B2").ocp()
     res = IpddpSolver().solve(ocp)
     assert res.status == "converged", f"B2 hover guess: status {res.status} ({res.message})"
     assert res.max_violation <= 1e-6, f"B2 hover guess: violation {res.max_violation}"
@@ -460,8 +454,8 @@ def test_b2_from_hover_guess():
 
 def test_b2_from_guess_through_the_sphere():
     """Infeasible start: B1's optimum flies straight through B2's sphere."""
-    U_guess = IpddpSolver().solve(_b1()).U
-    ocp = _b1((SPHERE_B2,))
+    U_guess = crossing_guess()
+    ocp = problem("B2-cross").ocp()
     X_guess = ocp.rollout(U_guess)
     viol0 = ocp.max_violation(X_guess, U_guess)
     assert viol0 > 0.1, f"the guess should go through the sphere, violation only {viol0}"
@@ -474,25 +468,27 @@ def test_b2_from_guess_through_the_sphere():
     assert abs(res.cost - ipopt) <= 1e-3 * ipopt, f"B2 infeasible start ({side}): cost {res.cost:.7f} vs {ipopt}"
 
 
-@pytest.mark.parametrize("obstacles", [(), (SPHERE_B2,)], ids=["B4", "B4-obs"])
-def test_b4_warm_started_mpc_loop(obstacles):
+@pytest.mark.parametrize("name", ["B4", "B4-obs"])
+def test_b4_warm_started_mpc_loop(name):
     """2 s closed loop on the nominal model, MPC at 100 Hz, first input held 10 ms (10 RK4 steps of 1 ms)."""
+    inst = problem(name)
+    obstacles = inst.obstacles
     model = QuadrotorModel(QuadrotorParams())
     solver = IpddpSolver(IpddpOptions(tol=1e-4, max_iter=30))
-    x = hover_state((1.0, 0.0, 1.0))
+    x = inst.x0.copy()
     warm = None
     statuses, min_dist = [], np.inf
-    for i in range(200):
-        ocp = QuadrotorOcp(x0=x, p_ref=P_REF_B1, obstacles=obstacles)
+    for i in range(MPC_STEPS):
+        ocp = inst.ocp(x)
         res = solver.solve(ocp, warm=warm)
         statuses.append(res.status)
         u = res.U[0]
         assert np.all(np.isfinite(u)) and np.all(u >= 0.0) and np.all(u <= 20.0), \
             f"solve {i}: first input {u} outside [0, 20] N (status {res.status})"
-        for _ in range(10):
-            x = model.step(x, u, 1e-3)
+        for _ in range(MPC_SUBSTEPS):
+            x = model.step(x, u, MPC_DT / MPC_SUBSTEPS)
             min_dist = min(min_dist, float(SPHERE_B2.signed_distance(x[:3])))
-        warm = shifted_warm_start(res, 0.01, 0.05, mu_floor=1e-4)
+        warm = shifted_warm_start(res, MPC_DT, ocp.dt, mu_floor=1e-4)
     assert "failed" not in statuses, f"some solves failed: {statuses.count('failed')} of 200"
     assert statuses.count("converged") >= 190, f"only {statuses.count('converged')} of 200 solves converged"
     err = np.linalg.norm(x[:3] - P_REF_B1)

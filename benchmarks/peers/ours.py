@@ -1,0 +1,43 @@
+"""Our IP-DDP (``dampc_drake/core/solver/ipddp.py``): cold solves at tol 1e-7; MPC steps at tol 1e-4
+and at most 30 iterations from ``shifted_warm_start`` (shift by the elapsed fraction of a knot,
+barrier floor 1e-4), the settings of ``dampc_drake/core/control/mpc.py``."""
+from __future__ import annotations
+
+import time
+
+from dampc_drake.core.solver.ipddp import IpddpOptions, IpddpSolver
+from dampc_drake.core.solver.warmstart import shifted_warm_start
+
+from ..problems import DT, MPC_DT, PROBLEMS
+from .base import PeerBase, Solve
+
+OURS_COLD = IpddpOptions(tol=1e-7)
+OURS_MPC = IpddpOptions(tol=1e-4, max_iter=30)
+OURS_MU_FLOOR = 1e-4
+
+
+class Ours(PeerBase):
+    name = "ours"
+
+    def __init__(self):
+        self.cold_solver = IpddpSolver(OURS_COLD)
+        self.mpc_solver = IpddpSolver(OURS_MPC)
+        self.cold_solver.solve(PROBLEMS["B1"].ocp())  # JIT warm-up (not timed)
+
+    def setup(self, problem) -> None:
+        self.problem = problem
+
+    def solve_cold(self, U0) -> Solve:
+        ocp = self.problem.ocp()
+        t = time.perf_counter()
+        r = self.cold_solver.solve(ocp, U0=U0)
+        dt = time.perf_counter() - t
+        return Solve(r.U, r.iterations, r.status, dt)
+
+    def start_mpc(self) -> None:
+        self.res = self.cold_solver.solve(self.problem.ocp())
+
+    def solve_warm(self, x) -> Solve:
+        ws = shifted_warm_start(self.res, MPC_DT, DT, mu_floor=OURS_MU_FLOOR)
+        self.res = self.mpc_solver.solve(self.problem.ocp(x), warm=ws)
+        return Solve(self.res.U, self.res.iterations, self.res.status)

@@ -1,0 +1,84 @@
+"""The solver benchmark's pieces: problems defined once (``benchmarks/problems.py``), peers behind
+one protocol (``benchmarks/peers/``), and the driver (``benchmarks/solver.py``) writing the fields
+that ``dampc_drake/report.py`` reads from ``benchmarks/results/solver.json``. Nothing is timed."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from benchmarks import problems
+from benchmarks.peers import PEERS, Peer
+from benchmarks.peers.base import PeerBase
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def driver():
+    from benchmarks import solver
+
+    return solver
+
+
+def test_driver_uses_the_one_definition_of_the_problems(driver):
+    assert driver.INSTANCES is problems.INSTANCES
+    assert [i.name for i in problems.INSTANCES] == list(problems.PROBLEMS)
+    with pytest.raises(KeyError, match="B9"):
+        problems.problem("B9")
+
+
+def test_b3_start_state_is_a_30_degree_roll_and_a_spin():
+    x = problems.problem("B3").x0
+    q = x[3:7]
+    assert np.isclose(np.linalg.norm(q), 1.0, atol=1e-15)
+    roll = 2.0 * np.arctan2(q[1], q[0])
+    assert np.isclose(np.rad2deg(roll), 30.0, atol=1e-12) and q[2] == q[3] == 0.0, q
+    np.testing.assert_array_equal(x[10:13], [1.0, -1.0, 0.5])
+
+
+def test_ocp_overrides_make_variants_without_touching_the_problem():
+    b1 = problems.problem("B1")
+    v = b1.ocp(obstacles=(problems.SPHERE,), recover=False)
+    assert v.obstacles == (problems.SPHERE,) and not v.recover
+    assert b1.ocp().obstacles == () and b1.obstacles == ()
+
+
+def test_every_peer_implements_the_protocol():
+    assert set(PEERS) == {"ours", "ipopt", "crocoddyl", "csqp"}
+    for name, cls in PEERS.items():
+        assert cls.name == name
+        for attr in ("available", "check", "skip_reason", "handles", "setup", "solve_cold", "start_mpc",
+                     "solve_warm"):
+            assert callable(getattr(cls, attr, None)), f"{name} has no {attr}"
+        assert isinstance(cls.available(), bool)
+    assert isinstance(PEERS["ours"](), Peer)
+
+
+def test_unavailable_peer_names_its_missing_module():
+    class Fake(PeerBase):
+        name = "fake"
+        requires = ("numpy", "no_such_module_dampc")
+
+    assert not Fake.available() and Fake.missing() == ["no_such_module_dampc"]
+
+
+def _keys(d):
+    return {k for k, v in d.items() if not isinstance(v, dict)} | {
+        f"{k}/{kk}" for k, v in d.items() if isinstance(v, dict) and k != "status_counts" for kk in v}
+
+
+@pytest.mark.parametrize("name", ["B1", "B2", "B4"])
+def test_driver_writes_the_committed_fields(driver, name):
+    """One run of ``ours`` per kind of problem gives the fields of the committed JSON."""
+    committed = json.loads((ROOT / "benchmarks/results/solver.json").read_text())[name]["ours"]
+    inst = problems.problem(name)
+    ours = PEERS["ours"]()
+    r = driver.run_mpc(ours, inst, 1) if inst.mpc else driver.run_cold(ours, inst, 1)
+    assert _keys(r) == _keys(committed), sorted(_keys(r) ^ _keys(committed))
+    if not inst.mpc:
+        ref = problems.IPOPT_COST[f"B2-{r['side']}" if inst.obstacles else name]
+        assert r["status"] == "converged" and r["max_violation"] <= 1e-6, r
+        assert abs(r["cost"] - ref) <= 1e-3 * ref, (r["cost"], ref)
+    else:
+        assert r["final_position_error_m"] <= 0.02 and sum(r["status_counts"].values()) == problems.MPC_STEPS
