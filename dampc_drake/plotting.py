@@ -3,7 +3,12 @@ imports matplotlib.
 
 Each ``fig_*(scenario, logs)`` returns a ``matplotlib.figure.Figure`` (None when it does not
 apply), built without pyplot: importing this module changes no backend or global state, so the
-functions compose in a notebook (``display(fig)``) as in a script. ``make_figures(scenario, logs,
+functions compose in a notebook (``display(fig)``) as in a script. Each also draws into the
+caller's axes instead: ``ax=`` for the one-panel figures, ``axes=`` (a sequence of the number of
+panels the docstring names) for the multi-panel ones; it then returns the axes' figure and leaves
+the figure's title (``suptitle``) and layout to the caller. Legends sit outside the data: above
+or beside the axes, or at ``loc="best"`` (``tests/test_plotting.py`` checks that none covers a
+plotted point). ``make_figures(scenario, logs,
 out_dir)`` writes every figure that applies to the scenario as PNG and PDF and returns the paths:
 
 ==========================  ===============================================  ===========
@@ -63,12 +68,37 @@ def _save(fig, out_dir: Path, stem: str) -> list:
 save_figure = _save  # public name: robot_runner saves its figures the same way
 
 
-def fig_robot_state_input(scenario, logs: dict, nq: int) -> Figure:
+def _one_ax(ax, figsize, **kw):
+    """(figure, axes, owned): a new one-panel Figure, or the caller's ``ax`` and its figure."""
+    if ax is None:
+        fig = Figure(figsize=figsize)
+        return fig, fig.add_subplot(**kw), True
+    if kw.get("projection") == "3d" and getattr(ax, "name", "") != "3d":
+        raise ValueError(f"ax: a 3-D axes is needed (add_subplot(projection='3d')), got {getattr(ax, 'name', ax)!r}")
+    return ax.figure, ax, False
+
+
+def _many_axes(axes, n: int, figsize, sharex=True):
+    """(figure, array of n axes, owned): a new Figure with n stacked panels, or the caller's ``axes``."""
+    if axes is None:
+        fig = Figure(figsize=figsize)
+        return fig, np.atleast_1d(fig.subplots(n, 1, sharex=sharex, squeeze=False)[:, 0]), True
+    axes = np.asarray(axes, dtype=object).ravel()
+    if axes.size != n:
+        raise ValueError(f"axes: this figure draws {n} panels, got {axes.size} axes")
+    return axes[0].figure, axes, False
+
+
+def _suptitle(fig, owned: bool, text: str, **kw) -> None:
+    if owned:  # the caller's figure keeps its own title
+        fig.suptitle(text, **kw)
+
+
+def fig_robot_state_input(scenario, logs: dict, nq: int, axes=None) -> Figure:
     """Any robot (``robot_runner``): each state coordinate (q then v) and the inputs against time,
-    one line per controller, the regulation target dashed."""
+    one line per controller, the regulation target dashed; ``axes``: nx + 1 panels."""
     nx = next(iter(logs.values()))["x"].shape[1]
-    fig = Figure(figsize=(7, 1.8 * (nx + 1)))
-    axes = fig.subplots(nx + 1, 1, sharex=True)
+    fig, axes, owned = _many_axes(axes, nx + 1, (7, 1.8 * (nx + 1)))
     for c, log in logs.items():
         for i in range(nx):
             axes[i].plot(log["t"], log["x"][:, i], label=c)
@@ -78,17 +108,17 @@ def fig_robot_state_input(scenario, logs: dict, nq: int) -> Figure:
     axes[nx].set_ylabel("u")
     axes[nx].set_xlabel("t [s]")
     axes[0].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
-    fig.suptitle(f"{scenario.name}: state and input")
+    _suptitle(fig, owned, f"{scenario.name}: state and input")
     return fig
 
 
-def fig_robot_estimate(scenario, logs: dict, nq: int) -> Figure | None:
-    """Any robot: the NDOB's generalised-force estimate (eq. 13-18) against the applied one."""
+def fig_robot_estimate(scenario, logs: dict, nq: int, axes=None) -> Figure | None:
+    """Any robot: the NDOB's generalised-force estimate (eq. 13-18) against the applied one;
+    ``axes``: nq panels."""
     da = {c: log for c, log in logs.items() if not np.all(np.isnan(log["d_hat"]))}
     if not da:
         return None
-    fig = Figure(figsize=(7, 2.2 * nq))
-    axes = np.atleast_1d(fig.subplots(nq, 1, sharex=True))
+    fig, axes, owned = _many_axes(axes, nq, (7, 2.2 * nq))
     for c, log in da.items():
         for i in range(nq):
             axes[i].plot(log["t"], log["tau_d"][:, i], "k", lw=1.0, label="applied tau_d")
@@ -96,7 +126,7 @@ def fig_robot_estimate(scenario, logs: dict, nq: int) -> Figure | None:
             axes[i].set_ylabel(f"generalized force {i}")
     axes[0].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(f"{scenario.name}: NDOB estimate (eq. 13-18) vs applied disturbance")
+    _suptitle(fig, owned, f"{scenario.name}: NDOB estimate (eq. 13-18) vs applied disturbance")
     return fig
 
 
@@ -105,12 +135,11 @@ def _title(scenario, text):
     return f"{scenario.name}{fast}: {text}"
 
 
-def fig_position_xz(scenario, logs):
-    """Fig. 7: desired (dashed) and real x and z per controller."""
+def fig_position_xz(scenario, logs, axes=None):
+    """Fig. 7: desired (dashed) and real x and z per controller; ``axes``: one panel per controller."""
     n = len(logs)
-    fig = Figure(figsize=(7, 2.2 * n + 0.6))
-    axes = fig.subplots(n, 1, sharex=True, squeeze=False)
-    for ax, (c, log) in zip(axes[:, 0], logs.items()):
+    fig, axes, owned = _many_axes(axes, n, (7, 2.2 * n + 0.6))
+    for ax, (c, log) in zip(axes, logs.items()):
         _shade(ax, scenario)
         t = log["t"]
         ax.plot(t, log["x_real"][:, 0], color="tab:blue", label="x")
@@ -120,35 +149,40 @@ def fig_position_xz(scenario, logs):
         ax.set_ylabel("position [m]")
         ax.set_title(_label(c), fontsize=10)
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(ncol=4, fontsize=8, loc="best")
-    axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle(_title(scenario, "x and z position (Fig. 7)"))
+    # above the first panel: the traces fill the panels' width (a legend inside covers one)
+    axes[0].legend(ncol=4, fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.15), borderaxespad=0.0)
+    axes[-1].set_xlabel("time [s]")
+    _suptitle(fig, owned, _title(scenario, "x and z position (Fig. 7)"), y=1.04)
     return fig
 
 
-def fig_total_thrust(scenario, logs):
+def fig_total_thrust(scenario, logs, ax=None):
     """Fig. 8: total thrust sum(u) per controller."""
-    fig = Figure(figsize=(7, 3.2))
-    ax = fig.subplots()
+    fig, ax, _owned = _one_ax(ax, (7, 3.2))
     _shade(ax, scenario)
     for c, log in logs.items():
         ax.plot(log["t"], np.sum(log["u"], axis=1), color=_color(c), label=_label(c), lw=1.2)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("total thrust [N]")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="best")
     ax.set_title(_title(scenario, "total control input (Fig. 8)"))
     return fig
 
 
-def fig_tracking(scenario, logs):
-    """Fig. 9a: x, y, z vs time (all controllers on each axis) and the xy path."""
-    fig = Figure(figsize=(11, 6.5))
-    gs = fig.add_gridspec(3, 2, width_ratios=(2.2, 1.2))
-    first = None
+def fig_tracking(scenario, logs, axes=None):
+    """Fig. 9a: x, y, z vs time (all controllers on each axis) and the xy path; ``axes``: four
+    panels (x, y, z against time, then the top view)."""
+    if axes is None:
+        fig, owned = Figure(figsize=(11, 6.5)), True
+        gs = fig.add_gridspec(3, 2, width_ratios=(2.2, 1.2))
+        first = fig.add_subplot(gs[0, 0])
+        axes = [first, fig.add_subplot(gs[1, 0], sharex=first), fig.add_subplot(gs[2, 0], sharex=first),
+                fig.add_subplot(gs[:, 1])]
+    else:
+        fig, axes, owned = _many_axes(axes, 4, None)
     for k, name in enumerate("xyz"):
-        ax = fig.add_subplot(gs[k, 0], sharex=first)
-        first = first or ax
+        ax = axes[k]
         _shade(ax, scenario)
         ref = next(iter(logs.values()))
         ax.plot(ref["t"], ref["p_ref"][:, k], "k--", lw=1.0, label="desired", zorder=5)
@@ -159,7 +193,7 @@ def fig_tracking(scenario, logs):
         if k == 0:  # above the axes: a legend inside would cover the x trace
             ax.legend(ncol=4, fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.02), borderaxespad=0.0)
     ax.set_xlabel("time [s]")
-    axy = fig.add_subplot(gs[:, 1])
+    axy = axes[3]
     ref = next(iter(logs.values()))
     axy.plot(ref["p_ref"][:, 0], ref["p_ref"][:, 1], "k--", lw=1.0, label="desired", zorder=5)
     for c, log in logs.items():
@@ -169,30 +203,30 @@ def fig_tracking(scenario, logs):
     axy.set_aspect("equal", adjustable="datalim")
     axy.grid(alpha=0.3)
     axy.set_title("top view", fontsize=10)
-    fig.suptitle(_title(scenario, "tracking performance (Fig. 9a)"), y=1.03)
+    _suptitle(fig, owned, _title(scenario, "tracking performance (Fig. 9a)"), y=1.03)
     return fig
 
 
-def fig_disturbance_estimate(scenario, logs, horizon_s: float = 10.0):
-    """Fig. 9b: NDOB force estimate vs applied force, world frame, first ``horizon_s`` seconds."""
+def fig_disturbance_estimate(scenario, logs, horizon_s: float = 10.0, axes=None):
+    """Fig. 9b: NDOB force estimate vs applied force, world frame, first ``horizon_s`` seconds;
+    ``axes``: three panels (f_x, f_y, f_z)."""
     have = {c: lg for c, lg in logs.items() if np.any(np.all(np.isfinite(lg["d_hat_world"][:, :3]), axis=1))}
     if not have:
         return None
     c, log = next(iter(have.items()))
     t = log["t"]
     mask = t <= t[0] + horizon_s
-    fig = Figure(figsize=(7, 6))
-    axes = fig.subplots(3, 1, sharex=True)
+    fig, axes, owned = _many_axes(axes, 3, (7, 6))
     for k, (ax, name) in enumerate(zip(axes, "xyz")):
         ax.plot(t[mask], log["d_true_world"][mask, k], "k--", lw=1.2, label="applied")
         ax.plot(t[mask], log["d_hat_world"][mask, k], color=_color(c), lw=1.0, label=f"estimate ({_label(c)})")
         ax.set_ylabel(f"$f_{name}$ [N]")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    axes[0].legend(ncol=2, fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.02), borderaxespad=0.0)
     axes[-1].set_xlabel("time [s]")
-    fig.suptitle(
-        _title(scenario, rf"disturbance force, world frame, $\gamma^2$ = {scenario.ndob_gamma2:g} (Fig. 9b)")
-    )
+    _suptitle(fig, owned,
+              _title(scenario, rf"disturbance force, world frame, $\gamma^2$ = {scenario.ndob_gamma2:g} (Fig. 9b)"),
+              y=1.0)
     return fig
 
 
@@ -231,10 +265,9 @@ def _draw_obstacles_xz(ax, obstacles, y_slice=0.0, vehicle_radius=0.0):
         ax.add_collection(PatchCollection(patches, facecolor="0.35", edgecolor="k", alpha=0.8, zorder=2))
 
 
-def fig_xz_tube(scenario, logs):
+def fig_xz_tube(scenario, logs, ax=None):
     """Fig. 10b: xz trajectories, obstacles at y = 0 and the tightened tube around the prediction."""
-    fig = Figure(figsize=(8, 4))
-    ax = fig.subplots()
+    fig, ax, _owned = _one_ax(ax, (8, 4))
     ref = next(iter(logs.values()))
     rv = float(ref.get("vehicle_radius_m", 0.0) or 0.0)
     _draw_obstacles_xz(ax, scenario.obstacles, vehicle_radius=rv)
@@ -258,20 +291,20 @@ def fig_xz_tube(scenario, logs):
     ax.set_ylabel("z [m]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper right")
+    # beside the axes: the xz paths and obstacles span the whole plot
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     ax.set_title(_title(scenario, "trajectory in the xz plane (Fig. 10b)"))
     ax.text(0.01, 0.01, "dark: obstacles cut by the plane y = 0; dotted / light: full extent", fontsize=7,
             transform=ax.transAxes, color="0.3")
     return fig
 
 
-def fig_bound(scenario, logs):
+def fig_bound(scenario, logs, ax=None):
     """Fig. 10c: ||x_r - x_p|| (12-D tangent norm) against the bound of eq. 45."""
     have = {c: lg for c, lg in logs.items() if np.any(np.isfinite(lg["bound_eq45"]))}
     if not have:
         return None
-    fig = Figure(figsize=(7, 3.2))
-    ax = fig.subplots()
+    fig, ax, _owned = _one_ax(ax, (7, 3.2))
     for c, log in have.items():
         err = tangent_error_norm(log["x_real"], log["x_pred"])
         ok = np.isfinite(err)  # x_pred exists once per MPC period: plot those samples only
@@ -281,7 +314,7 @@ def fig_bound(scenario, logs):
     ax.set_ylabel(r"$\|x_r - x_p\|$ [tangent norm]")
     ax.set_yscale("log")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="best")
     ax.set_title(_title(scenario, "boundedness of the prediction error (Fig. 10c)"))
     return fig
 
@@ -291,10 +324,9 @@ def _sphere_mesh(center, r, n=18):
     return center[0] + r * np.cos(u) * np.sin(v), center[1] + r * np.sin(u) * np.sin(v), center[2] + r * np.cos(v)
 
 
-def fig_scene_3d(scenario, logs):
-    """Fig. 1: the 3-D scene with obstacles and the controllers' trajectories."""
-    fig = Figure(figsize=(8, 5.5))
-    ax = fig.add_subplot(projection="3d")
+def fig_scene_3d(scenario, logs, ax=None):
+    """Fig. 1: the 3-D scene with obstacles and the controllers' trajectories (``ax``: a 3-D axes)."""
+    fig, ax, _owned = _one_ax(ax, (8, 5.5), projection="3d")
     allp = np.concatenate([lg["x_real"][:, :3] for lg in logs.values()] + [next(iter(logs.values()))["p_ref"]])
     zlo, zhi = min(allp[:, 2].min(), 1.0) - 0.5, max(allp[:, 2].max(), 3.0) + 0.5
     for ob in scenario.obstacles:
@@ -317,7 +349,7 @@ def fig_scene_3d(scenario, logs):
         ax.set_box_aspect((np.ptp(allp[:, 0]) + 1.0, np.ptp(allp[:, 1]) + 2.0, zhi - zlo))
     except Exception:  # older matplotlib
         pass
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     ax.set_title(_title(scenario, "obstacle scene (Fig. 1)"))
     return fig
 
@@ -371,38 +403,38 @@ def _campaign_box(ax, data, controllers):
     ax.grid(True, axis="y", alpha=0.3)
 
 
-def fig_campaign_rmse(spec, rows):
+def fig_campaign_rmse(spec, rows, ax=None):
+    """Position RMSE per sample, a violin and box per controller, the success bound dashed."""
     data = _campaign_values(rows, spec.controllers, "position_rmse_m")
-    fig = Figure(figsize=(6, 4))
-    ax = fig.subplots()
+    fig, ax, _owned = _one_ax(ax, (6, 4))
     _campaign_box(ax, data, spec.controllers)
     ax.axhline(spec.success_rmse_m, color="k", ls="--", lw=1, label=f"success bound {spec.success_rmse_m:g} m")
     ax.set_ylabel("position RMSE [m]")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="best", fontsize=8)
     ax.set_title(f"{spec.name}: position RMSE per sample ({spec.base.name}, {spec.n_samples} samples)")
     return fig
 
 
-def fig_campaign_clearance(spec, rows):
+def fig_campaign_clearance(spec, rows, ax=None):
+    """Worst obstacle clearance per sample, a violin and box per controller."""
     data = _campaign_values(rows, spec.controllers, "min_obstacle_clearance_m")
-    fig = Figure(figsize=(6, 4))
-    ax = fig.subplots()
+    fig, ax, _owned = _one_ax(ax, (6, 4))
     _campaign_box(ax, data, spec.controllers)
     ax.axhline(0.0, color="k", lw=1, label="collision")
     ax.set_ylabel("worst obstacle clearance [m]")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="best", fontsize=8)
     ax.set_title(f"{spec.name}: minimum clearance per sample")
     return fig
 
 
-def fig_campaign_success(spec, rows):
+def fig_campaign_success(spec, rows, ax=None):
+    """Success rate (no collision, RMSE within the bound) per controller."""
     ctrls = spec.controllers
     n = [sum(r["controller"] == c for r in rows) for c in ctrls]
     ok = [sum(r["controller"] == c and r["success"] == "true" for r in rows) for c in ctrls]
     failed = [sum(r["controller"] == c and r["status"] != "ok" for r in rows) for c in ctrls]
     rate = [o / k if k else 0.0 for o, k in zip(ok, n)]
-    fig = Figure(figsize=(6, 4))
-    ax = fig.subplots()
+    fig, ax, _owned = _one_ax(ax, (6, 4))
     bars = ax.bar(range(len(ctrls)), rate, color=[_color(c) or "tab:gray" for c in ctrls])
     for b, o, k, fl in zip(bars, ok, n, failed):
         ax.text(b.get_x() + b.get_width() / 2, b.get_height() + 0.01, f"{o}/{k}" + (f"\n({fl} failed)" if fl else ""),
@@ -428,11 +460,10 @@ def campaign_figures(spec, rows, out_dir) -> list:
     return paths
 
 
-def fig_campaign_noise(spec, rows):
+def fig_campaign_noise(spec, rows, ax=None):
     """Position RMSE against the sensor-noise level (``noise_levels`` campaigns): median and the
     10-90 % range per controller."""
-    fig = Figure(figsize=(6, 4))
-    ax = fig.subplots()
+    fig, ax, _owned = _one_ax(ax, (6, 4))
     levels = sorted(set(spec.noise_levels))
     for c in spec.controllers:
         med, lo, hi = [], [], []
@@ -449,6 +480,6 @@ def fig_campaign_noise(spec, rows):
     ax.set_xlabel("sensor noise (x the realistic preset)")
     ax.set_ylabel("position RMSE [m] (median, 10-90 %)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8)
+    ax.legend(loc="best", fontsize=8)
     ax.set_title(f"{spec.name}: tracking against sensor noise ({spec.base.name})")
     return fig
