@@ -3,7 +3,10 @@
 The animation is rebuilt from the run's log (not recorded live), so a replay can be made from any
 ``<controller>.npz`` later: the quadrotor (body, arms and rotor disks from ``QuadrotorParams``),
 the obstacles, the reference path and the flown path. Open the file in a browser; it needs no
-server.
+server. The replay opens with the camera framing the scene: ``scene_bounds`` (flown path,
+reference and obstacles; pillars only over the heights flown) and ``camera_framing`` (the camera
+back from the box's centre, far enough for the box's bounding sphere to fit the viewer's field of
+view) give the pose ``write_replay`` sets with ``Meshcat.SetCameraPose``.
 """
 from __future__ import annotations
 
@@ -17,6 +20,14 @@ from pydrake.common.eigen_geometry import Quaternion
 from .core.model.params import QuadrotorParams
 
 _MESHCAT = None
+
+#: vertical field of view of Meshcat's default perspective camera [deg]
+MESHCAT_FOV_DEG = 75.0
+#: direction from the scene's centre to the camera (normalised): in front (-y), a little to the
+#: side (-x) and above, so the x-z plane of the paper's figures is seen nearly face on
+VIEW_DIRECTION = (-0.35, -1.0, 0.45)
+#: z extent [m] drawn for a pillar (a vertical cylinder, from the floor up)
+PILLAR_HEIGHT = 6.0
 
 
 def _meshcat() -> Meshcat:
@@ -37,6 +48,48 @@ def _quadrotor(m: Meshcat, params: QuadrotorParams, color: Rgba):
         m.SetTransform(f"quad/arm{i}", RigidTransform(RotationMatrix.MakeZRotation(yaw), 0.5 * r))
 
 
+def scene_bounds(scenario, log: dict, pad: float = 0.25) -> tuple:
+    """(lo, hi): the axis-aligned box [m] holding the flown path, the reference and the obstacles,
+    grown by ``pad`` on every side. Pillars count with their footprint, over the heights of the
+    paths only (they are drawn ``PILLAR_HEIGHT`` tall: framing all of that would shrink the flight)."""
+    pts = [np.asarray(log["x_real"], float)[:, :3]]
+    if "p_ref" in log:
+        pts.append(np.asarray(log["p_ref"], float))
+    pts = np.concatenate(pts)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if not len(pts):
+        raise ValueError("x_real: no finite position to frame")
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    zlo, zhi = lo[2], hi[2]
+    for o in scenario.obstacles:
+        c, r = np.asarray(o.center, float), float(o.radius)
+        if o.kind == "sphere":
+            lo, hi = np.minimum(lo, c - r), np.maximum(hi, c + r)
+        else:
+            lo[:2], hi[:2] = np.minimum(lo[:2], c[:2] - r), np.maximum(hi[:2], c[:2] + r)
+    lo[2], hi[2] = min(lo[2], zlo), max(hi[2], zhi)
+    return lo - pad, hi + pad
+
+
+def camera_framing(lo, hi, fov_deg: float = MESHCAT_FOV_DEG, direction=VIEW_DIRECTION,
+                   margin: float = 1.1) -> tuple:
+    """(camera_in_world, target_in_world) [m] for a perspective camera that sees all of the box
+    [lo, hi]: the target is the box's centre; the camera sits along ``direction`` from it at the
+    distance where the box's bounding sphere (times ``margin``) fills the vertical field of view
+    ``fov_deg``, r / sin(fov / 2)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))) \
+            or np.any(hi < lo):
+        raise ValueError(f"bounds: need finite lo <= hi, 3 values each (got {lo}, {hi})")
+    if not 0.0 < fov_deg < 180.0:
+        raise ValueError(f"fov_deg: must be in (0, 180) (got {fov_deg})")
+    d = np.asarray(direction, float)
+    d = d / np.linalg.norm(d)
+    target = 0.5 * (lo + hi)
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.05) * margin
+    return target + d * radius / np.sin(np.deg2rad(fov_deg) / 2.0), target
+
+
 def write_replay(scenario, log: dict, path, fps: int = 50) -> Path:
     """Write ``path`` (HTML) replaying ``log`` of ``scenario`` (its nominal ``vehicle`` drawn); returns the path."""
     params = scenario.vehicle
@@ -50,7 +103,7 @@ def write_replay(scenario, log: dict, path, fps: int = 50) -> Path:
             m.SetObject(f"obstacles/{j}", Sphere(o.radius), Rgba(0.5, 0.5, 0.5, 0.8))
             m.SetTransform(f"obstacles/{j}", RigidTransform(np.asarray(o.center, float)))
         else:
-            h = 6.0
+            h = PILLAR_HEIGHT
             m.SetObject(f"obstacles/{j}", Cylinder(o.radius, h), Rgba(0.5, 0.5, 0.5, 0.8))
             c = np.asarray(o.center, float).copy()
             c[2] = 0.5 * h
@@ -66,6 +119,8 @@ def write_replay(scenario, log: dict, path, fps: int = 50) -> Path:
         q = x[i, 3:7] / np.linalg.norm(x[i, 3:7])
         anim.SetTransform(f, "quad", RigidTransform(Quaternion(q), x[i, :3]))
     m.SetAnimation(anim)
+    camera, target = camera_framing(*scene_bounds(scenario, log))
+    m.SetCameraPose(camera, target)
     path = Path(path)
     path.write_text(m.StaticHtml())
     return path
