@@ -4,6 +4,7 @@
     dampc run scenario1|scenario2|scenario3|scenario4|all|path/to/file.yaml
               [--controllers vanilla-mpc,da-mpc] [--out DIR] [--fast] [--jobs N]
               [--plant mujoco|drake] [--realistic] [--point-vehicle] [--held-frame body|world] [--quiet]
+              [--no-replay] [--meshcat]
     dampc campaign spec.yaml [--out DIR] [--workers N] [--scheduler ADDRESS] [--serial]
               [--max-tasks N] [--quiet]
 
@@ -78,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "body = eq. 37b)")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.add_argument("--no-replay", action="store_true", help="skip the Meshcat HTML replays")
+    r.add_argument("--meshcat", action="store_true",
+                   help="live Meshcat view of the Diagram while it runs (URL printed; the controllers then run one "
+                        "after the other) and each recording as meshcat_<controller>.html")
     c = sub.add_parser("campaign", help="Monte Carlo campaign of a scenario family on Dask (see dampc_drake/campaign/)")
     c.add_argument("spec", help="campaign spec .yaml/.json")
     c.add_argument("--out", default=None, help="output directory (default: campaigns/<spec stem>); re-running resumes")
@@ -149,7 +153,7 @@ def _cmd_run(args) -> int:
         try:
             res = runner.run_scenario(
                 s, ctrls, out, fast=args.fast, simulate_fn=simulate_fn, jobs=args.jobs, progress=not args.quiet,
-                replay=not args.no_replay,
+                replay=not args.no_replay, meshcat=args.meshcat,
             )
         except KeyboardInterrupt:
             raise

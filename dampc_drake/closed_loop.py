@@ -227,13 +227,16 @@ class ClosedLoop:
     controller: str
     settings: MpcSettings
     bound: float
+    visualizer: object = None  # MeshcatVisualizer of the live view (build_diagram(meshcat=...)), else None
 
 
 def build_diagram(scenario, controller: str, tightening: float | None = None, fault_windows=(),
-                  controller_cls=None) -> ClosedLoop:
+                  controller_cls=None, meshcat=None) -> ClosedLoop:
     """The closed loop of ``controller`` on ``scenario``. ``tightening``: see :func:`mpc_settings_for`;
     ``fault_windows`` ((t0, t1), ...) [s]: MPC solves forced to fail there (fault injection);
-    ``controller_cls``: an ``MpcController`` subclass (e.g. ``core.control.generic_quadrotor``), default the analytic one."""
+    ``controller_cls``: an ``MpcController`` subclass (e.g. ``core.control.generic_quadrotor``), default the analytic one;
+    ``meshcat``: a ``pydrake.geometry.Meshcat`` for a live view of the plant's state
+    (``systems/meshcat_live.py``; it reads the state only), default none."""
     entry = registry.get(controller)
     params = scenario.vehicle
     settings = mpc_settings_for(scenario, controller, params, tightening, fault_windows)
@@ -306,9 +309,14 @@ def build_diagram(scenario, controller: str, tightening: float | None = None, fa
     logs["d_true_world"] = LogVectorOutput(dist.get_output_port(0), b, dtp)
     logs["x_pred_raw"] = LogVectorOutput(mpc.GetOutputPort("predicted_state"), b, dtp)
     logs["solver_stats"] = LogVectorOutput(mpc.GetOutputPort("solver_stats"), b, scenario.mpc_dt)
+    visualizer = None
+    if meshcat is not None:
+        from .systems.meshcat_live import add_live_meshcat
+
+        visualizer = add_live_meshcat(b, plant.GetOutputPort("state"), scenario, meshcat)
     diagram = b.Build()
     bound = eq45_bound(scenario, params) if entry.tightened else float("nan")
-    return ClosedLoop(diagram, plant, logs, controller, settings, bound)
+    return ClosedLoop(diagram, plant, logs, controller, settings, bound, visualizer)
 
 
 def initialize_realism(loop: ClosedLoop, ctx, x0) -> None:
@@ -324,11 +332,12 @@ def initialize_realism(loop: ClosedLoop, ctx, x0) -> None:
 
 
 def simulate(scenario, controller: str, progress_cb=None, chunk_s: float = 0.1, tightening: float | None = None,
-             fault_windows=(), controller_cls=None) -> dict:
+             fault_windows=(), controller_cls=None, meshcat=None) -> dict:
     """Simulate one controller on one scenario; return the log dict (module docstring).
-    ``controller_cls``: see :func:`build_diagram`."""
+    ``controller_cls``, ``meshcat``: see :func:`build_diagram`; with ``meshcat`` the run is recorded
+    and the recording published to it when the run ends."""
     loop = build_diagram(scenario, controller, tightening=tightening, fault_windows=fault_windows,
-                         controller_cls=controller_cls)
+                         controller_cls=controller_cls, meshcat=meshcat)
     sim = Simulator(loop.diagram)
     ctx = sim.get_mutable_context()
     set_plant_state(loop.plant, loop.plant.GetMyMutableContextFromRoot(ctx), hover_state(scenario.p0))
@@ -338,6 +347,8 @@ def simulate(scenario, controller: str, progress_cb=None, chunk_s: float = 0.1, 
         n = dctx.get_discrete_state(0).size()
         dctx.SetDiscreteState(0, np.full(n, scenario.vehicle.hover_thrust))
     initialize_realism(loop, ctx, hover_state(scenario.p0))
+    if loop.visualizer is not None:
+        loop.visualizer.StartRecording()
     wall0 = time.perf_counter()
     sim.Initialize()
     T = float(scenario.duration)
@@ -348,6 +359,9 @@ def simulate(scenario, controller: str, progress_cb=None, chunk_s: float = 0.1, 
         if progress_cb is not None:
             progress_cb(t)
     wall = time.perf_counter() - wall0
+    if loop.visualizer is not None:
+        loop.visualizer.StopRecording()
+        loop.visualizer.PublishRecording()
     return collect_logs(scenario, loop, ctx, wall)
 
 

@@ -37,15 +37,34 @@ def _meshcat() -> Meshcat:
     return _MESHCAT
 
 
-def _quadrotor(m: Meshcat, params: QuadrotorParams, color: Rgba):
-    m.SetObject("quad/body", Box(0.12, 0.12, 0.04), color)
+def quadrotor_parts(params: QuadrotorParams, color: Rgba = Rgba(0.85, 0.3, 0.1, 1)) -> list:
+    """The drawn quadrotor, in its body frame: (name, shape, X_BG, colour) of the body, the arms
+    and the rotor disks (``params.r``). Shared by the replay and the live view
+    (``dampc_drake/systems/meshcat_live.py``)."""
+    parts = [("body", Box(0.12, 0.12, 0.04), RigidTransform(), color)]
     for i, r in enumerate(params.r):
-        m.SetObject(f"quad/rotor{i}", Cylinder(0.08, 0.01), Rgba(0.1, 0.1, 0.1, 0.6))
-        m.SetTransform(f"quad/rotor{i}", RigidTransform(r + np.array([0, 0, 0.02])))
+        r = np.asarray(r, float)
+        parts.append((f"rotor{i}", Cylinder(0.08, 0.01), RigidTransform(r + np.array([0, 0, 0.02])),
+                      Rgba(0.1, 0.1, 0.1, 0.6)))
         L = float(np.linalg.norm(r[:2]))
         yaw = float(np.arctan2(r[1], r[0]))
-        m.SetObject(f"quad/arm{i}", Box(L, 0.02, 0.02), color)
-        m.SetTransform(f"quad/arm{i}", RigidTransform(RotationMatrix.MakeZRotation(yaw), 0.5 * r))
+        parts.append((f"arm{i}", Box(L, 0.02, 0.02), RigidTransform(RotationMatrix.MakeZRotation(yaw), 0.5 * r), color))
+    return parts
+
+
+def obstacle_parts(obstacles) -> list:
+    """(name, shape, X_WG, colour) of each obstacle: spheres, and pillars ``PILLAR_HEIGHT`` tall
+    standing on the floor."""
+    parts = []
+    for j, o in enumerate(obstacles):
+        c = np.asarray(o.center, float).copy()
+        if o.kind == "sphere":
+            shape = Sphere(o.radius)
+        else:
+            shape = Cylinder(o.radius, PILLAR_HEIGHT)
+            c[2] = 0.5 * PILLAR_HEIGHT
+        parts.append((str(j), shape, RigidTransform(c), Rgba(0.5, 0.5, 0.5, 0.8)))
+    return parts
 
 
 def scene_bounds(scenario, log: dict, pad: float = 0.25) -> tuple:
@@ -98,20 +117,15 @@ def write_replay(scenario, log: dict, path, fps: int = 50) -> Path:
     m.DeleteAddedControls()
     t = np.asarray(log["t"], float)
     x = np.asarray(log["x_real"], float)
-    for j, o in enumerate(scenario.obstacles):
-        if o.kind == "sphere":
-            m.SetObject(f"obstacles/{j}", Sphere(o.radius), Rgba(0.5, 0.5, 0.5, 0.8))
-            m.SetTransform(f"obstacles/{j}", RigidTransform(np.asarray(o.center, float)))
-        else:
-            h = PILLAR_HEIGHT
-            m.SetObject(f"obstacles/{j}", Cylinder(o.radius, h), Rgba(0.5, 0.5, 0.5, 0.8))
-            c = np.asarray(o.center, float).copy()
-            c[2] = 0.5 * h
-            m.SetTransform(f"obstacles/{j}", RigidTransform(c))
+    for name, shape, X, color in obstacle_parts(scenario.obstacles):
+        m.SetObject(f"obstacles/{name}", shape, color)
+        m.SetTransform(f"obstacles/{name}", X)
     if "p_ref" in log:
         m.SetLine("reference", np.asarray(log["p_ref"], float).T, 2.0, Rgba(0, 0, 0, 1))
     m.SetLine("flown", x[:, :3].T, 2.0, Rgba(0.1, 0.4, 0.9, 1))
-    _quadrotor(m, params, Rgba(0.85, 0.3, 0.1, 1))
+    for name, shape, X, color in quadrotor_parts(params):
+        m.SetObject(f"quad/{name}", shape, color)
+        m.SetTransform(f"quad/{name}", X)
     anim = MeshcatAnimation(fps)
     n_frames = int(np.floor(t[-1] * fps)) + 1
     idx = np.searchsorted(t, np.arange(n_frames) / fps).clip(0, len(t) - 1)

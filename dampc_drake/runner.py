@@ -264,6 +264,7 @@ def run_scenario(
     jobs: int = 2,
     progress: bool = True,
     replay: bool = True,
+    meshcat: bool = False,
 ) -> RunResult:
     """Simulate ``controllers`` (default: the scenario's) on ``scenario`` and write the results.
 
@@ -271,6 +272,9 @@ def run_scenario(
     ``metrics.json`` (``controllers``: metrics of the controllers that ran; ``failed``: controller ->
     one-line cause), ``summary.md``, figures (PNG + PDF) of the controllers that ran. Raises
     ValueError for bad input (unknown controller, unwritable out_dir) before anything is written.
+    ``meshcat``: a live Meshcat view of each run (``systems/meshcat_live.py``): the controllers
+    run one after the other in this process with ``closed_loop.simulate`` (``simulate_fn`` and
+    ``jobs`` are not used), and each recording is also written as ``meshcat_<controller>.html``.
     """
     if fast:
         scenario = scenario.fast()
@@ -280,6 +284,8 @@ def run_scenario(
     if getattr(scenario, "robot", None) is not None:  # a generic robot: dampc_drake/robot_runner.py
         from dampc_drake.robot_runner import run_robot_scenario
 
+        if meshcat:
+            print("dampc: warning: --meshcat: live view of quadrotor scenarios only", file=sys.stderr)
         final, metrics, files, failures = run_robot_scenario(scenario, controllers, out_dir, replay=replay)
         return RunResult(scenario=scenario, out_dir=final, metrics=metrics, files=files, failures=failures)
     final = out_dir / scenario.name
@@ -287,6 +293,12 @@ def run_scenario(
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it 0700; the result is an ordinary folder
+    live = None
+    if meshcat:
+        from dampc_drake.systems.meshcat_live import live_meshcat
+
+        live = live_meshcat()
+        simulate_fn, jobs = live.simulate, 1
     try:
         raw = _simulate_all(scenario, controllers, simulate_fn, jobs, progress)
         logs, metrics, failures = {}, {}, {}
@@ -316,6 +328,8 @@ def run_scenario(
         files += figures
         if replay and logs:
             files += _write_replays(scenario, logs, tmp)
+        if live is not None:
+            files += live.write_pages(tmp, logs)
         doc = {"scenario": scenario.to_dict(), "controllers": metrics,
                "failed": {c: failures[c] for c in (*controllers, "figures") if c in failures},
                "solver_failed_fraction_limit": SOLVER_FAILED_FRACTION_LIMIT}
