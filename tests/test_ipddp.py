@@ -1,4 +1,4 @@
-"""IP-DDP solver (issue 3): LQR / QP optimality, compiled vs reference backward pass, quadrotor cost and
+"""IP-DDP solver (dampc_drake/core/solver/ipddp.py): LQR / QP optimality, compiled vs reference backward pass, quadrotor cost and
 constraint derivatives, the benchmark problems B1-B4 (benchmarks/problems.py), stopping rules, bad input, warm-start shifts."""
 import numpy as np
 import pytest
