@@ -130,7 +130,7 @@ def run_mpc(peer, inst, repeats) -> dict:
         sides.append(side(np.array(path)))
     box_viol = max(0.0, P.u_min - u_lo, u_hi - P.u_max)
     out = {"cost": float(np.median(closed_cost)),
-           "cost_definition": "closed-loop SPEC running cost integrated over the 2 s (rectangle rule at 100 Hz)",
+           "cost_definition": "closed-loop benchmark running cost integrated over the 2 s (rectangle rule at 100 Hz)",
            "time_ms": stats_ms(times), "iterations": float(np.median(its)), "iterations_max": int(max(its)),
            "status_counts": statuses,
            "max_violation": float(max(worst_pred_viol, box_viol)),
