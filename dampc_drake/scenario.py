@@ -99,10 +99,7 @@ class Obstacle(ObstacleConstraint):
 # Profiles (reference / disturbance) <-> dict. The profile classes are frozen dataclasses
 # in dampc_drake.core.profiles; the dict form is {"type": ClassName, <field>: value, ...}.
 # --------------------------------------------------------------------------------------
-PROFILE_TYPES = {
-    "reference": ("PiecewiseConstantReference", "CircleReference", "LinearReference"),
-    "disturbance": ("PiecewiseConstantWrench", "SinusoidalWrench"),
-}
+PROFILE_TYPES = {"reference": schema.REFERENCE_TAGS, "disturbance": schema.DISTURBANCE_TAGS}
 
 
 def _jsonable(value):
@@ -122,6 +119,8 @@ def profile_to_dict(profile) -> dict:
     if not dataclasses.is_dataclass(profile):
         raise ValueError(f"profile must be a dataclass from dampc_drake.core.profiles, got {profile!r}")
     out = {"type": type(profile).__name__}
+    if out["type"] == "SumWrench":
+        return {**out, "sum": [profile_to_dict(p) for p in profile.sum]}
     for f in dataclasses.fields(profile):
         if f.init:
             out[f.name] = _jsonable(getattr(profile, f.name))
@@ -169,6 +168,8 @@ def _profile_object(doc):
 
     fields = doc.model_dump()
     cls = getattr(profiles, fields.pop("type"))
+    if cls is profiles.SumWrench:
+        return cls(sum=tuple(_profile_object(term) for term in doc.sum))
     try:
         return cls(**fields)
     except (TypeError, ValueError) as exc:
@@ -354,11 +355,13 @@ class Scenario:
         return out
 
     @classmethod
-    def from_dict(cls, data) -> "Scenario":
-        """Validated construction from plain data (``schema.ScenarioDoc``); ValueError, one line."""
+    def from_dict(cls, data, base_dir=None) -> "Scenario":
+        """Validated construction from plain data (``schema.ScenarioDoc``); ValueError, one line.
+        A reference ``file:`` (CSV waypoints, ``resolve_profile_files``) is read relative to
+        ``base_dir`` (None: the working directory)."""
         if not isinstance(data, dict):
             raise ValueError(f"scenario: must be a mapping of fields (got {type(data).__name__})")
-        doc = validate(schema.ScenarioDoc, schema.plain(data), "scenario")
+        doc = validate(schema.ScenarioDoc, schema.plain(resolve_profile_files(data, base_dir)), "scenario")
         return cls(**doc.model_dump())
 
 
@@ -402,6 +405,110 @@ def load_scenario_file(path) -> Scenario:
     path = Path(path)
     data = load_document(path, "scenario file")
     try:
-        return Scenario.from_dict(data)
+        return Scenario.from_dict(data, base_dir=path.parent)
     except ValueError as exc:
         raise ValueError(f"{display_name(path)}: {exc}") from None
+
+
+# --------------------------------------------------------------------------------------
+# Waypoints from a CSV file
+# --------------------------------------------------------------------------------------
+WAYPOINT_COLUMNS = ("t", "x", "y", "z", "yaw")
+
+
+def read_waypoint_csv(path) -> dict:
+    """Waypoints of a CSV file: {"times", "positions"[, "yaw"]}. Columns t [s], x, y, z [m] and
+    optionally yaw [rad], comma separated, one waypoint per line; an optional header line naming
+    the columns (``t,x,y,z`` or ``t,x,y,z,yaw``); blank lines and lines starting with ``#`` are
+    skipped. At most ``io_yaml.MAX_BYTES`` bytes and ``schema.MAX_WAYPOINTS`` waypoints. ValueError
+    naming the file and line (the range checks are the schema's, ``WaypointReferenceDoc``)."""
+    import math
+
+    from dampc_drake.io_yaml import MAX_BYTES, display_name
+
+    path = Path(path)
+    name = display_name(path)
+    try:
+        with path.open("rb") as f:
+            raw = f.read(MAX_BYTES + 1)
+    except OSError as exc:
+        raise ValueError(f"cannot read {name!r}: {exc.strerror or type(exc).__name__}") from None
+    if len(raw) > MAX_BYTES:
+        raise ValueError(f"{name} is larger than {MAX_BYTES // 1000} kB")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{name} is not UTF-8 text (byte offset {exc.start})") from None
+    rows, ncol = [], None
+    for lineno, line in enumerate(text.splitlines(), 1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        cells = [c.strip() for c in line.split(",")]
+        if not rows and ncol is None and not _numeric(cells[0]):
+            header = tuple(c.lower() for c in cells)
+            if header not in (WAYPOINT_COLUMNS[:4], WAYPOINT_COLUMNS):
+                raise ValueError(f"{name} line {lineno}: header must be t,x,y,z or t,x,y,z,yaw (got {line[:60]!r})")
+            ncol = len(header)
+            continue
+        if ncol is None:
+            ncol = len(cells)
+        if len(cells) != ncol or ncol not in (4, 5):
+            cols = ",".join(WAYPOINT_COLUMNS[:ncol if ncol in (4, 5) else 4])
+            raise ValueError(f"{name} line {lineno}: expected {ncol if ncol in (4, 5) else 4} numbers {cols} "
+                             f"(got {line[:60]!r})")
+        try:
+            vals = [float(c) for c in cells]
+        except ValueError:
+            raise ValueError(f"{name} line {lineno}: not a number (got {line[:60]!r})") from None
+        if not all(math.isfinite(v) for v in vals):
+            raise ValueError(f"{name} line {lineno}: must be finite (got {line[:60]!r})")
+        rows.append(vals)
+        if len(rows) > schema.MAX_WAYPOINTS:
+            raise ValueError(f"{name}: more than {schema.MAX_WAYPOINTS} waypoints")
+    if len(rows) < 2:
+        raise ValueError(f"{name}: must have at least 2 waypoints, got {len(rows)}")
+    out = {"times": [r[0] for r in rows], "positions": [r[1:4] for r in rows]}
+    if ncol == 5:
+        out["yaw"] = [r[4] for r in rows]
+    return out
+
+
+def _numeric(cell: str) -> bool:
+    try:
+        float(cell)
+        return True
+    except ValueError:
+        return False
+
+
+def resolve_profile_files(data: dict, base_dir=None) -> dict:
+    """``data`` with a ``reference: {type: WaypointReference, file: ...}`` replaced by the file's
+    waypoints (``read_waypoint_csv``; a relative path is taken relative to ``base_dir``, None: the
+    working directory). A ``yaw`` number given next to ``file`` is a constant yaw; a yaw column in
+    the file and a ``yaw`` field together are refused. The scenario keeps the waypoints, not the
+    path: its record (``to_dict``) is complete without the file."""
+    ref = data.get("reference") if isinstance(data, dict) else None
+    if not (isinstance(ref, dict) and "file" in ref):
+        return data
+    where = "scenario.reference.file"
+    f = ref["file"]
+    if ref.get("type") != "WaypointReference":
+        raise ValueError(f"{where}: a file is read only for type WaypointReference (got type {ref.get('type')!r})")
+    if not isinstance(f, str) or not f.strip() or len(f) > 4096:
+        raise ValueError(f"{where}: must be the path of a CSV file (got {schema.short_repr(f)})")
+    both = [k for k in ("times", "positions") if k in ref]
+    if both:
+        raise ValueError(f"{where}: give either file or times/positions, not both (got {', '.join(both)})")
+    path = Path(f).expanduser()
+    if not path.is_absolute() and base_dir is not None:
+        path = Path(base_dir) / path
+    try:
+        wp = read_waypoint_csv(path)
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+    if "yaw" in wp and ref.get("yaw") is not None:
+        raise ValueError(f"{where}: the file has a yaw column and the reference a yaw field; give one")
+    out = {k: v for k, v in ref.items() if k != "file"}
+    out.update(wp)
+    return {**data, "reference": out}

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import reprlib
-from typing import Annotated, Literal, Union
+from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
@@ -65,6 +65,15 @@ MAX_SEED = 2**64 - 1  #: campaign seed (numpy SeedSequence entropy)
 MAX_SCALE = 100.0  #: campaign disturbance scale factor
 MAX_DELAY_CHOICES = 20  #: campaign input-delay choices
 MAX_VALUE_CHARS = 80  #: characters of an offending value quoted in an error
+MAX_WAYPOINTS = 10_000  #: waypoints of a WaypointReference (inline or CSV)
+MAX_YAW_RAD = 1e3  #: rad, a yaw angle (about 160 turns; angles are not wrapped)
+MAX_WIND_MPS = 100.0  #: m/s, mean wind component and airspeed (hurricane force is 33 m/s)
+MIN_AIRSPEED_MPS = 0.1  #: m/s, Dryden airspeed V (the time constants L / V grow without bound as V -> 0)
+MAX_GUST_SIGMA_MPS = 50.0  #: m/s, Dryden turbulence intensity
+MAX_GUST_LENGTH_M = 1e4  #: m, Dryden length scale (the standard's are at most 533 m)
+MAX_DRAG = 100.0  #: N s/m, linear drag coefficient (a 2 kg quadrotor's is about 0.3)
+MAX_PROFILE_SEED = 2**63 - 1  #: seed of a seeded profile (numpy SeedSequence entropy)
+MAX_SUM_TERMS = 20  #: profiles in a sum
 
 STRICT = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf_nan=False)
 
@@ -172,11 +181,80 @@ class SinusoidalWrenchDoc(BaseModel):
         return self
 
 
-Reference = Annotated[Union[PiecewiseConstantReferenceDoc, CircleReferenceDoc, LinearReferenceDoc],
-                      Field(discriminator="type")]
-Disturbance = Annotated[Union[PiecewiseConstantWrenchDoc, SinusoidalWrenchDoc], Field(discriminator="type")]
-PROFILE_TAGS = {"PiecewiseConstantReference", "CircleReference", "LinearReference", "PiecewiseConstantWrench",
-                "SinusoidalWrench"}
+class WaypointReferenceDoc(BaseModel):
+    """Time-stamped waypoints (``core.profiles.WaypointReference``). In a file, ``file: path.csv``
+    (columns t,x,y,z[,yaw]) may stand for ``times``/``positions``/``yaw``; ``scenario.py`` reads it
+    (``read_waypoint_csv``) before this model sees the data."""
+
+    model_config = STRICT
+    type: Literal["WaypointReference"]
+    times: Annotated[list[TimeS], Field(min_length=2, max_length=MAX_WAYPOINTS)]
+    positions: Annotated[list[Position], Field(min_length=2, max_length=MAX_WAYPOINTS)]
+    yaw: Any = None  # None | one angle | one angle per waypoint [rad]; checked in _shape
+
+    @model_validator(mode="after")
+    def _shape(self):
+        _rows_per_time("positions", self.times, self.positions)
+        y, n = self.yaw, len(self.times)
+        if y is not None:
+            angles = y if isinstance(y, list) else [y]
+            ok = all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
+                     and abs(a) <= MAX_YAW_RAD for a in angles)
+            if not ok or (isinstance(y, list) and len(y) != n):
+                raise ValueError(f"yaw must be one angle or one angle per waypoint ({n}), finite numbers within "
+                                 f"+-{MAX_YAW_RAD:g} rad, got {short_repr(y)}")
+        return self
+
+
+class DrydenGustDoc(BaseModel):
+    """Mean wind plus Dryden turbulence as a force (``core.profiles.DrydenGust``); every field required."""
+
+    model_config = STRICT
+    type: Literal["DrydenGust"]
+    mean_wind: _vec(3, MAX_WIND_MPS)
+    intensity: Annotated[list[_num(0.0, MAX_GUST_SIGMA_MPS)], _length(3)]
+    length_scale: Annotated[list[_num(0.0, MAX_GUST_LENGTH_M, gt=True)], _length(3)]
+    airspeed: _num(MIN_AIRSPEED_MPS, MAX_WIND_MPS)
+    drag: Annotated[list[_num(0.0, MAX_DRAG)], _length(3)]
+    seed: Annotated[int, Field(ge=0, le=MAX_PROFILE_SEED)]
+
+    @model_validator(mode="after")
+    def _force(self):
+        for k in range(3):  # mean plus six standard deviations of gust, times the drag
+            f = self.drag[k] * (abs(self.mean_wind[k]) + 6.0 * max(self.intensity))
+            if f > MAX_FORCE_N:
+                raise ValueError(f"drag[{k}] * (|mean_wind[{k}]| + 6 max(intensity)) must be <= {MAX_FORCE_N:g} N, "
+                                 f"got {f:g}")
+        return self
+
+
+Reference = Annotated[Union[PiecewiseConstantReferenceDoc, CircleReferenceDoc, LinearReferenceDoc,
+                            WaypointReferenceDoc], Field(discriminator="type")]
+#: a term of a sum of disturbances: any disturbance but a sum
+DisturbanceTerm = Annotated[Union[PiecewiseConstantWrenchDoc, SinusoidalWrenchDoc, DrydenGustDoc],
+                            Field(discriminator="type")]
+
+
+class SumWrenchDoc(BaseModel):
+    """A sum of disturbance profiles (``core.profiles.SumWrench``); in a file also ``{sum: [...]}``."""
+
+    model_config = STRICT
+    type: Literal["SumWrench"]
+    sum: Annotated[list[DisturbanceTerm], Field(min_length=1, max_length=MAX_SUM_TERMS)]
+
+
+def _sum_shorthand(v):
+    """``{sum: [...]}`` without a type is a ``SumWrench``."""
+    if isinstance(v, dict) and "sum" in v and "type" not in v:
+        return {"type": "SumWrench", **v}
+    return v
+
+
+Disturbance = Annotated[Union[PiecewiseConstantWrenchDoc, SinusoidalWrenchDoc, DrydenGustDoc, SumWrenchDoc],
+                        Field(discriminator="type"), BeforeValidator(_sum_shorthand)]
+REFERENCE_TAGS = ("PiecewiseConstantReference", "CircleReference", "LinearReference", "WaypointReference")
+DISTURBANCE_TAGS = ("PiecewiseConstantWrench", "SinusoidalWrench", "DrydenGust", "SumWrench")
+PROFILE_TAGS = set(REFERENCE_TAGS) | set(DISTURBANCE_TAGS)
 
 
 # ----------------------------------------------------------------------------------- scenario
@@ -555,8 +633,9 @@ def describe(err: dict, owner: str) -> str:
     elif kind == "literal_error":
         what = f"must be one of {ctx.get('expected', '')}"
     elif kind == "union_tag_not_found":
-        role = loc[-1] if loc else ""
-        tags = [t for t in sorted(PROFILE_TAGS) if t.endswith("Wrench") == (role == "disturbance")]
+        tags = sorted(DISTURBANCE_TAGS if "disturbance" in loc else REFERENCE_TAGS)
+        if "sum" in loc:
+            tags = [t for t in tags if t != "SumWrench"]
         return f"{owner}{'.' + where if where else ''}: missing field 'type' (one of {', '.join(tags)})"
     elif kind == "union_tag_invalid":
         what = f"type must be one of {ctx.get('expected_tags', '')}"
