@@ -43,6 +43,7 @@ tick solved cold after discarding its warm start, ``core.control.mpc``), ``vehic
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -56,7 +57,7 @@ from functools import lru_cache
 from . import controllers as registry
 from .core import bounds
 from .core.estimation import state_estimator as est_core
-from .core.control.mpc import MpcController, MpcSettings
+from .core.control.mpc import MPC_WEIGHTS, MpcController, MpcSettings
 from .core.estimation.ndob import NdobParams, design_gains
 from .core.model.params import QuadrotorParams, hover_state
 from .core.profiles import PiecewiseConstantReference
@@ -194,6 +195,13 @@ def eq45_bound(scenario, params: QuadrotorParams) -> float:
                                     bound_period(scenario))
 
 
+#: Attitude weight (roll, pitch, yaw of Log(q_ref^-1 q)) the MPC uses when the reference has a yaw
+#: (``core.profiles.WaypointReference``) and the controller's settings give no ``Watt``: the yaw
+#: alone is tracked; roll and pitch stay free for the position tracking, as in the paper's cost
+#: (whose Watt is 0, ``core.control.mpc.MPC_WEIGHTS``).
+YAW_TRACKING_WATT = (0.0, 0.0, 2.0)
+
+
 def mpc_settings_for(scenario, controller: str, params: QuadrotorParams, tightening: float | None = None,
                      fault_windows=()) -> MpcSettings:
     """MPC settings of ``controller`` on ``scenario``. ``tightening`` [m] overrides the obstacle
@@ -212,11 +220,14 @@ def mpc_settings_for(scenario, controller: str, params: QuadrotorParams, tighten
     preview = not isinstance(scenario.reference, PiecewiseConstantReference)
     r = realism_of(scenario)
     held = scenario.held_estimate_frame if r is None or r.held_estimate_frame is None else r.held_estimate_frame
+    cfg = scenario.controller_config(controller)
+    fields = cfg.mpc_fields()
+    if getattr(scenario.reference, "has_yaw", False) and "Watt" not in (cfg.mpc.get("weights") or {}):
+        fields["weights"] = dataclasses.replace(fields.get("weights", MPC_WEIGHTS), Watt=YAW_TRACKING_WATT)
     return MpcSettings(mode=entry.mpc_mode, period=scenario.mpc_dt, N=scenario.horizon_steps, knot_dt=scenario.horizon_dt,
                        obstacles=obstacles, tightening=tight, preview=preview, held_frame=held,
                        intersample=bool(getattr(scenario, "intersample", True)),
-                       fault_windows=tuple(fault_windows),
-                       **scenario.controller_config(controller).mpc_fields())
+                       fault_windows=tuple(fault_windows), **fields)
 
 
 @dataclass

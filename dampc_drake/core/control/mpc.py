@@ -194,6 +194,16 @@ class MpcController:
             V = np.zeros_like(P)
         return P, V
 
+    def horizon_attitude(self, t: float):
+        """(N+1, 4) reference attitudes at the knots when the reference has a yaw
+        (``core.profiles.WaypointReference.attitudes``), else None (the OCP's cost then is the
+        paper's; ``core.solver.ocp.QuadrotorOcp.q_ref``)."""
+        if not getattr(self.reference, "has_yaw", False):
+            return None
+        S = self.settings
+        ts = t + S.knot_dt * np.arange(S.N + 1) if S.preview else np.full(S.N + 1, float(t))
+        return np.asarray(self.reference.attitudes(ts), float)
+
     def recovery_profile(self, x_start, t: float, warm: WarmStart | None):
         """(profile, anchor time) of the infeasible-start relaxation for a solve from ``x_start``
         at t: the warm start's anchored profile while the vehicle is inside it, a new one
@@ -232,7 +242,7 @@ class MpcController:
                 d_W = np.concatenate([R @ d_hat_B[:3], R @ d_hat_B[3:]])
         return QuadrotorOcp(x0=x_start, p_ref=P, v_ref=V, N=S.N, dt=S.knot_dt, params=self.params,
                             weights=S.weights, d_W=d_W, obstacles=self.obstacles, d_B=d_B, intersample=S.intersample,
-                            intersample_method=S.intersample_method,
+                            intersample_method=S.intersample_method, q_ref=self.horizon_attitude(t),
                             relax=self._no_relax if recovery is None else
                             relaxation_from_profile(recovery, t - recovery_t0, S.N, S.knot_dt, S.intersample))
 

@@ -290,7 +290,11 @@ class QuadrotorOcp:
 
     ``d_W`` (6,) is the world-frame wrench held constant over the horizon: zero for vanilla MPC,
     the NDOB estimate (rotated to the world frame at the OCP's start) for DA-MPC (eq. 37b).
-    References: p_ref (N+1, 3), v_ref (N+1, 3) world frame; u_ref (N, 4).
+    References: p_ref (N+1, 3), v_ref (N+1, 3) world frame; u_ref (N, 4); q_ref (N+1, 4) or None,
+    the reference attitude (unit quaternions (w, x, y, z); a yaw-rotated hover from
+    ``core.profiles.WaypointReference``): the attitude term of the cost becomes
+    att = Log(q_ref^-1 q) instead of Log(q) (``QuadrotorCostWeights``; with Watt = 0, the
+    default, it has no effect). None: the paper's cost, computed as before.
     """
 
     x0: np.ndarray
@@ -308,6 +312,7 @@ class QuadrotorOcp:
     recover: bool = True  # relax constraints the start state violates (``start_relaxation``)
     relax: np.ndarray | None = None  # (N, n_obstacles) [m] given relaxation; None: ``start_relaxation``
     d_B: np.ndarray | None = None  # (6,) body-frame wrench held over the horizon (eq. 37b); None = 0
+    q_ref: np.ndarray | None = None  # (N+1, 4) or (4,) reference attitude; None: Log(q) in the cost
 
     nx = 13
     ndx = 12
@@ -333,6 +338,12 @@ class QuadrotorOcp:
         self.v_ref = self._traj("v_ref", np.zeros(3) if self.v_ref is None else self.v_ref, self.N + 1, 3)
         uh = self.params.hover_thrust
         self.u_ref = self._traj("u_ref", np.full(4, uh) if self.u_ref is None else self.u_ref, self.N, 4)
+        if self.q_ref is not None:
+            q = self._traj("q_ref", self.q_ref, self.N + 1, 4)
+            nq = np.linalg.norm(q, axis=1)
+            if np.any(np.abs(nq - 1.0) > 1e-6):
+                raise ValueError(f"q_ref must hold unit quaternions, got norms {nq.min():.6g}..{nq.max():.6g}")
+            self.q_ref = np.ascontiguousarray(q / nq[:, None])
         d = np.zeros(6) if self.d_W is None else np.asarray(self.d_W, float)
         if d.shape != (6,) or not np.isfinite(d).all():
             raise ValueError(f"d_W must be 6 finite numbers, got {self.d_W!r}")
@@ -394,7 +405,7 @@ class QuadrotorOcp:
         R = quat_to_rot(x[3:7])
         ep = x[:3] - self.p_ref[k]
         ev = R @ x[7:10] - self.v_ref[k]
-        att = quat_log(x[3:7])
+        att = quat_log(x[3:7] if self.q_ref is None else quat_mul(quat_conj(self.q_ref[k]), x[3:7]))
         eu = u - self.u_ref[k]
         return self.dt * (ep @ (np.array(W.Wp) * ep) + ev @ (np.array(W.Wv) * ev)
                           + x[10:] @ (np.array(W.Ww) * x[10:]) + att @ (np.array(W.Watt) * att)

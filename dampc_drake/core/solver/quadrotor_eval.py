@@ -15,6 +15,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 
 from . import ipddp_kernels as kern
 from .ocp_model import Derivatives
@@ -23,6 +24,7 @@ from ..model.quadrotor import model_arrays
 from ..model.quadrotor import rollout as _rollout_kernel
 from ..model.quadrotor import step as _step_kernel
 from ..model.quadrotor import step_jac as _step_jac_kernel
+from ..model.lie import quat_conj, quat_log, quat_mul, so3_left_jacobian_inv
 
 
 @lru_cache(maxsize=64)
@@ -49,6 +51,38 @@ def packed_constants(params, weights, obstacles: tuple):
     return _params_arrays(params), _weights_packed(weights), _obstacles_packed(tuple(obstacles))
 
 
+# ---------------------------------------------------------------- attitude reference (q_ref)
+# With ``QuadrotorOcp.q_ref`` the running attitude term is att^T Watt att, att = Log(q_ref_k^-1 q_k):
+# the base kernels run with Watt = 0 and these add the term. Gradient and Gauss-Newton Hessian in the
+# tangent direction dtheta of q Exp(dtheta): att(dtheta) = att + Jr^-1(att) dtheta, Jr^-1(phi) =
+# Jl^-1(phi)^T, so g = 2 dt Jr^-T Watt att (exact) and H = 2 dt Jr^-T Watt Jr^-1.
+@njit(cache=True)
+def attitude_ref_cost(X, q_ref, watt, dt):
+    J = 0.0
+    for k in range(X.shape[0] - 1):
+        att = quat_log(quat_mul(quat_conj(q_ref[k]), X[k, 3:7]))
+        for i in range(3):
+            J += dt * watt[i] * att[i] ** 2
+    return J
+
+
+@njit(cache=True)
+def attitude_ref_derivs(X, q_ref, watt, dt, lx, lxx):
+    for k in range(X.shape[0] - 1):
+        att = quat_log(quat_mul(quat_conj(q_ref[k]), X[k, 3:7]))
+        Jri = so3_left_jacobian_inv(att).T  # Jr^-1(att)
+        for a in range(3):
+            g = 0.0
+            for i in range(3):
+                g += Jri[i, a] * watt[i] * att[i]
+            lx[k, 3 + a] += 2.0 * dt * g
+            for b in range(3):
+                h = 0.0
+                for i in range(3):
+                    h += Jri[i, a] * watt[i] * Jri[i, b]
+                lxx[k, 3 + a, 3 + b] += 2.0 * dt * h
+
+
 class QuadrotorKernels:
     """Packed data and scratch buffers of one ``QuadrotorOcp`` (shapes: ``core.solver.ocp_model``)."""
 
@@ -56,6 +90,11 @@ class QuadrotorKernels:
         self.ocp = ocp
         self.N, self.nc, self.n_box = ocp.N, ocp.nc, ocp.n_box
         self.arr, self.W, obs = packed_constants(ocp.params, ocp.weights, ocp.obstacles)
+        self.q_ref = getattr(ocp, "q_ref", None)
+        if self.q_ref is not None:  # the attitude term is added by attitude_ref_* (above)
+            self.watt = np.ascontiguousarray(self.W[3, :3])
+            self.W = self.W.copy()
+            self.W[3] = 0.0
         self.obs = obs if obstacles_packed is None else obstacles_packed
         self.relax = np.ascontiguousarray(ocp.relax)
         self.chord = int(ocp.chord_code)
@@ -83,7 +122,10 @@ class QuadrotorKernels:
 
     def cost(self, X, U):
         o = self.ocp
-        return kern.quad_cost(X, U, o.p_ref, o.v_ref, o.u_ref, self.W, o.dt)
+        J = kern.quad_cost(X, U, o.p_ref, o.v_ref, o.u_ref, self.W, o.dt)
+        if self.q_ref is not None:
+            J += attitude_ref_cost(X, self.q_ref, self.watt, o.dt)
+        return J
 
     def constraints(self, X, U):
         c = np.empty((self.N, self.nc))
@@ -96,6 +138,8 @@ class QuadrotorKernels:
         A, B = _linearize_kernel(X, U, o.d_W, self.dB, o.dt, *self.arr)
         kern.quad_cost_derivs(X, U, o.p_ref, o.v_ref, o.u_ref, self.W, o.dt, b["lx"], b["lu"], b["lxx"],
                               b["luu"], b["lux"], b["VxN"], b["VxxN"])
+        if self.q_ref is not None:
+            attitude_ref_derivs(X, self.q_ref, self.watt, o.dt, b["lx"], b["lxx"])
         kern.quad_constraints(X, U, A, B, self.obs, self.relax, self.chord, self.umin, self.umax,
                               b["c"], b["cx"], b["cu"], True)
         return Derivatives(A, B, b["lx"], b["lu"], b["lxx"], b["luu"], b["lux"], b["VxN"], b["VxxN"],
