@@ -401,6 +401,8 @@ def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float) -> dict:
     out["cold_restart"] = st[ticks, 5].astype(bool)
     out["vehicle_radius_m"] = scenario.resolved_vehicle_radius()
     out["p_ref"] = np.asarray(scenario.reference.values(t), float)
+    if getattr(scenario.reference, "has_yaw", False):
+        out["yaw_ref"] = np.asarray(scenario.reference.yaws(t), float)
     out["bound_eq45"] = np.full(n, loop.bound)
     out["tightening_m"] = float(loop.settings.tightening)
     out["wall_time_s"] = float(wall)

@@ -9,6 +9,9 @@ A log is a dict of numpy arrays (see ``LOG_SHAPES`` and the README): ``t`` (T,) 
 
 Conventions:
 - position error e = p_real - p_ref (world frame);
+- yaw error (only for a reference with a yaw, whose log has ``yaw_ref`` (T,) [rad]): the vehicle's
+  yaw (ZYX Euler angle of its attitude) minus the reference yaw, wrapped to [-pi, pi);
+  ``yaw_rmse_rad`` its RMS over the run (the position metrics are unchanged by a yaw reference);
 - obstacle clearance = distance from the vehicle's position to the obstacle surface minus the
   vehicle radius (the log's ``vehicle_radius_m``: the scenario's ``vehicle_radius``, by default
   the airframe's bounding sphere; a cylinder's distance is horizontal), over every plant sample
@@ -101,6 +104,19 @@ def _none_if_nan(v):
     return v if np.isfinite(v) else None
 
 
+def yaw_of(q) -> np.ndarray:
+    """Yaw [rad] (ZYX Euler angle) of unit quaternions (T, 4), (w, x, y, z)."""
+    q = np.asarray(q, float)
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def yaw_error(q, yaw_ref) -> np.ndarray:
+    """yaw(q) - yaw_ref wrapped to [-pi, pi) (T,)."""
+    e = yaw_of(q) - np.asarray(yaw_ref, float).reshape(-1)
+    return (e + np.pi) % (2.0 * np.pi) - np.pi
+
+
 def position_rmse(t, p, p_ref) -> dict:
     """RMS position error [m]: per axis and of the norm, over all samples."""
     e = p - p_ref
@@ -183,6 +199,8 @@ def compute_metrics(scenario, log: dict) -> dict:
         "steady_state_error_m": steady_state_errors(t, p, p_ref, scenario.disturbance_intervals),
         "mean_total_thrust_N": float(np.mean(np.sum(log["u"], axis=1))),
     }
+    if "yaw_ref" in log:
+        m["yaw_rmse_rad"] = float(np.sqrt(np.mean(yaw_error(x[:, 3:7], log["yaw_ref"]) ** 2)))
     rv = log.get("vehicle_radius_m")
     rv = float(rv) if rv is not None and np.isfinite(rv) else scenario.resolved_vehicle_radius()
     m["vehicle_radius_m"] = rv

@@ -289,9 +289,15 @@ class WaypointReference(_Reference):
         t0, t1 = self.times[0], self.times[-1]
         return np.clip(ts, t0, t1), (ts >= t0) & (ts <= t1)
 
+    def _held(self, ts, out, data):
+        """The end values exactly (not the spline's round-off) at and beyond the end points."""
+        out[ts <= self.times[0]] = data[0]
+        out[ts >= self.times[-1]] = data[-1]
+        return out
+
     def _values(self, ts):
         tc, _ = self._clipped(ts)
-        return self._spline()(tc)
+        return self._held(ts, self._spline()(tc), self.positions)
 
     def _velocities(self, ts):
         tc, inside = self._clipped(ts)
@@ -308,7 +314,7 @@ class WaypointReference(_Reference):
         if s is None:
             s = _clamped_spline(np.array(self.times), np.array(self.yaw))
             object.__setattr__(self, "_yaw_spl", s)
-        return s(self._clipped(ts)[0])
+        return self._held(ts, s(self._clipped(ts)[0]), self.yaw)
 
     def attitudes(self, ts) -> np.ndarray:
         """Reference attitudes (len(ts), 4): hover rotated by yaw(t) about world z, (w, x, y, z)."""
