@@ -28,7 +28,12 @@ FAST = dict(deadline=5000, suppress_health_check=[HealthCheck.function_scoped_fi
             derandomize=True)
 COUNTS = {"scenario": 0, "campaign": 0, "bytes": 0, "accepted": 0, "rejected": 0}
 
-BASES = [bs.SCENARIO1.fast().to_dict(), bs.SCENARIO2.fast().to_dict(), bs.SCENARIO4.fast().to_dict()]
+from dampc_drake.scenario import load_scenario_file  # noqa: E402
+
+# the last base carries the users' profiles (waypoints with yaw, a sum with Dryden gusts), inline
+_USER = load_scenario_file(Path(__file__).parent.parent / "scenarios" / "examples" / "waypoints_wind_gusts.yaml")
+BASES = [bs.SCENARIO1.fast().to_dict(), bs.SCENARIO2.fast().to_dict(), bs.SCENARIO4.fast().to_dict(),
+         _USER.fast().to_dict()]
 SPEC = {"base": "scenario2", "n_samples": 3, "seed": 1, "fast": True, "duration": 0.2,
         "controllers": ["vanilla-mpc", "da-mpc"], "disturbance": {"offset_scale": [0.5, 1.5]},
         "mismatch": {"mass_rel": 0.1, "thrust_gain": [0.9, 1.0]}}

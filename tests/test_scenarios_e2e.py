@@ -56,3 +56,30 @@ def test_fast_scenario_end_to_end(name, tmp_path):
         for c in sc.controllers:
             assert (d / f"replay_{c}.html").stat().st_size > 100_000
     assert not any(p.name.startswith(".tmp") for p in tmp_path.iterdir()), "temporary folder left behind"
+
+
+def test_user_reference_and_disturbance_example_end_to_end(tmp_path):
+    """``scenarios/examples/waypoints_wind_gusts.yaml``: CSV waypoints with a yaw column, a sum of
+    sinusoidal gusts and Dryden wind; every controller tracks the yaw (its yaw error is well below
+    the reference's own excursion from the start yaw, which an untracked yaw would keep)."""
+    import os
+
+    import numpy as np
+
+    from dampc_drake.scenario import load_scenario_file
+
+    path = os.path.join(os.path.dirname(__file__), "..", "scenarios", "examples", "waypoints_wind_gusts.yaml")
+    assert main(["run", path, "--fast", "--out", str(tmp_path), "--jobs", "1", "--quiet", "--no-replay"]) == 0
+    sc = load_scenario_file(path)
+    d = tmp_path / sc.name
+    doc = json.loads((d / "metrics.json").read_text())
+    assert set(doc["controllers"]) == set(sc.controllers)
+    for c, m in doc["controllers"].items():
+        rm = m["position_rmse_m"]
+        assert all(_finite(rm[k]) and 0 <= rm[k] < 0.5 for k in ("x", "y", "z", "norm")), (c, rm)
+        assert m["solver_failed_fraction"] == 0.0, c
+        log = np.load(d / f"{c}.npz")
+        yaw_ref_rms = float(np.sqrt(np.mean(log["yaw_ref"] ** 2)))
+        assert yaw_ref_rms > 0.05, "the fast run must turn the nose for the check to mean anything"
+        assert _finite(m["yaw_rmse_rad"]) and m["yaw_rmse_rad"] < 0.5 * yaw_ref_rms, (c, m["yaw_rmse_rad"], yaw_ref_rms)
+        np.testing.assert_allclose(log["p_ref"], sc.reference.values(log["t"]))
