@@ -19,6 +19,11 @@ NDOB gain gamma^2 of eq. 45. It round-trips through a plain dict (``to_dict`` /
     controllers: [vanilla-mpc, da-mpc]
     plant_mismatch: {mass: 2.4, thrust_gain: [0.8, 1, 1, 1], input_delay_s: 0.002}
 
+Users' own references and disturbances: ``reference: {type: WaypointReference, file: wp.csv}``
+(columns t,x,y,z[,yaw]; relative to the scenario file; read by ``read_waypoint_csv`` and kept as
+inline ``times`` / ``positions`` / ``yaw``), ``disturbance: {sum: [{...}, {...}]}`` (a
+``SumWrench`` of any other profiles) and ``{type: DrydenGust, ...}`` (``core/profiles.py``).
+
 ``vehicle`` (optional) is the controllers' nominal vehicle, fields of ``core.model.params.QuadrotorParams``
 (``vehicle: {mass: 2.4}``; fields not given keep their defaults there). ``controllers`` is a list of
 names (short form) or a mapping of name to settings (long form; ``controllers.ControllerConfig``)::

@@ -243,3 +243,16 @@ def test_valid_user_profiles_from_csv_and_inline(tmp_path):
     assert sc.reference.times == (0.0, 2.0, 4.0) and sc.reference.yaw == 0.5
     inline = Scenario.from_dict({**sc.to_dict(), "reference": {**WP, "times": [0.0, 2.0, 4.0], "yaw": 0.5}})
     assert inline.reference == sc.reference
+
+
+def test_campaign_spec_reads_waypoints_beside_it(tmp_path, monkeypatch):
+    import yaml
+
+    from dampc_drake.campaign.spec import load_spec
+
+    (tmp_path / "wp.csv").write_text("t,x,y,z,yaw\n0,0,0,1,0\n2,1,0,1,0.5\n")
+    scen = {**bs.SCENARIO1.fast().to_dict(), "reference": {"type": "WaypointReference", "file": "wp.csv"}}
+    (tmp_path / "spec.yaml").write_text(yaml.safe_dump({"scenario": scen, "n_samples": 2, "seed": 1}))
+    monkeypatch.chdir(os.path.dirname(__file__))  # not the spec's folder
+    spec = load_spec(tmp_path / "spec.yaml")
+    assert spec.base.reference.yaw == (0.0, 0.5)

@@ -32,7 +32,7 @@ class CampaignSpec:
     noise_levels: tuple | None = None  # realistic loop: sample i flies noise_levels[i % len] (module docstring)
 
     @classmethod
-    def from_dict(cls, data, default_name: str = "campaign") -> "CampaignSpec":
+    def from_dict(cls, data, default_name: str = "campaign", base_dir=None) -> "CampaignSpec":
         from dampc_drake import builtin_scenarios
 
         if not isinstance(data, dict):
@@ -42,7 +42,7 @@ class CampaignSpec:
             base = builtin_scenarios.get(doc.base)
         else:
             try:
-                base = Scenario.from_dict(doc.scenario)
+                base = Scenario.from_dict(doc.scenario, base_dir=base_dir)  # waypoint files: beside the spec
             except ValueError as exc:
                 raise ValueError(f"campaign spec: {exc}") from None
         name = doc.name or default_name
@@ -163,7 +163,7 @@ def load_spec(path) -> CampaignSpec:
         raise ValueError(f"campaign spec file {display_name(path)!r} does not exist")
     data = load_document(path, "campaign spec")
     try:
-        return CampaignSpec.from_dict(data, default_name=path.stem)
+        return CampaignSpec.from_dict(data, default_name=path.stem, base_dir=path.parent)
     except ValueError as exc:
         raise ValueError(f"{display_name(path)}: {exc}") from None
 
