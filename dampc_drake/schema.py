@@ -71,6 +71,7 @@ MAX_WIND_MPS = 100.0  #: m/s, mean wind component and airspeed (hurricane force 
 MIN_AIRSPEED_MPS = 0.1  #: m/s, Dryden airspeed V (the time constants L / V grow without bound as V -> 0)
 MAX_GUST_SIGMA_MPS = 50.0  #: m/s, Dryden turbulence intensity
 MAX_GUST_LENGTH_M = 1e4  #: m, Dryden length scale (the standard's are at most 533 m)
+MIN_GUST_LENGTH_M = 0.1  #: m, Dryden length scale: time constants L / V >= 1 ms (the gust grid is 5 ms)
 MAX_DRAG = 100.0  #: N s/m, linear drag coefficient (a 2 kg quadrotor's is about 0.3)
 MAX_PROFILE_SEED = 2**63 - 1  #: seed of a seeded profile (numpy SeedSequence entropy)
 MAX_SUM_TERMS = 20  #: profiles in a sum
@@ -213,7 +214,7 @@ class DrydenGustDoc(BaseModel):
     type: Literal["DrydenGust"]
     mean_wind: _vec(3, MAX_WIND_MPS)
     intensity: Annotated[list[_num(0.0, MAX_GUST_SIGMA_MPS)], _length(3)]
-    length_scale: Annotated[list[_num(0.0, MAX_GUST_LENGTH_M, gt=True)], _length(3)]
+    length_scale: Annotated[list[_num(MIN_GUST_LENGTH_M, MAX_GUST_LENGTH_M)], _length(3)]
     airspeed: _num(MIN_AIRSPEED_MPS, MAX_WIND_MPS)
     drag: Annotated[list[_num(0.0, MAX_DRAG)], _length(3)]
     seed: Annotated[int, Field(ge=0, le=MAX_PROFILE_SEED)]

@@ -484,6 +484,9 @@ class DrydenGust(_Profile):
         object.__setattr__(self, "length_scale", _tup(L))
         _pos_finite("airspeed", self.airspeed)
         object.__setattr__(self, "airspeed", float(self.airspeed))
+        tau = L / self.airspeed
+        if np.any(tau < 1e-4) or np.any(tau > 1e6):
+            raise ValueError(f"length_scale / airspeed must be within [1e-4, 1e6] s, got {tau.tolist()}")
         c = _arr("drag", self.drag, shape=(3,))
         if np.any(c < 0):
             raise ValueError(f"drag must be >= 0 [N s/m], got {self.drag!r}")
