@@ -102,6 +102,14 @@ Name = Annotated[str, Field(min_length=1, max_length=MAX_NAME, pattern=r"^[A-Za-
 Text = Annotated[str, Field(max_length=MAX_TEXT)]
 
 
+def _finite_number(v) -> bool:
+    """A finite int or float, not a bool (an int of any size is finite: no float conversion, which
+    overflows beyond 1e308)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    return isinstance(v, int) or math.isfinite(v)
+
+
 def _check_wrench(name: str, w: list) -> None:
     for k, v in enumerate(w):
         bound = MAX_FORCE_N if k < 3 else MAX_TORQUE_NM
@@ -199,8 +207,7 @@ class WaypointReferenceDoc(BaseModel):
         y, n = self.yaw, len(self.times)
         if y is not None:
             angles = y if isinstance(y, list) else [y]
-            ok = all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
-                     and abs(a) <= MAX_YAW_RAD for a in angles)
+            ok = all(_finite_number(a) and abs(a) <= MAX_YAW_RAD for a in angles)
             if not ok or (isinstance(y, list) and len(y) != n):
                 raise ValueError(f"yaw must be one angle or one angle per waypoint ({n}), finite numbers within "
                                  f"+-{MAX_YAW_RAD:g} rad, got {short_repr(y)}")
@@ -399,11 +406,11 @@ class VehicleDoc(BaseModel):
         J = self.inertia
         if J is not None:
             flat = [v for row in J for v in (row if isinstance(row, list) else [row])]
-            if any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in flat) \
+            if not all(_finite_number(v) for v in flat) \
                     or len(flat) not in (3, 9):
-                raise ValueError(f"inertia must be 3 finite diagonal entries or 3 rows of 3 [kg m^2], got {J!r}")
+                raise ValueError(f"inertia must be 3 finite diagonal entries or 3 rows of 3 [kg m^2], got {short_repr(J)}")
             if any(abs(v) > MAX_INERTIA for v in flat):
-                raise ValueError(f"inertia entries must be within +-{MAX_INERTIA:g} kg m^2, got {J!r}")
+                raise ValueError(f"inertia entries must be within +-{MAX_INERTIA:g} kg m^2, got {short_repr(J)}")
         return self
 
 

@@ -212,6 +212,7 @@ BAD = [
     ({"reference": {**WP, "times": [0.0], "positions": [[0, 0, 1]]}}, None, "scenario.reference.times", "at least 2"),
     ({"reference": {**WP, "positions": [[0, 0, 1], [1, 0, float("nan")], [1, 1, 1]]}}, None, "scenario.reference.positions[1][2]", ""),
     ({"reference": {**WP, "yaw": [0.0, 1.0]}}, None, "scenario.reference", "yaw"),
+    ({"reference": {**WP, "yaw": 10 ** 400}}, None, "scenario.reference", "yaw"),
     ({"reference": {"type": "WaypointReference", "file": "missing.csv"}}, None, "scenario.reference.file", "missing.csv"),
     ({"reference": {"type": "WaypointReference", "file": "wp.csv"}}, "t,x,y,z\n0,0,0,1\n1,0,0\n", "scenario.reference.file", "line 3"),
     ({"reference": {"type": "WaypointReference", "file": "wp.csv"}}, "t,x,y,z\n0,0,0,1\n1,nan,0,1\n", "scenario.reference.file", "finite"),
