@@ -16,8 +16,16 @@ README reports both on all four scenarios. Every scenario disturbance is world-f
 Recovery (documented, tested in ``tests/test_safety.py``):
 
 * a solve is *valid* when it converged, or when it stopped at the iteration or time cap with a
-  finite iterate inside the input box that violates the constraints no more than its warm start
-  did; only a valid solve's first input is applied;
+  finite iterate inside the input box that is *acceptably* converged (optimality error
+  ``kkt_error <= accept_tol``, by default 100 x ``tol``, the "acceptable" level of interior-point
+  solvers) and violates the constraints no more than its warm start did; only a valid solve's
+  first input is applied. Without the optimality test a capped iterate far from any KKT point
+  was applied as a plan, and the next tick warm-started from it: in the realistic scenario 3
+  (eq. 45 radius 0.65 m, the two tightened spheres overlap and the reference runs through both)
+  488 of 1000 capped solves had an optimality error above 1 (up to 1e6), the warm-started
+  iterate drifted to costs of 500-8000 where a cold solve finds 140-160, and the plans flipped
+  the vehicle (90 deg tilt at t = 4.7 s, then a fall to z = -110 m) while every solve was
+  reported valid;
 * after an invalid (failed, non-finite or worse-than-warm) solve the warm start is discarded and
   the problem is re-solved at once, cold: hover guess, fresh barrier and duals, up to
   ``cold_max_iter`` iterations (a *cold restart*);
@@ -80,6 +88,7 @@ class MpcSettings:
     intersample: bool = True  # obstacle constraints also between knots (core.solver.ocp, "Between knots")
     intersample_method: str = INTERSAMPLE_METHOD  # "midpoint" | "segment" (core.solver.ocp)
     cold_max_iter: int = 50  # iteration cap of a cold restart after an invalid solve
+    accept_tol: float | None = None  # optimality error a capped solve must reach to be applied; None: 100 tol
     fault_windows: tuple = ()  # ((t0, t1), ...) [s]: every solve in [t0, t1) is forced to fail (fault injection)
     held_frame: str = "body"  # frame in which DA-MPC holds d_hat over the horizon: "body" (eq. 37b) | "world"
 
@@ -102,6 +111,8 @@ class MpcSettings:
         if isinstance(self.cold_max_iter, bool) or not isinstance(self.cold_max_iter, (int, np.integer)) \
                 or self.cold_max_iter < 1:
             raise ValueError(f"cold_max_iter must be a positive integer, got {self.cold_max_iter!r}")
+        if self.accept_tol is not None and not (np.isfinite(self.accept_tol) and self.accept_tol >= self.tol):
+            raise ValueError(f"accept_tol must be >= tol or None, got {self.accept_tol!r}")
         windows = tuple(tuple(float(v) for v in w) for w in self.fault_windows)
         if any(len(w) != 2 or not (np.isfinite(w[0]) and np.isfinite(w[1]) and w[0] < w[1]) for w in windows):
             raise ValueError(f"fault_windows must be (t0, t1) pairs with t0 < t1, got {self.fault_windows!r}")
@@ -111,6 +122,11 @@ class MpcSettings:
     def solver_options(self) -> IpddpOptions:
         return IpddpOptions(tol=self.tol, max_iter=self.max_iter, time_budget_s=self.time_budget_s,
                             fail_on_violation=False)
+
+    @property
+    def acceptable_kkt(self) -> float:
+        """Optimality error up to which a capped solve may be applied (module docstring)."""
+        return 100.0 * self.tol if self.accept_tol is None else float(self.accept_tol)
 
     def faulted(self, t: float) -> bool:
         return any(t0 <= t < t1 for t0, t1 in self.fault_windows)
@@ -275,8 +291,10 @@ class MpcController:
             return False
         if res.status == "converged":
             return True
-        # at the iteration / time cap: no more violating than the warm start (to the solver's
-        # violation tolerance, 0.1 mm)
+        # at the iteration / time cap: acceptably converged, and no more violating than the warm
+        # start (to the solver's violation tolerance, 0.1 mm)
+        if not (np.isfinite(res.kkt_error) and res.kkt_error <= self.settings.acceptable_kkt):
+            return False
         return res.max_violation <= max(res.initial_violation, 0.0) + self.solver.options.violation_tol
 
     def step(self, x_start, t, warm: WarmStart | None, last_u=None, d_hat_B=None,
