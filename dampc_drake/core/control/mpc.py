@@ -20,12 +20,14 @@ Recovery (documented, tested in ``tests/test_safety.py``):
   ``kkt_error <= accept_tol``, by default 100 x ``tol``, the "acceptable" level of interior-point
   solvers) and violates the constraints no more than its warm start did; only a valid solve's
   first input is applied. Without the optimality test a capped iterate far from any KKT point
-  was applied as a plan, and the next tick warm-started from it: in the realistic scenario 3
-  (eq. 45 radius 0.65 m, the two tightened spheres overlap and the reference runs through both)
-  488 of 1000 capped solves had an optimality error above 1 (up to 1e6), the warm-started
-  iterate drifted to costs of 500-8000 where a cold solve finds 140-160, and the plans flipped
-  the vehicle (90 deg tilt at t = 4.7 s, then a fall to z = -110 m) while every solve was
-  reported valid;
+  was applied as a plan, and the next tick warm-started from it. In the realistic scenario 3
+  (eq. 45 radius 0.65 m: the two tightened spheres overlap and the reference runs through both;
+  the noisy held estimate d_hat, eq. 37b, moves the warm start's rollout a median 4 cm into the
+  tightened margin at every tick) 713 of the first 1000 solves stopped at the 20-iteration cap,
+  488 of them with an optimality error above 1 (up to 1e6); at t = 4.2 and 4.4 s the applied
+  iterates cost 545 and 1736 where a cold solve from the same state finds 144 and 162, and the
+  plans flipped the vehicle (90 deg tilt at t = 4.75 s, then a fall to z = -110 m) while every
+  solve was reported valid. ``kkt_error`` is the error of the solve's last linearisation;
 * after an invalid (failed, non-finite or worse-than-warm) solve the warm start is discarded and
   the problem is re-solved at once, cold: hover guess, fresh barrier and duals, up to
   ``cold_max_iter`` iterations (a *cold restart*);
