@@ -51,7 +51,7 @@ def test_capped_solve_far_from_kkt_is_rejected_and_recovered():
     # what the old rule checked: finite, inside the box, no more violating than the warm start
     assert res.max_violation <= res.initial_violation + c.solver.options.violation_tol
     # ... but far from any KKT point: it must not be applied
-    assert res.kkt_error > 100 * settings.acceptable_kkt
+    assert res.kkt_error > 100 * settings.acceptable_kkt  # 127 against 0.01
     assert not c.valid(res)
     step = c.step(x_start, t, warm, d_hat_B=d_hat, x_meas=x_meas)
     assert step.cold_restart, "an unacceptable capped solve is followed by a cold restart"

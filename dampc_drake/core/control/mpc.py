@@ -17,17 +17,24 @@ Recovery (documented, tested in ``tests/test_safety.py``):
 
 * a solve is *valid* when it converged, or when it stopped at the iteration or time cap with a
   finite iterate inside the input box that is *acceptably* converged (optimality error
-  ``kkt_error <= accept_tol``, by default 100 x ``tol``, the "acceptable" level of interior-point
-  solvers) and violates the constraints no more than its warm start did; only a valid solve's
-  first input is applied. Without the optimality test a capped iterate far from any KKT point
-  was applied as a plan, and the next tick warm-started from it. In the realistic scenario 3
-  (eq. 45 radius 0.65 m: the two tightened spheres overlap and the reference runs through both;
-  the noisy held estimate d_hat, eq. 37b, moves the warm start's rollout a median 4 cm into the
-  tightened margin at every tick) 713 of the first 1000 solves stopped at the 20-iteration cap,
-  488 of them with an optimality error above 1 (up to 1e6); at t = 4.2 and 4.4 s the applied
-  iterates cost 545 and 1736 where a cold solve from the same state finds 144 and 162, and the
-  plans flipped the vehicle (90 deg tilt at t = 4.75 s, then a fall to z = -110 m) while every
-  solve was reported valid. ``kkt_error`` is the error of the solve's last linearisation;
+  ``kkt_error <= accept_tol``, by default 100 x ``tol`` = 0.01, an "acceptable" level in the
+  sense of interior-point solvers; ``kkt_error`` is the error of the solve's last
+  linearisation) and violates the constraints no more than its warm start did; only a valid
+  solve's first input is applied.
+  Without the optimality test a capped iterate far from any KKT point was applied as a plan, and
+  the next tick warm-started from it. In the realistic scenario 3 (eq. 45 radius 0.65 m: the two
+  tightened spheres overlap and the reference runs through both; the noisy held estimate d_hat,
+  eq. 37b, mostly its torque, moves the warm start's rollout a median 4 cm into the tightened
+  margin at every tick) 713 of the first 1000 solves stopped at the 20-iteration cap, 488 of them
+  with an optimality error above 1 (up to 1e6); at t = 4.2 and 4.4 s the applied iterates cost
+  545 and 1736 where a cold solve from the same state finds 144 and 162, and the plans flipped
+  the vehicle (90 deg tilt at t = 4.75 s, then a fall to z = -110 m) while every solve was
+  reported valid. The level: the one capped solve of the ideal scenario 3 is at 0.002 (no
+  capped solve of the four ideal runs is above 0.01, so their results are unchanged); with
+  1000 x ``tol`` the realistic scenario 3 still accepted 191 plans at 0.01-0.1 between t = 2 and
+  6.5 s and dived to z = -1.7 m at 60-90 deg tilt before it recovered. The price: a start inside
+  an obstacle (``tests/test_safety.py``) now spends 8 of 150 ticks in the fallback, whose
+  capped solves were at 0.01-0.08;
 * after an invalid (failed, non-finite or worse-than-warm) solve the warm start is discarded and
   the problem is re-solved at once, cold: hover guess, fresh barrier and duals, up to
   ``cold_max_iter`` iterations (a *cold restart*);
