@@ -10,8 +10,10 @@ vehicle flipped and fell. ``tests/data/realistic_s3_tick.npz`` is one MPC tick o
 before the flip): the DA-MPC's start state, measured state, estimate and warm start.
 """
 import dataclasses
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from dampc_drake import builtin_scenarios as bs
 from dampc_drake.closed_loop import mpc_settings_for, simulate
@@ -21,9 +23,6 @@ from dampc_drake.core.model.lie import quat_to_rot
 from dampc_drake.core.solver.ipddp import WarmStart
 from dampc_drake.metrics import compute_metrics
 from dampc_drake.realism import REALISTIC
-from pathlib import Path
-
-import pytest
 
 TICK = Path(__file__).parent / "data" / "realistic_s3_tick.npz"
 
@@ -78,9 +77,11 @@ def _tilt_deg(q):
 def test_realistic_scenario3_window_in_the_crease_stays_bounded():
     """1 s of the realistic scenario 3 from hover where the vehicle was when it went wrong (in the
     crease between the two overlapping tightened spheres, t = 4 s of the full run), with the rest
-    of the reference line. Before the fix the vehicle turned upside down within 0.9 s (tilt
-    174 deg, 2.4 m away, no fallback, every solve reported valid). Now it must stay upright and near
-    its start, and the controller must report the unusable solves (cold restarts, fallback)."""
+    of the reference line. Before the fix the vehicle tilted to 63 deg and was 1.6 m away within
+    this 1 s, falling (no fallback, every solve reported valid). Now it must stay upright and
+    near its start, and the controller must report the unusable solves (cold restarts,
+    fallback). Measured after the fix: tilt 7 deg, 0.19 m, 96 % of the ticks on the fallback
+    (it hovers in the crease)."""
     full = _realistic_s3()
     tightening = mpc_settings_for(full, "da-mpc", full.vehicle).tightening  # of the whole run, not the window's
     p0 = (2.1, -0.05, 3.07)
