@@ -13,7 +13,7 @@ body). The default is the paper's ``body`` (the scenario field ``held_estimate_f
 README reports both on all four scenarios. Every scenario disturbance is world-fixed, so
 ``world`` favours DA-MPC there.
 
-Recovery (documented, tested in ``tests/test_safety.py``):
+Recovery (documented, tested in ``tests/test_safety.py`` and ``tests/test_realistic_recovery.py``):
 
 * a solve is *valid* when it converged, or when it stopped at the iteration or time cap with a
   finite iterate inside the input box that is *acceptably* converged (optimality error
