@@ -73,41 +73,68 @@ def _rot(q, R):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _cont(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd):
-    """x_dot into xd (13,); R (3x3) is scratch and holds R(q) on return."""
-    q = x[3:7]
-    _rot(q, R)
+def _cont_r(x, u, dW, dB, m, g, J, Jinv, Bal, xd):
+    """x_dot into xd (13,); returns R(q) as 9 scalars (row major). No allocation."""
+    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    r00 = 1 - 2 * (qy * qy + qz * qz)
+    r01 = 2 * (qx * qy - qw * qz)
+    r02 = 2 * (qx * qz + qw * qy)
+    r10 = 2 * (qx * qy + qw * qz)
+    r11 = 1 - 2 * (qx * qx + qz * qz)
+    r12 = 2 * (qy * qz - qw * qx)
+    r20 = 2 * (qx * qz - qw * qy)
+    r21 = 2 * (qy * qz + qw * qx)
+    r22 = 1 - 2 * (qx * qx + qy * qy)
     vx, vy, vz = x[7], x[8], x[9]
     wx, wy, wz = x[10], x[11], x[12]
-    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
-    for i in range(3):
-        xd[i] = R[i, 0] * vx + R[i, 1] * vy + R[i, 2] * vz
+    xd[0] = r00 * vx + r01 * vy + r02 * vz
+    xd[1] = r10 * vx + r11 * vy + r12 * vz
+    xd[2] = r20 * vx + r21 * vy + r22 * vz
     xd[3] = 0.5 * (-qx * wx - qy * wy - qz * wz)
     xd[4] = 0.5 * (qw * wx + qy * wz - qz * wy)
     xd[5] = 0.5 * (qw * wy - qx * wz + qz * wx)
     xd[6] = 0.5 * (qw * wz + qx * wy - qy * wx)
     f0, f1, f2 = dW[0], dW[1], dW[2] - m * g
     t0, t1, t2 = dW[3], dW[4], dW[5]
-    W = np.zeros(6)
-    for i in range(6):
-        acc = 0.0
-        for j in range(u.shape[0]):
-            acc += Bal[i, j] * u[j]
-        W[i] = acc
+    nu = u.shape[0]
+    w0 = 0.0
+    w1 = 0.0
+    w2 = 0.0
+    w3 = 0.0
+    w4 = 0.0
+    w5 = 0.0
+    for j in range(nu):
+        uj = u[j]
+        w0 += Bal[0, j] * uj
+        w1 += Bal[1, j] * uj
+        w2 += Bal[2, j] * uj
+        w3 += Bal[3, j] * uj
+        w4 += Bal[4, j] * uj
+        w5 += Bal[5, j] * uj
     cx = wy * vz - wz * vy
     cy = wz * vx - wx * vz
     cz = wx * vy - wy * vx
-    xd[7] = (W[0] + R[0, 0] * f0 + R[1, 0] * f1 + R[2, 0] * f2 + dB[0]) / m - cx
-    xd[8] = (W[1] + R[0, 1] * f0 + R[1, 1] * f1 + R[2, 1] * f2 + dB[1]) / m - cy
-    xd[9] = (W[2] + R[0, 2] * f0 + R[1, 2] * f1 + R[2, 2] * f2 + dB[2]) / m - cz
+    xd[7] = (w0 + r00 * f0 + r10 * f1 + r20 * f2 + dB[0]) / m - cx
+    xd[8] = (w1 + r01 * f0 + r11 * f1 + r21 * f2 + dB[1]) / m - cy
+    xd[9] = (w2 + r02 * f0 + r12 * f1 + r22 * f2 + dB[2]) / m - cz
     jw0 = J[0, 0] * wx + J[0, 1] * wy + J[0, 2] * wz
     jw1 = J[1, 0] * wx + J[1, 1] * wy + J[1, 2] * wz
     jw2 = J[2, 0] * wx + J[2, 1] * wy + J[2, 2] * wz
-    tau0 = -(wy * jw2 - wz * jw1) + W[3] + R[0, 0] * t0 + R[1, 0] * t1 + R[2, 0] * t2 + dB[3]
-    tau1 = -(wz * jw0 - wx * jw2) + W[4] + R[0, 1] * t0 + R[1, 1] * t1 + R[2, 1] * t2 + dB[4]
-    tau2 = -(wx * jw1 - wy * jw0) + W[5] + R[0, 2] * t0 + R[1, 2] * t1 + R[2, 2] * t2 + dB[5]
+    tau0 = -(wy * jw2 - wz * jw1) + w3 + r00 * t0 + r10 * t1 + r20 * t2 + dB[3]
+    tau1 = -(wz * jw0 - wx * jw2) + w4 + r01 * t0 + r11 * t1 + r21 * t2 + dB[4]
+    tau2 = -(wx * jw1 - wy * jw0) + w5 + r02 * t0 + r12 * t1 + r22 * t2 + dB[5]
     for i in range(3):
         xd[10 + i] = Jinv[i, 0] * tau0 + Jinv[i, 1] * tau1 + Jinv[i, 2] * tau2
+    return r00, r01, r02, r10, r11, r12, r20, r21, r22
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _cont(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd):
+    """x_dot into xd (13,); R (3x3) is scratch and holds R(q) on return."""
+    r = _cont_r(x, u, dW, dB, m, g, J, Jinv, Bal, xd)
+    R[0, 0] = r[0]; R[0, 1] = r[1]; R[0, 2] = r[2]
+    R[1, 0] = r[3]; R[1, 1] = r[4]; R[1, 2] = r[5]
+    R[2, 0] = r[6]; R[2, 1] = r[7]; R[2, 2] = r[8]
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -197,19 +224,18 @@ def continuous_jac(x, u, dW, dB, m, g, J, Jinv, Bal):
 
 @njit(cache=True, fastmath=FASTMATH)
 def _step_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, out, w):
-    """RK4 into out; w: (5, 13) scratch."""
-    R = np.empty((3, 3))
+    """RK4 into out; w: (5, 13) scratch. No allocation."""
     k1 = w[0]; k2 = w[1]; k3 = w[2]; k4 = w[3]; xs = w[4]
-    _cont(x, u, dW, dB, m, g, J, Jinv, Bal, R, k1)
+    _cont_r(x, u, dW, dB, m, g, J, Jinv, Bal, k1)
     for i in range(13):
         xs[i] = x[i] + 0.5 * dt * k1[i]
-    _cont(xs, u, dW, dB, m, g, J, Jinv, Bal, R, k2)
+    _cont_r(xs, u, dW, dB, m, g, J, Jinv, Bal, k2)
     for i in range(13):
         xs[i] = x[i] + 0.5 * dt * k2[i]
-    _cont(xs, u, dW, dB, m, g, J, Jinv, Bal, R, k3)
+    _cont_r(xs, u, dW, dB, m, g, J, Jinv, Bal, k3)
     for i in range(13):
         xs[i] = x[i] + dt * k3[i]
-    _cont(xs, u, dW, dB, m, g, J, Jinv, Bal, R, k4)
+    _cont_r(xs, u, dW, dB, m, g, J, Jinv, Bal, k4)
     for i in range(13):
         out[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     n = np.sqrt(out[3] ** 2 + out[4] ** 2 + out[5] ** 2 + out[6] ** 2)
@@ -238,6 +264,19 @@ def tangent_maps(q):
 
 
 @njit(cache=True, fastmath=FASTMATH)
+def _tangent_into(q, E, Ep):
+    """``tangent_maps`` into E (4x3) and Ep (3x4) (same arithmetic, no allocation)."""
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    E[0, 0] = 0.5 * -qx; E[0, 1] = 0.5 * -qy; E[0, 2] = 0.5 * -qz
+    E[1, 0] = 0.5 * qw; E[1, 1] = 0.5 * -qz; E[1, 2] = 0.5 * qy
+    E[2, 0] = 0.5 * qz; E[2, 1] = 0.5 * qw; E[2, 2] = 0.5 * -qx
+    E[3, 0] = 0.5 * -qy; E[3, 1] = 0.5 * qx; E[3, 2] = 0.5 * qw
+    for i in range(4):
+        for j in range(3):
+            Ep[j, i] = 4.0 * E[i, j]
+
+
+@njit(cache=True, fastmath=FASTMATH)
 def _mm(A, B, out):
     n, k = A.shape
     p = B.shape[1]
@@ -256,18 +295,24 @@ def _mm(A, B, out):
 @njit(cache=True)
 def _jac_workspace(nu, want_d):
     ncol = 12 + nu + (6 if want_d else 0)
+    Ein = np.zeros((13, 12))  # the tangent input map; its quaternion block is written per knot
+    for i in range(3):
+        Ein[i, i] = 1.0
+    for i in range(6):
+        Ein[7 + i, 6 + i] = 1.0
     return (np.empty((3, 3)), np.empty((3, 4)), np.empty((4, 13)), np.empty((4, 13, 13)), np.empty((4, 13, 6)),
-            np.empty(13), np.zeros((13, ncol)), np.empty((13, ncol)), np.empty((13, ncol)), np.empty((13, ncol)),
-            np.empty((3, 4)), np.empty((12, ncol)))
+            np.empty(13), np.zeros((13, ncol)), np.zeros((13, ncol)), np.zeros((13, ncol)), np.zeros((13, ncol)),
+            np.empty((3, 4)), np.empty((4, 3)), np.empty((3, 4)), Ein, np.empty((12, ncol)))
 
 
 @njit(cache=True, fastmath=FASTMATH)
 def _step_jac_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, xn, A, Bu, Bd, want_d, ws):
     """Exact Jacobians of the RK4 step in tangent coordinates, written into A (12x12), Bu (12x4),
-    Bd (12x6, only if want_d). ``ws`` is scratch from ``_jac_workspace`` (reused across knots)."""
+    Bd (12x6, only if want_d). ``ws`` is scratch from ``_jac_workspace`` (reused across knots; no
+    allocation here)."""
     h = dt
     nu = G.shape[1]
-    R, tmp34, K, Fs, Ds, xs, S, dk, acc, T, P, out = ws
+    R, tmp34, K, Fs, Ds, xs, S, dk, acc, T, P, E0, Ep, Ein, out = ws
     _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, R, K[0], Fs[0], Ds[0], tmp34)
     for i in range(13):
         xs[i] = x[i] + 0.5 * h * K[0, i]
@@ -279,32 +324,31 @@ def _step_jac_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, xn, A, Bu, Bd, want_
         xs[i] = x[i] + h * K[2, i]
     _cont_jac(xs, u, dW, dB, m, g, J, Jinv, Bal, R, K[3], Fs[3], Ds[3], tmp34)
     # Tangent input map E (13x12) applied up front: propagate dk/d(dx_tangent) (13x12).
-    E0, _ = tangent_maps(x[3:7])
-    Ein = np.zeros((13, 12))
-    for i in range(3):
-        Ein[i, i] = 1.0
+    _tangent_into(x[3:7], E0, Ep)
     for i in range(4):
         for j in range(3):
             Ein[3 + i, 3 + j] = E0[i, j]
-    for i in range(6):
-        Ein[7 + i, 6 + i] = 1.0
     ncol = 12 + nu + (6 if want_d else 0)
     # S = [Ein | 0 | 0]: d(x)/d(dx, u, d)
-    S[:, :] = 0.0
-    S[:, :12] = Ein
+    for i in range(13):
+        for j in range(12):
+            S[i, j] = Ein[i, j]
+        for j in range(12, ncol):
+            S[i, j] = 0.0
+        for j in range(ncol):
+            acc[i, j] = 0.0
     coef = (0.5 * h, 0.5 * h, h)
     wts = (1.0, 2.0, 2.0, 1.0)
-    acc[:, :] = 0.0
     # stage 1: dk1 = F1 S + [0 | G | D1]
     for s in range(4):
         if s == 0:
-            T[:, :] = S
+            _mm(Fs[s], S, dk)
         else:
             c = coef[s - 1]
             for i in range(13):
                 for j in range(ncol):
                     T[i, j] = S[i, j] + c * dk[i, j]
-        _mm(Fs[s], T, dk)
+            _mm(Fs[s], T, dk)
         for i in range(13):
             for j in range(nu):
                 dk[i, 12 + j] += G[i, j]
@@ -331,7 +375,7 @@ def _step_jac_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, xn, A, Bu, Bd, want_
     for i in range(3, 7):
         xn[i] /= nq
     # Output map: rows 3:6 = E+(qn) (I - qn qn^T)/nq ; other rows identity selection.
-    _, Ep = tangent_maps(xn[3:7])
+    _tangent_into(xn[3:7], E0, Ep)
     for i in range(3):
         for j in range(4):
             acc_ = 0.0
@@ -339,16 +383,21 @@ def _step_jac_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, xn, A, Bu, Bd, want_
                 nl = (1.0 if l == j else 0.0) - xn[3 + l] * xn[3 + j]
                 acc_ += Ep[i, l] * nl
             P[i, j] = acc_ / nq
+
     for j in range(ncol):
         for i in range(3):
             out[i, j] = T[i, j]
             out[3 + i, j] = P[i, 0] * T[3, j] + P[i, 1] * T[4, j] + P[i, 2] * T[5, j] + P[i, 3] * T[6, j]
         for i in range(6):
             out[6 + i, j] = T[7 + i, j]
-    A[:, :] = out[:, :12]
-    Bu[:, :] = out[:, 12:12 + nu]
-    if want_d:
-        Bd[:, :] = out[:, 12 + nu:]
+    for i in range(12):
+        for j in range(12):
+            A[i, j] = out[i, j]
+        for j in range(nu):
+            Bu[i, j] = out[i, 12 + j]
+        if want_d:
+            for j in range(6):
+                Bd[i, j] = out[i, 12 + nu + j]
 
 
 @njit(cache=True)

@@ -10,9 +10,24 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..model.lie import quat_log, state_difference
+from ..model.lie import quat_conj, quat_log, quat_mul
 from ..model.params import FASTMATH
 from ..model.quadrotor import _step_into
+
+
+@njit(cache=True)
+def _state_difference_into(x0, x1, out):
+    """``core.model.lie.state_difference`` (x1 ⊖ x0) into out (12,), bit for bit (the quaternion part
+    through the same ``lie`` functions; a scalar rewrite of them rounded differently), with fewer
+    temporary arrays."""
+    for i in range(3):
+        out[i] = x1[i] - x0[i]
+    r = quat_log(quat_mul(quat_conj(x0[3:7]), x1[3:7]))
+    out[3] = r[0]
+    out[4] = r[1]
+    out[5] = r[2]
+    for i in range(6):
+        out[6 + i] = x1[7 + i] - x0[7 + i]
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -274,15 +289,15 @@ def quad_cost_derivs(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, lxx, luu, lux, Vx
     VxN[:] = 0.0
     VxxN[:, :] = 0.0
     Jm = np.empty((3, 6))  # d(R v)/d(dtheta, dv)
+    R = np.empty((3, 3))
     for k in range(N + 1):
         x = X[k]
         qw, qx, qy, qz = x[3], x[4], x[5], x[6]
-        R = np.empty((3, 3))
         R[0, 0] = 1 - 2 * (qy * qy + qz * qz); R[0, 1] = 2 * (qx * qy - qw * qz); R[0, 2] = 2 * (qx * qz + qw * qy)
         R[1, 0] = 2 * (qx * qy + qw * qz); R[1, 1] = 1 - 2 * (qx * qx + qz * qz); R[1, 2] = 2 * (qy * qz - qw * qx)
         R[2, 0] = 2 * (qx * qz - qw * qy); R[2, 1] = 2 * (qy * qz + qw * qx); R[2, 2] = 1 - 2 * (qx * qx + qy * qy)
         v = x[7:10]
-        rv = R @ v
+        rv = R @ v  # BLAS, as before: an explicit loop rounds differently (1e-15 in the solutions)
         # -R [v]x
         for i in range(3):
             Jm[i, 0] = -(R[i, 1] * v[2] - R[i, 2] * v[1])
@@ -446,9 +461,10 @@ def quad_forward(x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, n_box, obs, rela
     N, nu = U.shape
     nc = s.shape[1]
     w = np.empty((5, 13))
+    dx = np.empty(12)
     Xn[0] = x0
     for k in range(N):
-        dx = state_difference(X[k], Xn[k])
+        _state_difference_into(X[k], Xn[k], dx)
         for i in range(nu):
             acc = U[k, i] + alpha * kk[k, i]
             for j in range(dx.shape[0]):

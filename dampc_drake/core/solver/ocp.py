@@ -258,6 +258,9 @@ class QuadrotorCostWeights:
 
 # The benchmark OCP of SPEC.md (and the default MPC cost).
 BENCHMARK_WEIGHTS = QuadrotorCostWeights()
+#: The default vehicle, built once: ``QuadrotorParams`` is frozen, and validating it (a rank test
+#: of the allocation matrix) cost more than a warm solve when every problem built its own.
+DEFAULT_PARAMS = QuadrotorParams()
 
 
 @dataclass
@@ -297,7 +300,7 @@ class QuadrotorOcp:
     p_ref: np.ndarray
     N: int = 20
     dt: float = 0.05
-    params: QuadrotorParams = field(default_factory=QuadrotorParams)
+    params: QuadrotorParams = field(default_factory=lambda: DEFAULT_PARAMS)  # frozen: one shared default
     weights: QuadrotorCostWeights = BENCHMARK_WEIGHTS
     v_ref: np.ndarray | None = None
     u_ref: np.ndarray | None = None
@@ -348,7 +351,7 @@ class QuadrotorOcp:
         self.intersample = bool(self.intersample)
         if self.intersample_method not in ("segment", "midpoint"):
             raise ValueError(f"intersample_method must be 'segment' or 'midpoint', got {self.intersample_method!r}")
-        if not self.recover:
+        if not self.recover or not self.obstacles:
             self.relax = np.zeros((self.N, len(self.obstacles)))
         elif self.relax is None:
             self.relax = start_relaxation(self.x0, self.obstacles, self.N, self.dt, self.intersample)
@@ -362,7 +365,11 @@ class QuadrotorOcp:
     def _traj(name, value, n, m):
         a = np.asarray(value, float)
         if a.shape == (m,):
-            a = np.broadcast_to(a, (n, m))  # copied by ascontiguousarray below
+            if not np.isfinite(a).all():
+                raise ValueError(f"{name} must be finite")
+            out = np.empty((n, m))
+            out[:] = a
+            return out
         if a.shape != (n, m):
             raise ValueError(f"{name} must have shape ({m},) or ({n}, {m}), got {a.shape}")
         if not np.isfinite(a).all():
