@@ -138,11 +138,14 @@ def _cont(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd, F, D, tmp34):
-    """x_dot into xd, d/dx into F (13x13, fully overwritten), d/d(dW) into D (13x6)."""
+def _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd, F, D, tmp34, zero):
+    """x_dot into xd, d/dx into F (13x13), d/d(dW) into D (13x6). The entries written are the same
+    at every call (the sparsity pattern of eq. 46), so with ``zero`` False the others are left
+    as they are: buffers zeroed once and reused (``_jac_workspace``) hold the full matrices."""
     _cont(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd)
-    F[:, :] = 0.0
-    D[:, :] = 0.0
+    if zero:
+        F[:, :] = 0.0
+        D[:, :] = 0.0
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
     vx, vy, vz = x[7], x[8], x[9]
     wx, wy, wz = x[10], x[11], x[12]
@@ -218,7 +221,7 @@ def continuous_jac(x, u, dW, dB, m, g, J, Jinv, Bal):
     xd = np.empty(13)
     F = np.empty((13, 13))
     D = np.empty((13, 6))
-    _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, np.empty((3, 3)), xd, F, D, np.empty((3, 4)))
+    _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, np.empty((3, 3)), xd, F, D, np.empty((3, 4)), True)
     return xd, F, input_matrix(m, Jinv, Bal), D
 
 
@@ -300,7 +303,7 @@ def _jac_workspace(nu, want_d):
         Ein[i, i] = 1.0
     for i in range(6):
         Ein[7 + i, 6 + i] = 1.0
-    return (np.empty((3, 3)), np.empty((3, 4)), np.empty((4, 13)), np.empty((4, 13, 13)), np.empty((4, 13, 6)),
+    return (np.empty((3, 3)), np.empty((3, 4)), np.empty((4, 13)), np.zeros((4, 13, 13)), np.zeros((4, 13, 6)),
             np.empty(13), np.zeros((13, ncol)), np.zeros((13, ncol)), np.zeros((13, ncol)), np.zeros((13, ncol)),
             np.empty((3, 4)), np.empty((4, 3)), np.empty((3, 4)), Ein, np.empty((12, ncol)))
 
@@ -313,16 +316,16 @@ def _step_jac_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, xn, A, Bu, Bd, want_
     h = dt
     nu = G.shape[1]
     R, tmp34, K, Fs, Ds, xs, S, dk, acc, T, P, E0, Ep, Ein, out = ws
-    _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, R, K[0], Fs[0], Ds[0], tmp34)
+    _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, R, K[0], Fs[0], Ds[0], tmp34, False)
     for i in range(13):
         xs[i] = x[i] + 0.5 * h * K[0, i]
-    _cont_jac(xs, u, dW, dB, m, g, J, Jinv, Bal, R, K[1], Fs[1], Ds[1], tmp34)
+    _cont_jac(xs, u, dW, dB, m, g, J, Jinv, Bal, R, K[1], Fs[1], Ds[1], tmp34, False)
     for i in range(13):
         xs[i] = x[i] + 0.5 * h * K[1, i]
-    _cont_jac(xs, u, dW, dB, m, g, J, Jinv, Bal, R, K[2], Fs[2], Ds[2], tmp34)
+    _cont_jac(xs, u, dW, dB, m, g, J, Jinv, Bal, R, K[2], Fs[2], Ds[2], tmp34, False)
     for i in range(13):
         xs[i] = x[i] + h * K[2, i]
-    _cont_jac(xs, u, dW, dB, m, g, J, Jinv, Bal, R, K[3], Fs[3], Ds[3], tmp34)
+    _cont_jac(xs, u, dW, dB, m, g, J, Jinv, Bal, R, K[3], Fs[3], Ds[3], tmp34, False)
     # Tangent input map E (13x12) applied up front: propagate dk/d(dx_tangent) (13x12).
     _tangent_into(x[3:7], E0, Ep)
     for i in range(4):
