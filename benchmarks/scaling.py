@@ -11,14 +11,22 @@ iterations).
   obstacles;
 * obstacles: N = 20 and 0, 1, 4, 12, 50 spheres (radius 0.1 m) on a ring of radius 0.6 m about
   the path's midpoint, with the MPC's default constraints between knots
-  (``core.solver.ocp``, "Between knots": two rows per obstacle and stage), so nc = 8 + 2 n_obstacles.
+  (``core.solver.ocp``, "Between knots": two rows per obstacle and stage), so nc = 8 + 2 n_obstacles;
+* state size: N = 20 knots of 50 ms through the generic robot path (``core.solver.generic_ocp.
+  ManifoldOcp``, complex-step derivatives of the models in ``dampc_drake/robots``): the cart-pole
+  and the acrobot (ndx = 4, nu = 1, their built-in set points and weights, started at their
+  built-in x0, ``core.control.robot_mpc.RobotMpc`` with at most 30 warm iterations), the free-body
+  quadrotor read from ``robots/quadrotor.urdf`` (ndx = 12, nu = 4, the B4 problem) and, for
+  reference, the analytic quadrotor (``QuadrotorOcp``, hand-written kernels) on the same problem.
 
 The configurations are run interleaved in ``--rounds`` rounds (each round a fresh receding
 horizon of steps / rounds steps per configuration). Reported per configuration: the median and p95 warm step [ms], the median iterations, and the
 time per iteration (total time / total iterations over the steps that iterated). Fits: least
 squares t = a + b x of the step time and of the time per iteration, with R^2; linear growth is
 expected (one backward and forward sweep over the knots; each stage's work is linear in its
-constraint rows, plus the 12x12 / 4x4 algebra that does not depend on them).
+constraint rows, plus the 12x12 / 4x4 algebra that does not depend on them). Against the state
+size only the time per iteration and its log-log slope against ndx are reported (two sizes;
+the dense stage algebra of the backward pass grows as ndx^3, the derivatives as ndx^2 or more).
 
 Usage: python benchmarks/scaling.py [--steps S] [--json PATH] [--figure PATH]
 """
@@ -87,6 +95,60 @@ def run(N: int, obstacles: tuple, steps: int) -> tuple:
     return np.array(times), np.array(its)
 
 
+def run_robot(name: str, steps: int) -> tuple:
+    """(step times [s], iterations, ndx, nu) of ``steps`` warm steps of the generic robot ``name``
+    ("cart_pole", "acrobot" or "quadrotor_generic"; module docstring) after a cold solve."""
+    from dampc_drake.core.solver.generic_ocp import ManifoldOcp, QuadrotorTrackingCost
+    N = 20
+    if name == "quadrotor_generic":
+        from dampc_drake.core.model.params import QuadrotorParams
+        from dampc_drake.models.mbp_model import free_body_model, load_plant
+        from dampc_drake.robots.catalog import QUADROTOR_URDF
+        P = QuadrotorParams()
+        m = _ROBOTS.get(name) or free_body_model(load_plant(QUADROTOR_URDF), P.allocation, np.full(4, P.u_min),
+                                                 np.full(4, P.u_max))
+        _ROBOTS[name] = m
+        qo = QuadrotorOcp(x0=hover_state(X0), p_ref=np.array(P_REF), N=N, dt=DT, params=P, weights=MPC_WEIGHTS)
+        cost = QuadrotorTrackingCost(qo.p_ref, qo.v_ref, qo.u_ref, qo.weights, N, DT)
+        make = lambda x: ManifoldOcp(m, x, N, DT, cost, u_guess=qo.hover_guess())
+        x = qo.x0.copy()
+        res = IpddpSolver(COLD).solve(make(x))
+        warm = IpddpSolver(WARM)
+        times, its = [], []
+        for _ in range(steps):
+            t0 = time.perf_counter()
+            ws = shifted_warm_start(res, MPC_DT, DT, mu_floor=1e-4)
+            res = warm.solve(make(x), warm=ws)
+            times.append(time.perf_counter() - t0)
+            its.append(res.iterations)
+            u = np.clip(res.U[0], P.u_min, P.u_max)
+            for _ in range(10):
+                x = m.step(x, u, MPC_DT / 10)
+        return np.array(times), np.array(its), m.ndx, m.nu
+    from dampc_drake import builtin_scenarios
+    from dampc_drake.core.control.robot_mpc import RobotMpc, RobotMpcSettings
+    from dampc_drake.robots.robot_spec import resolve
+    spec = _ROBOTS.get(name) or resolve(builtin_scenarios.get(f"{name}_constant").robot)
+    _ROBOTS[name] = spec
+    mpc = RobotMpc(spec.model, RobotMpcSettings(N=N, knot_dt=DT, period=MPC_DT, max_iter=WARM.max_iter),
+                   spec.x_ref, spec.Q, spec.R, spec.QN)
+    x, warm, u = np.array(spec.x0, float), None, np.zeros(spec.model.nu)
+    u, warm, *_ = mpc.step(x, None, u)
+    times, its = [], []
+    for _ in range(steps):
+        for _ in range(10):
+            x = spec.model.step(x, u, MPC_DT / 10)
+        t0 = time.perf_counter()
+        u, warm, _code, it, _st = mpc.step(x, warm, u)
+        times.append(time.perf_counter() - t0)
+        its.append(it)
+    return np.array(times), np.array(its), spec.model.ndx, spec.model.nu
+
+
+_ROBOTS: dict = {}
+ROBOTS = ("cart_pole", "acrobot", "quadrotor_generic", "quadrotor_analytic")
+
+
 def summarise(N: int, n_obstacles: int, t: np.ndarray, it: np.ndarray) -> dict:
     steps = int(t.size)
     iterating = it > 0
@@ -111,9 +173,9 @@ def fit(x, y) -> dict:
 def figure(out: dict):
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(9, 3.6))
-    for ax, key, xs, label in ((fig.add_subplot(1, 2, 1), "horizon", "N", "horizon N (knots)"),
-                               (fig.add_subplot(1, 2, 2), "obstacles", "obstacles", "obstacles (N = 20)")):
+    fig = Figure(figsize=(13, 3.8))
+    for ax, key, xs, label in ((fig.add_subplot(1, 3, 1), "horizon", "N", "horizon N (knots)"),
+                               (fig.add_subplot(1, 3, 2), "obstacles", "obstacles", "obstacles (N = 20)")):
         rows = out[key]["rows"]
         x = np.array([r[xs] for r in rows], float)
         for what, style, name in (("step", "o-", "warm step, median"), ("iter", "s--", "per iteration")):
@@ -124,6 +186,20 @@ def figure(out: dict):
         ax.set_xlabel(label)
         ax.set_ylabel("ms")
         ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    if "state_size" in out:
+        ax = fig.add_subplot(1, 3, 3)
+        rows = out["state_size"]["rows"]
+        names = [f"{r['model']}\n(ndx {r['ndx']}, nu {r['nu']})" for r in rows]
+        pos = np.arange(len(rows))
+        ax.bar(pos - 0.2, [r["step_ms"]["median"] for r in rows], 0.4, label="warm step, median")
+        ax.bar(pos + 0.2, [r["ms_per_iteration"] for r in rows], 0.4, label="per iteration")
+        ax.set_xticks(pos)
+        ax.set_xticklabels(names, fontsize=6)
+        ax.set_ylabel("ms")
+        ax.set_title(f"state size, N = 20 (generic path: per-iteration log-log slope "
+                     f"{out['state_size']['loglog_slope_per_iteration_vs_ndx']:.2f} in ndx)", fontsize=7)
+        ax.grid(True, axis="y", alpha=0.3)
         ax.legend(fontsize=7)
     load = out["_meta"].get("loadavg_start", [])
     fig.suptitle(f"IP-DDP warm MPC step (B4), load average {load[0] if load else '?'} on "
@@ -147,12 +223,20 @@ def main(argv=None) -> int:
     # during the run falls on all of them alike
     configs = [("horizon", N, 0) for N in HORIZONS] + [("obstacles", 20, n) for n in OBSTACLE_COUNTS]
     raw = {c: ([], []) for c in configs}
+    raw_robot = {r: ([], []) for r in ROBOTS}
+    sizes = {"quadrotor_analytic": (12, 4)}
+    for r in ROBOTS[:3]:
+        sizes[r] = run_robot(r, 3)[2:]  # build / compile (not timed)
     per_round = max(2, args.steps // args.rounds)
     for _ in range(args.rounds):
         for c in configs:
             t, it = run(c[1], ring(c[2]), per_round)
             raw[c][0].append(t)
             raw[c][1].append(it)
+        for r in ROBOTS:
+            t, it = run(20, (), per_round) if r == "quadrotor_analytic" else run_robot(r, per_round)[:2]
+            raw_robot[r][0].append(t)
+            raw_robot[r][1].append(it)
     out = {key: {"rows": [summarise(c[1], c[2], np.concatenate(raw[c][0]), np.concatenate(raw[c][1]))
                           for c in configs if c[0] == key]} for key in ("horizon", "obstacles")}
     for key, xs in (("horizon", "N"), ("obstacles", "obstacles")):
@@ -160,6 +244,16 @@ def main(argv=None) -> int:
         x = [r[xs] for r in rows]
         out[key]["fit_step"] = fit(x, [r["step_ms"]["median"] for r in rows])
         out[key]["fit_iteration"] = fit(x, [r["ms_per_iteration"] for r in rows])
+    rows = []
+    for r in ROBOTS:
+        row = summarise(20, 0, np.concatenate(raw_robot[r][0]), np.concatenate(raw_robot[r][1]))
+        row.update({"model": r, "ndx": int(sizes[r][0]), "nu": int(sizes[r][1]), "nc": 2 * int(sizes[r][1])})
+        rows.append(row)
+    generic = [r for r in rows if r["model"] != "quadrotor_analytic"]
+    x = np.log([r["ndx"] for r in generic])
+    y = np.log([r["ms_per_iteration"] for r in generic])
+    out["state_size"] = {"rows": rows, "loglog_slope_per_iteration_vs_ndx":
+                         float(np.polyfit(x, y, 1)[0]) if np.ptp(x) > 0 and np.all(np.isfinite(y)) else float("nan")}
     out["_meta"] = _meta.run_meta(started, steps=args.steps, rounds=args.rounds)
     print(f"{'N':>4s} {'obst':>5s} {'nc':>4s} {'step ms med':>12s} {'p95':>7s} {'iters':>6s} {'0-it':>5s} {'ms/iter':>8s}")
     for key in ("horizon", "obstacles"):
@@ -170,6 +264,12 @@ def main(argv=None) -> int:
             v = out[key][f]
             print(f"  {key} {f}: {v['intercept_ms']:.4f} + {v['slope_ms_per_unit']:.5f} x ms, R^2 {v['r2']:.4f}, "
                   f"log-log slope {v['loglog_slope']:.2f}")
+    print(f"{'model':>20s} {'ndx':>4s} {'nu':>3s} {'step ms med':>12s} {'p95':>7s} {'iters':>6s} {'ms/iter':>8s}")
+    for r in out["state_size"]["rows"]:
+        print(f"{r['model']:>20s} {r['ndx']:4d} {r['nu']:3d} {r['step_ms']['median']:12.3f} {r['step_ms']['p95']:7.3f} "
+              f"{r['iterations_median']:6.1f} {r['ms_per_iteration']:8.3f}")
+    print(f"  generic path: log-log slope of the time per iteration against ndx "
+          f"{out['state_size']['loglog_slope_per_iteration_vs_ndx']:.2f}")
     print("load average (1/5/15 min):", out["_meta"].get("loadavg_start"), "->", out["_meta"]["loadavg_end"])
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
