@@ -345,22 +345,23 @@ class IpddpSolver:
         U = np.array(U0, dtype=float)
         if U.shape != (N, nu):
             raise ValueError(f"initial input guess must have shape ({N}, {nu}), got {U.shape}")
-        if not np.all(np.isfinite(U)):
+        if not np.isfinite(U).all():
             raise ValueError("initial input guess must be finite")
         if nb:  # box rows are feasible-type: push the guess strictly inside the box
             lo, hi = model.input_bounds()
             margin = 1e-6 * np.maximum(1.0, hi - lo)
             U = np.clip(U, lo + margin, hi - margin)
         X = model.rollout(U)
-        if not np.all(np.isfinite(X)):
+        if not np.isfinite(X).all():
             return _Iterate(X, U, np.zeros((N, nc)), np.zeros((N, nc)), None, np.nan, 0.0, 0.0), np.nan, \
                 "initial rollout is not finite"
         J = model.cost(X, U)
         c = model.constraints(X, U)
-        if not (np.isfinite(J) and np.all(np.isfinite(c))):
+        if not (np.isfinite(J) and np.isfinite(c).all()):
             return _Iterate(X, U, np.zeros((N, nc)), np.zeros((N, nc)), c, J, 0.0, 0.0), np.nan, \
                 "initial cost or constraints are not finite"
-        viol0 = float(max(0.0, np.max(c))) if c.size else 0.0
+        c_max = float(c.max()) if c.size else 0.0
+        viol0 = max(0.0, c_max)
         y = np.maximum(-c, opt.y0)
         if warm is not None and warm.y is not None and warm.y.shape == (N, nc):
             y[:, nb:] = np.maximum(warm.y[:, nb:], 1e-8)
@@ -382,7 +383,7 @@ class IpddpSolver:
                 s[:, :nb] = np.clip(mu / y[:, :nb], 1e-8, opt.s0)
         it = _Iterate(X, U, s, y, c, J, mu, opt.rho0)
         it.filt = [self._merit(model, J, c, y, mu)]
-        it.best = (float(np.max(c)) if c.size else 0.0, X, U, s, y)
+        it.best = (c_max, X, U, s, y)
         return it, viol0, ""
 
     # ------------------------------------------------------------------ solve
