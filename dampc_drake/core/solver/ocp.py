@@ -143,14 +143,16 @@ def relaxation_profile(x0, obstacles, N: int, dt: float, dead_time: float = RECO
     x0 = np.asarray(x0, float)
     p0 = x0[:3]
     out = np.zeros((len(obstacles), 4))
-    if x0.shape[0] >= 10:
-        v_W = quat_to_rot(x0[3:7] / np.linalg.norm(x0[3:7])) @ x0[7:10]
-    else:
-        v_W = np.zeros(3)
+    v_W = None  # world velocity, computed at the first violated obstacle (usually none is)
     for j, o in enumerate(obstacles):
         v0 = -(float(o.signed_distance(p0)) - o.margin)
         if v0 <= 0.0:
             continue
+        if v_W is None:
+            if x0.shape[0] >= 10:
+                v_W = quat_to_rot(x0[3:7] / np.linalg.norm(x0[3:7])) @ x0[7:10]
+            else:
+                v_W = np.zeros(3)
         n = p0 - np.asarray(o.center, float)
         if o.kind == "cylinder":
             n[2] = 0.0
