@@ -143,14 +143,16 @@ def relaxation_profile(x0, obstacles, N: int, dt: float, dead_time: float = RECO
     x0 = np.asarray(x0, float)
     p0 = x0[:3]
     out = np.zeros((len(obstacles), 4))
-    if x0.shape[0] >= 10:
-        v_W = quat_to_rot(x0[3:7] / np.linalg.norm(x0[3:7])) @ x0[7:10]
-    else:
-        v_W = np.zeros(3)
+    v_W = None  # world velocity, computed at the first violated obstacle (usually none is)
     for j, o in enumerate(obstacles):
         v0 = -(float(o.signed_distance(p0)) - o.margin)
         if v0 <= 0.0:
             continue
+        if v_W is None:
+            if x0.shape[0] >= 10:
+                v_W = quat_to_rot(x0[3:7] / np.linalg.norm(x0[3:7])) @ x0[7:10]
+            else:
+                v_W = np.zeros(3)
         n = p0 - np.asarray(o.center, float)
         if o.kind == "cylinder":
             n[2] = 0.0
@@ -258,6 +260,9 @@ class QuadrotorCostWeights:
 
 # The benchmark OCP of SPEC.md (and the default MPC cost).
 BENCHMARK_WEIGHTS = QuadrotorCostWeights()
+#: The default vehicle, built once: ``QuadrotorParams`` is frozen, and validating it (a rank test
+#: of the allocation matrix) cost more than a warm solve when every problem built its own.
+DEFAULT_PARAMS = QuadrotorParams()
 
 
 @dataclass
@@ -301,7 +306,7 @@ class QuadrotorOcp:
     p_ref: np.ndarray
     N: int = 20
     dt: float = 0.05
-    params: QuadrotorParams = field(default_factory=QuadrotorParams)
+    params: QuadrotorParams = field(default_factory=lambda: DEFAULT_PARAMS)  # frozen: one shared default
     weights: QuadrotorCostWeights = BENCHMARK_WEIGHTS
     v_ref: np.ndarray | None = None
     u_ref: np.ndarray | None = None
@@ -359,7 +364,7 @@ class QuadrotorOcp:
         self.intersample = bool(self.intersample)
         if self.intersample_method not in ("segment", "midpoint"):
             raise ValueError(f"intersample_method must be 'segment' or 'midpoint', got {self.intersample_method!r}")
-        if not self.recover:
+        if not self.recover or not self.obstacles:
             self.relax = np.zeros((self.N, len(self.obstacles)))
         elif self.relax is None:
             self.relax = start_relaxation(self.x0, self.obstacles, self.N, self.dt, self.intersample)
@@ -373,7 +378,11 @@ class QuadrotorOcp:
     def _traj(name, value, n, m):
         a = np.asarray(value, float)
         if a.shape == (m,):
-            a = np.broadcast_to(a, (n, m))  # copied by ascontiguousarray below
+            if not np.isfinite(a).all():
+                raise ValueError(f"{name} must be finite")
+            out = np.empty((n, m))
+            out[:] = a
+            return out
         if a.shape != (n, m):
             raise ValueError(f"{name} must have shape ({m},) or ({n}, {m}), got {a.shape}")
         if not np.isfinite(a).all():
