@@ -14,9 +14,11 @@ Two kinds of robot:
   torque xyz, e.g. ``QuadrotorParams.allocation``), the disturbance is a world wrench at the CoM.
   (A floating base with joints is not supported.)
 
-Derivatives: exact, by the complex step through the generated code (``core.model.generic_model``); the
-alternatives measured in ``benchmarks/robots.py`` are Drake's ``AutoDiffXd`` plant and central
-finite differences of Drake float evaluations. Integrator: RK4 (``core.model.generic_model``), as the
+Derivatives: exact. Euclidean robots: Drake's symbolic derivatives of M(q) and C v + g printed as a
+second numba function (``euclidean_jacobian_source``, real arithmetic, one evaluation per RK4
+stage); the free body: the complex step through the generated code (``core.model.generic_model``). The
+alternatives measured in ``benchmarks/robots.py`` are the complex step on the Euclidean code,
+Drake's ``AutoDiffXd`` plant and central finite differences of Drake float evaluations. Integrator: RK4 (``core.model.generic_model``), as the
 quadrotor model, so that a quadrotor described by a URDF reproduces ``core.model.quadrotor``.
 """
 from __future__ import annotations
@@ -30,7 +32,7 @@ from ..core.model.generic_model import ContinuousModel, cached_kernels
 
 # names the generated Euclidean f uses (``euclidean_source``, Drake's printing of Expressions)
 _EUCLIDEAN_PRELUDE = ("from numpy import sin, cos, sqrt, exp\n"
-                      "from dampc_drake.models.mbp_model import _pow as pow, _solve_spd\n")
+                      "from dampc_drake.models.mbp_model import _pow as pow, _solve_spd, _solve_spd_columns\n")
 
 
 def load_plant(path, time_step: float = 0.0, scene_graph: bool = False):
@@ -103,8 +105,8 @@ def _printed(expr, nq: int = 0) -> str:
     return text
 
 
-def euclidean_source(plant, B: np.ndarray, name: str = "f") -> str:
-    """Python source of f(x, u, d) for a Euclidean plant (module docstring)."""
+def _symbolic_terms(plant):
+    """(q, v, M (nv, nv), bias (nv,)) of the plant as Drake Expressions; bias = C(q, v) v - tau_g(q)."""
     import pydrake.symbolic as sym
 
     nq, nv = plant.num_positions(), plant.num_velocities()
@@ -120,9 +122,12 @@ def euclidean_source(plant, B: np.ndarray, name: str = "f") -> str:
     M = ps.CalcMassMatrix(ctx)
     with np.errstate(invalid="ignore"):  # object arrays of Expressions
         bias = ps.CalcBiasTerm(ctx) - ps.CalcGravityGeneralizedForces(ctx)
-    damp = joint_damping(plant)
-    lines = [f"def {name}(x, u, d):"]
-    lines += [f"    q{i} = x[{i}]" for i in range(nq)] + [f"    v{i} = x[{nq + i}]" for i in range(nv)]
+    return q, v, M, bias
+
+
+def _mass_and_forces(nq, nv, M, bias, B, damp) -> list:
+    """Source lines computing q_i, v_i, sin / cos of q_i, M and h = B u + d - bias - b v."""
+    lines = [f"    q{i} = x[{i}]" for i in range(nq)] + [f"    v{i} = x[{nq + i}]" for i in range(nv)]
     lines += [f"    s_q{i} = np.sin(q{i})\n    c_q{i} = np.cos(q{i})" for i in range(nq)]
     lines += ["    z = 0.0 * x[0]", f"    M = np.zeros(({nv}, {nv})) + z", f"    h = np.zeros({nv}) + z"]
     for i in range(nv):
@@ -131,9 +136,67 @@ def euclidean_source(plant, B: np.ndarray, name: str = "f") -> str:
     for i in range(nv):
         act = " + ".join(f"{B[i, j]!r} * u[{j}]" for j in range(B.shape[1]) if B[i, j] != 0.0) or "0.0"
         lines.append(f"    h[{i}] = {act} + d[{i}] - ({_printed(bias[i], nq)}) - {damp[i]!r} * v{i}")
+    return lines
+
+
+def euclidean_source(plant, B: np.ndarray, name: str = "f") -> str:
+    """Python source of f(x, u, d) for a Euclidean plant (module docstring)."""
+    q, v, M, bias = _symbolic_terms(plant)
+    nq, nv = len(q), len(v)
+    lines = [f"def {name}(x, u, d):"] + _mass_and_forces(nq, nv, M, bias, B, joint_damping(plant))
     lines += ["    a = _solve_spd(M, h)", "    out = np.empty_like(x)"]
     lines += [f"    out[{i}] = v{i}" for i in range(nv)] + [f"    out[{nv + i}] = a[{i}]" for i in range(nv)]
     lines.append("    return out")
+    return "\n".join(lines) + "\n"
+
+
+def euclidean_jacobian_source(plant, B: np.ndarray, name: str = "fjac") -> str:
+    """Python source of fjac(x, u, d, want_d) -> (x_dot, Fx, Fu, Fd) for a Euclidean plant, in real
+    arithmetic from Drake's symbolic derivatives (``Expression.Differentiate``) of M(q) and
+    C(q, v) v - tau_g(q): with a = M^-1 h (eq. 8; x_dot bit-identical to ``euclidean_source``),
+    da/dq_k = M^-1 (dh/dq_k - dM/dq_k a), da/dv_k = M^-1 dh/dv_k, da/du = M^-1 B, da/dd = M^-1,
+    all columns by one elimination (``_solve_spd_columns``). One evaluation per RK4 stage instead
+    of the 1 + nx + nu (+ nd) complex evaluations of ``core.model.generic_model.cs_jacobian``; the
+    two agree to round-off (``tests/test_robot_models.py``)."""
+    q, v, M, bias = _symbolic_terms(plant)
+    nq, nv = len(q), len(v)
+    nu = B.shape[1]
+    damp = joint_damping(plant)
+    lines = [f"def {name}(x, u, d, want_d=True):"] + _mass_and_forces(nq, nv, M, bias, B, damp)
+    lines += ["    a = _solve_spd(M, h)", f"    R = np.zeros(({nv}, {nq + nv + nu + nv}))"]
+    for i in range(nv):
+        for k in range(nq):
+            terms = []
+            dh = -bias[i].Differentiate(q[k])
+            if not dh.EqualTo(0.0):
+                terms.append(f"({_printed(dh, nq)})")
+            for j in range(nv):
+                dm = M[i, j].Differentiate(q[k])
+                if not dm.EqualTo(0.0):
+                    terms.append(f"- ({_printed(dm, nq)}) * a[{j}]")
+            if terms:
+                lines.append(f"    R[{i}, {k}] = " + " ".join(terms))
+        for k in range(nv):
+            dh = -bias[i].Differentiate(v[k])
+            expr = "" if dh.EqualTo(0.0) else f"({_printed(dh, nq)})"
+            if i == k and damp[i] != 0.0:
+                expr += f" - {damp[i]!r}"
+            if expr:
+                lines.append(f"    R[{i}, {nq + k}] = {expr}")
+        for j in range(nu):
+            if B[i, j] != 0.0:
+                lines.append(f"    R[{i}, {nq + nv + j}] = {B[i, j]!r}")
+        lines.append(f"    R[{i}, {nq + nv + nu + i}] = 1.0 if want_d else 0.0")
+    lines += ["    G = _solve_spd_columns(M, R)", f"    xd = np.empty({nq + nv})",
+              f"    Fx = np.zeros(({nq + nv}, {nq + nv}))", f"    Fu = np.zeros(({nq + nv}, {nu}))",
+              f"    Fd = np.zeros(({nq + nv}, {nv}))"]
+    for i in range(nv):
+        lines += [f"    xd[{i}] = v{i}", f"    xd[{nq + i}] = a[{i}]", f"    Fx[{i}, {nq + i}] = 1.0"]
+    lines += [f"    for i in range({nv}):",
+              f"        for j in range({nq + nv}):", f"            Fx[{nq} + i, j] = G[i, j]",
+              f"        for j in range({nu}):", f"            Fu[{nq} + i, j] = G[i, {nq + nv} + j]",
+              "        if want_d:", f"            for j in range({nv}):", f"                Fd[{nq} + i, j] = G[i, {nq + nv + nu} + j]",
+              "    return xd, Fx, Fu, Fd"]
     return "\n".join(lines) + "\n"
 
 
@@ -165,6 +228,28 @@ def _solve_spd(M, h):
     return b
 
 
+@njit(cache=True)
+def _solve_spd_columns(M, R):
+    """M^-1 R (n, m) by the elimination of ``_solve_spd`` applied to every column at once."""
+    n, m = R.shape
+    A = M.copy()
+    G = R.copy()
+    for k in range(n):
+        for i in range(k + 1, n):
+            r = A[i, k] / A[k, k]
+            for j in range(k, n):
+                A[i, j] -= r * A[k, j]
+            for c in range(m):
+                G[i, c] -= r * G[k, c]
+    for i in range(n - 1, -1, -1):
+        for c in range(m):
+            acc = G[i, c]
+            for j in range(i + 1, n):
+                acc -= A[i, j] * G[j, c]
+            G[i, c] = acc / A[i, i]
+    return G
+
+
 _COMPILED: dict = {}
 
 
@@ -187,7 +272,7 @@ def _compile_source(src: str, name: str):
 def euclidean_model(plant, u_lo, u_hi, actuated_joints=None, actuation=None, name: str = "robot"):
     """``ContinuousModel`` of a Euclidean plant (nd = nv generalized-force disturbance)."""
     B = actuation_matrix(plant, actuated_joints, actuation)
-    f = cached_kernels(_EUCLIDEAN_PRELUDE, euclidean_source(plant, B))
+    f = cached_kernels(_EUCLIDEAN_PRELUDE, euclidean_source(plant, B), euclidean_jacobian_source(plant, B))
     nv = plant.num_velocities()
     m = ContinuousModel(f, 2 * nv, B.shape[1], nv, u_lo, u_hi, quat=-1, name=name)
     m.B, m.nq, m.nv = B, nv, nv

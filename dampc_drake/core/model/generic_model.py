@@ -114,36 +114,57 @@ def tangent_in(x, quat, ndx):
 
 
 @njit(cache=True)
-def rk4_step_jac(f, x, u, d, dt, quat, ndx, want_d=True):
-    """(x_next (nx,), A (ndx, ndx), B (ndx, nu), Bd (ndx, nd)): RK4 step and its exact Jacobians
-    in tangent coordinates (module docstring)."""
+def rk4_jac_into(f, x, u, d, dt, quat, ndx, want_d, xn, out, S, acc, dk, T, xs, ks):
+    """RK4 step of x into ``xn`` (nx,) and its Jacobians in tangent coordinates into ``out``
+    (ndx, ndx + nu + nd) = [A, B, Bd] (module docstring); ``S, acc, dk, T`` (nx, ndx + nu + nd),
+    ``xs`` (nx,), ``ks`` (4, nx) are workspaces (no allocation here but the Jacobians of f).
+    Returns False (xn and out NaN) when the quaternion block is not normalisable."""
     nx, nu, nd = x.shape[0], u.shape[0], d.shape[0]
     ncol = ndx + nu + nd
-    S = np.zeros((nx, ncol))
-    S[:, :ndx] = tangent_in(x, quat, ndx)
-    acc = np.zeros((nx, ncol))
-    ks = np.zeros((4, nx))
-    dk = np.zeros((nx, ncol))
-    coef = (0.0, 0.5 * dt, 0.5 * dt, dt)
-    wts = (1.0, 2.0, 2.0, 1.0)
-    for s in range(4):
-        xs = x + coef[s] * ks[s - 1] if s > 0 else x.copy()
-        T = S + coef[s] * dk if s > 0 else S.copy()
-        k, Fx, Fu, Fd = cs_jacobian(f, xs, u, d, want_d)
-        ks[s] = k
-        dk = Fx @ T
-        dk[:, ndx:ndx + nu] += Fu
-        dk[:, ndx + nu:] += Fd
-        acc += wts[s] * dk
-    xn = x + (dt / 6.0) * (ks[0] + 2.0 * ks[1] + 2.0 * ks[2] + ks[3])
-    T = S + (dt / 6.0) * acc
+    S[:, :] = 0.0
     if quat < 0:
-        return xn, T[:, :ndx].copy(), T[:, ndx:ndx + nu].copy(), T[:, ndx + nu:].copy()
+        for i in range(nx):
+            S[i, i] = 1.0
+    else:
+        S[:, :ndx] = tangent_in(x, quat, ndx)
+    acc[:, :] = 0.0
+    for s in range(4):
+        c = 0.0 if s == 0 else (dt if s == 3 else 0.5 * dt)
+        w = 2.0 if (s == 1 or s == 2) else 1.0
+        for i in range(nx):
+            xs[i] = x[i] + c * ks[s - 1, i] if s > 0 else x[i]
+            for j in range(ncol):
+                T[i, j] = S[i, j] + c * dk[i, j] if s > 0 else S[i, j]
+        k, Fx, Fu, Fd = cs_jacobian(f, xs, u, d, want_d)
+        for i in range(nx):
+            ks[s, i] = k[i]
+            for j in range(ncol):
+                a = 0.0
+                for m in range(nx):
+                    a += Fx[i, m] * T[m, j]
+                dk[i, j] = a
+            for j in range(nu):
+                dk[i, ndx + j] += Fu[i, j]
+            if want_d:
+                for j in range(nd):
+                    dk[i, ndx + nu + j] += Fd[i, j]
+            for j in range(ncol):
+                acc[i, j] += w * dk[i, j]
+    h6 = dt / 6.0
+    for i in range(nx):
+        xn[i] = x[i] + h6 * (ks[0, i] + 2.0 * ks[1, i] + 2.0 * ks[2, i] + ks[3, i])
+        for j in range(ncol):
+            T[i, j] = S[i, j] + h6 * acc[i, j]
+    if quat < 0:
+        for i in range(nx):
+            for j in range(ncol):
+                out[i, j] = T[i, j]
+        return True
     nq = np.sqrt(xn[quat] ** 2 + xn[quat + 1] ** 2 + xn[quat + 2] ** 2 + xn[quat + 3] ** 2)
     if not (nq > 0.0 and np.isfinite(nq)):
         xn[:] = np.nan
-        nanm = np.full((ndx, ncol), np.nan)
-        return xn, nanm[:, :ndx].copy(), nanm[:, ndx:ndx + nu].copy(), nanm[:, ndx + nu:].copy()
+        out[:, :] = np.nan
+        return False
     for i in range(quat, quat + 4):
         xn[i] /= nq
     qn = xn[quat:quat + 4]
@@ -151,12 +172,24 @@ def rk4_step_jac(f, x, u, d, dt, quat, ndx, want_d=True):
                          [-qn[3], qn[2], -qn[1], qn[0]]])  # 4 E(qn)^T
     Pn = np.eye(4) - np.outer(qn, qn)
     P = (Ep @ Pn) / nq
-    out = np.empty((ndx, ncol))
     for i in range(quat):
         out[i] = T[i]
     out[quat:quat + 3] = P @ T[quat:quat + 4]
     for i in range(quat + 4, nx):
         out[i - 1] = T[i]
+    return True
+
+
+@njit(cache=True)
+def rk4_step_jac(f, x, u, d, dt, quat, ndx, want_d=True):
+    """(x_next (nx,), A (ndx, ndx), B (ndx, nu), Bd (ndx, nd)): RK4 step and its exact Jacobians
+    in tangent coordinates (module docstring; ``rk4_jac_into``)."""
+    nx, nu, nd = x.shape[0], u.shape[0], d.shape[0]
+    ncol = ndx + nu + nd
+    xn = np.empty(nx)
+    out = np.empty((ndx, ncol))
+    rk4_jac_into(f, x, u, d, dt, quat, ndx, want_d, xn, out, np.empty((nx, ncol)), np.empty((nx, ncol)),
+                 np.zeros((nx, ncol)), np.empty((nx, ncol)), np.empty(nx), np.zeros((4, nx)))
     return xn, out[:, :ndx].copy(), out[:, ndx:ndx + nu].copy(), out[:, ndx + nu:].copy()
 
 
@@ -203,11 +236,21 @@ def rollout(f, x0, U, d, dt, quat):
 
 @njit(cache=True)
 def linearize(f, X, U, d, dt, quat, ndx):
-    """A (N, ndx, ndx), B (N, ndx, nu) along (X, U)."""
+    """A (N, ndx, ndx), B (N, ndx, nu) along (X, U): all knots in one call, one workspace."""
     N, nu = U.shape
+    nx, nd = X.shape[1], d.shape[0]
+    ncol = ndx + nu + nd
     A = np.empty((N, ndx, ndx)); B = np.empty((N, ndx, nu))
+    xn = np.empty(nx); out = np.empty((ndx, ncol))
+    S = np.empty((nx, ncol)); acc = np.empty((nx, ncol)); dk = np.zeros((nx, ncol)); T = np.empty((nx, ncol))
+    xs = np.empty(nx); ks = np.zeros((4, nx))
     for k in range(N):
-        _, A[k], B[k], _ = rk4_step_jac(f, X[k], U[k], d, dt, quat, ndx, False)
+        rk4_jac_into(f, X[k], U[k], d, dt, quat, ndx, False, xn, out, S, acc, dk, T, xs, ks)
+        for i in range(ndx):
+            for j in range(ndx):
+                A[k, i, j] = out[i, j]
+            for j in range(nu):
+                B[k, i, j] = out[i, ndx + j]
     return A, B
 
 
@@ -237,6 +280,9 @@ class BoundKernels:
     def cs_jacobian(self, x, u, d, want_d):
         return cs_jacobian(self.f, x, u, d, want_d)
 
+    def fjac(self, x, u, d, want_d):
+        return cs_jacobian(self.f, x, u, d, want_d)
+
     def rk4_step(self, x, u, d, dt, quat):
         return rk4_step(self.f, x, u, d, dt, quat)
 
@@ -253,18 +299,21 @@ class BoundKernels:
         return forward(self.f, *args)
 
 
-_KERNELS = ("cs_jacobian", "rk4_step", "rk4_step_jac", "rollout", "linearize", "forward")
+_KERNELS = ("cs_jacobian", "rk4_jac_into", "rk4_step", "rk4_step_jac", "rollout", "linearize", "forward")
 
 
 def _kernel_sources() -> str:
     """The kernels taking ``f`` above, as source text calling a module-level ``f`` instead (numba
-    lowers a function passed as an argument to a process-specific address: not cacheable)."""
+    lowers a function passed as an argument to a process-specific address: not cacheable). The
+    RK4 Jacobian takes the Jacobians of f from a module-level ``fjac(x, u, d, want_d)`` with the
+    result of ``cs_jacobian`` (``cached_kernels``: a generated analytic one, or the complex step)."""
     import inspect
     import re
 
     out = []
     for name in _KERNELS:
         src = inspect.getsource(globals()[name].py_func)
+        src = src.replace("cs_jacobian(f, xs, u, d, want_d)", "fjac(xs, u, d, want_d)")
         src = re.sub(r"\b(" + "|".join(_KERNELS) + r")\(f, ", r"\1(", src)
         out.append(src)
     return "\n\n" + "\n\n".join(out)
@@ -288,20 +337,25 @@ def kernel_cache_dir() -> Path:
     return d
 
 
-def cached_kernels(prelude: str, f_source: str):
+def cached_kernels(prelude: str, f_source: str, jac_source: str | None = None):
     """The kernels of this module specialised to one ``f``, as a generated module on disk whose
     functions are all ``njit(cache=True)``: numba cannot cache a kernel that takes a function as an
     argument, but it can cache the same kernels written against a module-level ``f``, so a robot's
     complex-step dynamics are compiled once per machine instead of once per process.
 
     ``prelude``: imports / constants for ``f_source`` (which defines ``def f(x, u, d)``, analytic,
-    module docstring). The file name hashes the source, this module's own source and the numba
+    module docstring). ``jac_source`` (optional) defines ``def fjac(x, u, d, want_d)`` returning
+    what ``cs_jacobian`` returns (x_dot, Fx, Fu, Fd) in real arithmetic (e.g. from symbolic
+    derivatives, ``models.mbp_model.euclidean_jacobian_source``); without it the RK4 Jacobians use
+    the complex step. The file name hashes the source, this module's own source and the numba
     version (numba does not invalidate a cached caller when a callee changes). Returns the module
-    (attributes ``f``, ``cs_jacobian``, ``rk4_step``, ``rk4_step_jac``, ``rollout``, ``linearize``,
-    ``forward``: the kernels above without their first argument)."""
+    (attributes ``f``, ``fjac``, ``cs_jacobian``, ``rk4_step``, ``rk4_step_jac``, ``rollout``,
+    ``linearize``, ``forward``: the kernels above without their first argument)."""
     body = ("import numpy as np\nfrom numba import njit\n"
             "from dampc_drake.core.model.generic_model import H_CS, _normalise, tangent_in, difference\n"
-            + prelude + "\n\n@njit(cache=True)\n" + f_source + _kernel_sources())
+            + prelude + "\n\n@njit(cache=True)\n" + f_source
+            + ("\n\n@njit(cache=True)\n" + jac_source if jac_source else "") + _kernel_sources()
+            + ("" if jac_source else "\n\nfjac = cs_jacobian\n"))
     h = hashlib.sha256((body + Path(__file__).read_text() + numba.__version__).encode()).hexdigest()[:20]
     name = f"dampc_robot_kernels_{h}"
     if name in _LOADED:
@@ -346,10 +400,17 @@ class ContinuousModel:
 
     def continuous(self, x, u, d=None):
         d = np.zeros(self.nd) if d is None else np.asarray(d, float)
-        return self.kern.cs_jacobian(np.asarray(x, float), np.asarray(u, float), d, True)[0]
+        return self.f(np.asarray(x, float), np.asarray(u, float), d)
 
     def continuous_jacobians(self, x, u, d=None):
-        """(x_dot, Fx, Fu, Fd) in raw coordinates."""
+        """(x_dot, Fx, Fu, Fd) in raw coordinates (the kernels' ``fjac``: analytic when generated,
+        else the complex step)."""
+        d = np.zeros(self.nd) if d is None else np.asarray(d, float)
+        return self.kern.fjac(np.asarray(x, float), np.asarray(u, float), d, True)
+
+    def complex_step_jacobians(self, x, u, d=None):
+        """(x_dot, Fx, Fu, Fd) in raw coordinates by the complex step through f (the check of
+        ``continuous_jacobians``)."""
         d = np.zeros(self.nd) if d is None else np.asarray(d, float)
         return self.kern.cs_jacobian(np.asarray(x, float), np.asarray(u, float), d, True)
 
