@@ -125,78 +125,143 @@ def _symbolic_terms(plant):
     return q, v, M, bias
 
 
+#: up to this many velocities the generated code eliminates M with scalar locals (no arrays, no
+#: allocation but the result); above, with arrays and ``_solve_spd`` / ``_solve_spd_columns``
+#: (same operations in the same order: the two give bit-identical results)
+UNROLL_MAX_NV = 6
+
+
 def _mass_and_forces(nq, nv, M, bias, B, damp) -> list:
-    """Source lines computing q_i, v_i, sin / cos of q_i, M and h = B u + d - bias - b v."""
+    """Source lines computing q_i, v_i, sin / cos of q_i and the scalars M{i}_{j} of M and h{i} of
+    h = B u + d - bias - b v."""
     lines = [f"    q{i} = x[{i}]" for i in range(nq)] + [f"    v{i} = x[{nq + i}]" for i in range(nv)]
     lines += [f"    s_q{i} = np.sin(q{i})\n    c_q{i} = np.cos(q{i})" for i in range(nq)]
-    lines += ["    z = 0.0 * x[0]", f"    M = np.zeros(({nv}, {nv})) + z", f"    h = np.zeros({nv}) + z"]
     for i in range(nv):
         for j in range(nv):
-            lines.append(f"    M[{i}, {j}] = {_printed(M[i, j], nq)}")
+            lines.append(f"    M{i}_{j} = {_printed(M[i, j], nq)}")
     for i in range(nv):
         act = " + ".join(f"{B[i, j]!r} * u[{j}]" for j in range(B.shape[1]) if B[i, j] != 0.0) or "0.0"
-        lines.append(f"    h[{i}] = {act} + d[{i}] - ({_printed(bias[i], nq)}) - {damp[i]!r} * v{i}")
+        lines.append(f"    h{i} = {act} + d[{i}] - ({_printed(bias[i], nq)}) - {damp[i]!r} * v{i}")
     return lines
 
 
-def euclidean_source(plant, B: np.ndarray, name: str = "f") -> str:
-    """Python source of f(x, u, d) for a Euclidean plant (module docstring)."""
-    q, v, M, bias = _symbolic_terms(plant)
+def _factor_lines(n) -> list:
+    """Forward elimination of the scalars M{i}_{j} (the loop of ``_solve_spd``, unrolled):
+    multipliers r{i}_{k}, upper triangle left in M{i}_{j} (j >= i)."""
+    lines = []
+    for k in range(n):
+        for i in range(k + 1, n):
+            lines.append(f"    r{i}_{k} = M{i}_{k} / M{k}_{k}")
+            lines += [f"    M{i}_{j} = M{i}_{j} - r{i}_{k} * M{k}_{j}" for j in range(k + 1, n)]
+    return lines
+
+
+def _substitute_lines(n, col) -> list:
+    """Solve for one right-hand side held in the scalars ``col[i]`` (overwritten with the solution),
+    after ``_factor_lines``: the substitutions of ``_solve_spd``, unrolled."""
+    lines = []
+    for k in range(n):
+        lines += [f"    {col[i]} = {col[i]} - r{i}_{k} * {col[k]}" for i in range(k + 1, n)]
+    for i in range(n - 1, -1, -1):
+        rest = "".join(f" - M{i}_{j} * {col[j]}" for j in range(i + 1, n))
+        lines.append(f"    {col[i]} = ({col[i]}{rest}) / M{i}_{i}")
+    return lines
+
+
+def _as_arrays(nv) -> list:
+    """Lines packing the scalars M{i}_{j}, h{i} into arrays M, h (complex-step safe)."""
+    lines = ["    z = 0.0 * x[0]", f"    M = np.zeros(({nv}, {nv})) + z", f"    h = np.zeros({nv}) + z"]
+    lines += [f"    M[{i}, {j}] = M{i}_{j}" for i in range(nv) for j in range(nv)]
+    return lines + [f"    h[{i}] = h{i}" for i in range(nv)]
+
+
+def euclidean_source(plant, B: np.ndarray, name: str = "f", terms=None, unroll: bool | None = None) -> str:
+    """Python source of f(x, u, d) for a Euclidean plant (module docstring). ``terms``: the result
+    of ``_symbolic_terms`` (computed when None); ``unroll``: scalar elimination (default: nv <=
+    ``UNROLL_MAX_NV``)."""
+    q, v, M, bias = _symbolic_terms(plant) if terms is None else terms
     nq, nv = len(q), len(v)
+    unroll = nv <= UNROLL_MAX_NV if unroll is None else unroll
     lines = [f"def {name}(x, u, d):"] + _mass_and_forces(nq, nv, M, bias, B, joint_damping(plant))
-    lines += ["    a = _solve_spd(M, h)", "    out = np.empty_like(x)"]
-    lines += [f"    out[{i}] = v{i}" for i in range(nv)] + [f"    out[{nv + i}] = a[{i}]" for i in range(nv)]
+    if unroll:
+        lines += _factor_lines(nv) + [f"    a{i} = h{i}" for i in range(nv)]
+        lines += _substitute_lines(nv, [f"a{i}" for i in range(nv)])
+        acc = [f"a{i}" for i in range(nv)]
+    else:
+        lines += _as_arrays(nv) + ["    a = _solve_spd(M, h)"]
+        acc = [f"a[{i}]" for i in range(nv)]
+    lines.append("    out = np.empty_like(x)")
+    lines += [f"    out[{i}] = v{i}" for i in range(nv)] + [f"    out[{nv + i}] = {acc[i]}" for i in range(nv)]
     lines.append("    return out")
     return "\n".join(lines) + "\n"
 
 
-def euclidean_jacobian_source(plant, B: np.ndarray, name: str = "fjac") -> str:
+def euclidean_jacobian_source(plant, B: np.ndarray, name: str = "fjac", terms=None,
+                              unroll: bool | None = None) -> str:
     """Python source of fjac(x, u, d, want_d) -> (x_dot, Fx, Fu, Fd) for a Euclidean plant, in real
     arithmetic from Drake's symbolic derivatives (``Expression.Differentiate``) of M(q) and
     C(q, v) v - tau_g(q): with a = M^-1 h (eq. 8; x_dot bit-identical to ``euclidean_source``),
     da/dq_k = M^-1 (dh/dq_k - dM/dq_k a), da/dv_k = M^-1 dh/dv_k, da/du = M^-1 B, da/dd = M^-1,
-    all columns by one elimination (``_solve_spd_columns``). One evaluation per RK4 stage instead
-    of the 1 + nx + nu (+ nd) complex evaluations of ``core.model.generic_model.cs_jacobian``; the
-    two agree to round-off (``tests/test_robot_models.py``)."""
-    q, v, M, bias = _symbolic_terms(plant)
+    every column by the same elimination of M. One evaluation per RK4 stage instead of the
+    1 + nx + nu (+ nd) complex evaluations of ``core.model.generic_model.cs_jacobian``; the two
+    agree to round-off (``tests/test_robot_models.py``). ``terms``, ``unroll``: as
+    ``euclidean_source``."""
+    q, v, M, bias = _symbolic_terms(plant) if terms is None else terms
     nq, nv = len(q), len(v)
     nu = B.shape[1]
+    unroll = nv <= UNROLL_MAX_NV if unroll is None else unroll
     damp = joint_damping(plant)
+    ncol = nq + nv + nu + nv
     lines = [f"def {name}(x, u, d, want_d=True):"] + _mass_and_forces(nq, nv, M, bias, B, damp)
-    lines += ["    a = _solve_spd(M, h)", f"    R = np.zeros(({nv}, {nq + nv + nu + nv}))"]
+    # the right-hand sides before M is factored (dM/dq needs a, solved first)
+    rhs = [["0.0"] * ncol for _ in range(nv)]
+    a_name = (lambda j: f"a{j}") if unroll else (lambda j: f"a[{j}]")  # noqa: E731
     for i in range(nv):
         for k in range(nq):
-            terms = []
+            terms_ = []
             dh = -bias[i].Differentiate(q[k])
             if not dh.EqualTo(0.0):
-                terms.append(f"({_printed(dh, nq)})")
+                terms_.append(f"({_printed(dh, nq)})")
             for j in range(nv):
                 dm = M[i, j].Differentiate(q[k])
                 if not dm.EqualTo(0.0):
-                    terms.append(f"- ({_printed(dm, nq)}) * a[{j}]")
-            if terms:
-                lines.append(f"    R[{i}, {k}] = " + " ".join(terms))
+                    terms_.append(f"- ({_printed(dm, nq)}) * {a_name(j)}")
+            if terms_:
+                rhs[i][k] = " ".join(terms_)
         for k in range(nv):
             dh = -bias[i].Differentiate(v[k])
             expr = "" if dh.EqualTo(0.0) else f"({_printed(dh, nq)})"
             if i == k and damp[i] != 0.0:
                 expr += f" - {damp[i]!r}"
             if expr:
-                lines.append(f"    R[{i}, {nq + k}] = {expr}")
+                rhs[i][nq + k] = expr
         for j in range(nu):
-            if B[i, j] != 0.0:
-                lines.append(f"    R[{i}, {nq + nv + j}] = {B[i, j]!r}")
-        lines.append(f"    R[{i}, {nq + nv + nu + i}] = 1.0 if want_d else 0.0")
-    lines += ["    G = _solve_spd_columns(M, R)", f"    xd = np.empty({nq + nv})",
-              f"    Fx = np.zeros(({nq + nv}, {nq + nv}))", f"    Fu = np.zeros(({nq + nv}, {nu}))",
-              f"    Fd = np.zeros(({nq + nv}, {nv}))"]
+            rhs[i][nq + nv + j] = repr(float(B[i, j]))
+        rhs[i][nq + nv + nu + i] = "1.0"
+    nx = nq + nv
+    if unroll:
+        lines += _factor_lines(nv) + [f"    a{i} = h{i}" for i in range(nv)]
+        lines += _substitute_lines(nv, [f"a{i}" for i in range(nv)])
+        for c in range(ncol):
+            lines += [f"    g{i}_{c} = {rhs[i][c]}" for i in range(nv)]
+            lines += _substitute_lines(nv, [f"g{i}_{c}" for i in range(nv)])
+        g = lambda i, c: f"g{i}_{c}"  # noqa: E731
+        acc = [f"a{i}" for i in range(nv)]
+    else:
+        lines += _as_arrays(nv) + ["    a = _solve_spd(M, h)", f"    R = np.empty(({nv}, {ncol}))"]
+        lines += [f"    R[{i}, {c}] = {rhs[i][c]}" for i in range(nv) for c in range(ncol)]
+        lines.append("    G = _solve_spd_columns(M, R)")
+        g = lambda i, c: f"G[{i}, {c}]"  # noqa: E731
+        acc = [f"a[{i}]" for i in range(nv)]
+    lines += [f"    xd = np.empty({nx})", f"    Fx = np.zeros(({nx}, {nx}))", f"    Fu = np.empty(({nx}, {nu}))",
+              f"    Fd = np.zeros(({nx}, {nv}))"]
     for i in range(nv):
-        lines += [f"    xd[{i}] = v{i}", f"    xd[{nq + i}] = a[{i}]", f"    Fx[{i}, {nq + i}] = 1.0"]
-    lines += [f"    for i in range({nv}):",
-              f"        for j in range({nq + nv}):", f"            Fx[{nq} + i, j] = G[i, j]",
-              f"        for j in range({nu}):", f"            Fu[{nq} + i, j] = G[i, {nq + nv} + j]",
-              "        if want_d:", f"            for j in range({nv}):", f"                Fd[{nq} + i, j] = G[i, {nq + nv + nu} + j]",
-              "    return xd, Fx, Fu, Fd"]
+        lines += [f"    xd[{i}] = v{i}", f"    xd[{nq + i}] = {acc[i]}", f"    Fx[{i}, {nq + i}] = 1.0"]
+        lines += [f"    Fx[{nq + i}, {c}] = {g(i, c)}" for c in range(nx)]
+        lines += [f"    Fu[{i}, {j}] = 0.0\n    Fu[{nq + i}, {j}] = {g(i, nx + j)}" for j in range(nu)]
+    lines.append("    if want_d:")
+    lines += [f"        Fd[{nq + i}, {j}] = {g(i, nx + nu + j)}" for i in range(nv) for j in range(nv)]
+    lines.append("    return xd, Fx, Fu, Fd")
     return "\n".join(lines) + "\n"
 
 
@@ -264,7 +329,8 @@ def compile_source(src: str, name: str = "f"):
 
 
 def _compile_source(src: str, name: str):
-    ns = {"np": np, "sin": np.sin, "cos": np.cos, "sqrt": np.sqrt, "exp": np.exp, "pow": _pow, "_solve_spd": _solve_spd}
+    ns = {"np": np, "sin": np.sin, "cos": np.cos, "sqrt": np.sqrt, "exp": np.exp, "pow": _pow, "_solve_spd": _solve_spd,
+          "_solve_spd_columns": _solve_spd_columns}
     exec(compile(src, f"<generated {name}>", "exec"), ns)  # noqa: S102 - our own generated code
     return njit(ns[name])
 
@@ -272,7 +338,9 @@ def _compile_source(src: str, name: str):
 def euclidean_model(plant, u_lo, u_hi, actuated_joints=None, actuation=None, name: str = "robot"):
     """``ContinuousModel`` of a Euclidean plant (nd = nv generalized-force disturbance)."""
     B = actuation_matrix(plant, actuated_joints, actuation)
-    f = cached_kernels(_EUCLIDEAN_PRELUDE, euclidean_source(plant, B), euclidean_jacobian_source(plant, B))
+    terms = _symbolic_terms(plant)
+    f = cached_kernels(_EUCLIDEAN_PRELUDE, euclidean_source(plant, B, terms=terms),
+                       euclidean_jacobian_source(plant, B, terms=terms))
     nv = plant.num_velocities()
     m = ContinuousModel(f, 2 * nv, B.shape[1], nv, u_lo, u_hi, quat=-1, name=name)
     m.B, m.nq, m.nv = B, nv, nv

@@ -36,12 +36,14 @@ class RobotMpc:
         self.x_ref, self.Q, self.R, self.QN = np.asarray(x_ref, float), Q, R, QN
         self.solver = IpddpSolver(IpddpOptions(tol=settings.tol, max_iter=settings.max_iter, fail_on_violation=False))
         self.cold = IpddpSolver(IpddpOptions(tol=settings.tol, max_iter=settings.cold_max_iter, fail_on_violation=False))
+        # the cost does not depend on the start state: one object for every tick
+        self.cost = TrackingCost(model, self.x_ref, np.zeros(model.nu), Q, R, QN, settings.N, settings.knot_dt)
+        self._guess = np.zeros((settings.N, model.nu))
 
     def ocp(self, x_start, d_hat=None) -> ManifoldOcp:
         S, m = self.settings, self.model
-        cost = TrackingCost(m, self.x_ref, np.zeros(m.nu), self.Q, self.R, self.QN, S.N, S.knot_dt)
         d = d_hat if (S.mode == "da" and d_hat is not None) else None
-        return ManifoldOcp(m, x_start, S.N, S.knot_dt, cost, d=d, u_guess=np.zeros((S.N, m.nu)))
+        return ManifoldOcp(m, x_start, S.N, S.knot_dt, self.cost, d=d, u_guess=self._guess)
 
     def step(self, x_start, warm, last_u, d_hat=None):
         """(u (nu,), warm, status code, iterations, solve time [s])."""

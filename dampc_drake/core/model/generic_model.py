@@ -255,15 +255,30 @@ def linearize(f, X, U, d, dt, quat, ndx):
 
 
 @njit(cache=True)
+def _gain_row(out, base, step, G, dx, alpha):
+    """out = base + alpha step + G dx (rows of ``forward``; a loop: no BLAS call for small sizes)."""
+    for i in range(out.shape[0]):
+        acc = 0.0
+        for j in range(dx.shape[0]):
+            acc += G[i, j] * dx[j]
+        out[i] = base[i] + alpha * step[i] + acc
+
+
+@njit(cache=True)
 def forward(f, x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, d, dt, quat, Xn, Un, sn, yn):
     """Closed-loop rollout of the gains (E6 of ``core.solver.ipddp``); False on a non-finite state."""
     N, nu = U.shape
     Xn[0] = x0
+    dx = np.empty(KK.shape[2])
     for k in range(N):
-        dx = difference(X[k], Xn[k], quat)
-        Un[k] = U[k] + alpha * kk[k] + KK[k] @ dx
-        sn[k] = s[k] + alpha * ks[k] + Ks[k] @ dx
-        yn[k] = y[k] + alpha * ky[k] + Ky[k] @ dx
+        if quat < 0:
+            for i in range(dx.shape[0]):
+                dx[i] = Xn[k, i] - X[k, i]
+        else:
+            dx[:] = difference(X[k], Xn[k], quat)
+        _gain_row(Un[k], U[k], kk[k], KK[k], dx, alpha)
+        _gain_row(sn[k], s[k], ks[k], Ks[k], dx, alpha)
+        _gain_row(yn[k], y[k], ky[k], Ky[k], dx, alpha)
         Xn[k + 1] = rk4_step(f, Xn[k], Un[k], d, dt, quat)
         for i in range(Xn.shape[1]):
             if not np.isfinite(Xn[k + 1, i]):
@@ -352,7 +367,7 @@ def cached_kernels(prelude: str, f_source: str, jac_source: str | None = None):
     (attributes ``f``, ``fjac``, ``cs_jacobian``, ``rk4_step``, ``rk4_step_jac``, ``rollout``,
     ``linearize``, ``forward``: the kernels above without their first argument)."""
     body = ("import numpy as np\nfrom numba import njit\n"
-            "from dampc_drake.core.model.generic_model import H_CS, _normalise, tangent_in, difference\n"
+            "from dampc_drake.core.model.generic_model import H_CS, _normalise, tangent_in, difference, _gain_row\n"
             + prelude + "\n\n@njit(cache=True)\n" + f_source
             + ("\n\n@njit(cache=True)\n" + jac_source if jac_source else "") + _kernel_sources()
             + ("" if jac_source else "\n\nfjac = cs_jacobian\n"))

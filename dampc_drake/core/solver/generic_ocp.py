@@ -42,6 +42,12 @@ class TrackingCost:
         for nm, W, n in (("Q", self.Q, ndx), ("R", self.R, nu), ("QN", self.QN, ndx)):
             if W.shape != (n, n):
                 raise ValueError(f"cost weight {nm} must be {n} numbers or {n}x{n}, got shape {W.shape}")
+        # the constant Gauss-Newton Hessians, made once (read, never written, by the solver)
+        N = self.N
+        self._lxx = np.broadcast_to(2 * self.dt * self.Q, (N, ndx, ndx)).copy()
+        self._luu = np.broadcast_to(2 * self.dt * self.R, (N, nu, nu)).copy()
+        self._lux = np.zeros((N, nu, ndx))
+        self._VxxN = 2 * self.QN
 
     def _errors(self, X):
         q = self.model.quat
@@ -57,12 +63,9 @@ class TrackingCost:
 
     def derivatives(self, X, U):
         E = self._errors(X)
-        N, ndx, nu = self.N, self.model.ndx, self.model.nu
         lx = 2 * self.dt * E[:-1] @ self.Q
         lu = 2 * self.dt * (U - self.u_ref) @ self.R
-        lxx = np.broadcast_to(2 * self.dt * self.Q, (N, ndx, ndx)).copy()
-        luu = np.broadcast_to(2 * self.dt * self.R, (N, nu, nu)).copy()
-        return lx, lu, lxx, luu, np.zeros((N, nu, ndx)), 2 * self.QN @ E[-1], 2 * self.QN
+        return lx, lu, self._lxx, self._luu, self._lux, self._VxxN @ E[-1], self._VxxN
 
 
 class QuadrotorTrackingCost:
@@ -85,6 +88,9 @@ class QuadrotorTrackingCost:
                np.empty((N, 4, 12)), np.empty(12), np.empty((12, 12)))
         kern.quad_cost_derivs(X, U, self.p_ref, self.v_ref, self.u_ref, self.W, self.dt, *out)
         return out
+
+
+_BOX_JACOBIANS: dict = {}
 
 
 class ManifoldOcp:
@@ -141,17 +147,25 @@ class ManifoldOcp:
         return float(self.cost_fn.value(X, U))
 
     def constraints(self, X, U):
-        return np.hstack([U - self.u_hi, self.u_lo - U])
+        return np.concatenate((U - self.u_hi, self.u_lo - U), axis=1)
+
+    def _box_jacobians(self):
+        """(cx, cu) of the input box: constant, made once per problem size and shared (the solver
+        reads them, never writes)."""
+        key = (self.N, self.nc, self.nu, self.ndx)
+        if key not in _BOX_JACOBIANS:
+            N, nu = self.N, self.nu
+            cu = np.zeros((N, self.nc, nu))
+            cu[:, :nu, :] = np.eye(nu)
+            cu[:, nu:, :] = -np.eye(nu)
+            _BOX_JACOBIANS[key] = (np.zeros((N, self.nc, self.ndx)), cu)
+        return _BOX_JACOBIANS[key]
 
     def derivatives(self, X, U) -> Derivatives:
         A, B = self.robot.kern.linearize(X, U, self.d, self.dt, self.robot.quat, self.ndx)
         lx, lu, lxx, luu, lux, VxN, VxxN = self.cost_fn.derivatives(X, U)
-        N, nu = self.N, self.nu
-        cu = np.zeros((N, self.nc, nu))
-        cu[:, :nu, :] = np.eye(nu)
-        cu[:, nu:, :] = -np.eye(nu)
-        return Derivatives(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, self.constraints(X, U),
-                           np.zeros((N, self.nc, self.ndx)), cu)
+        cx, cu = self._box_jacobians()
+        return Derivatives(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, self.constraints(X, U), cx, cu)
 
     def forward(self, X, U, s, y, gains, alpha):
         k, K, ks, Ks, ky, Ky = gains
