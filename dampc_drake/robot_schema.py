@@ -22,7 +22,9 @@ name of a built-in generic robot (``cart_pole``, ``acrobot``: ``robots/catalog.p
       ndob_kp: 5.0
 
 Fields not given take the built-in's defaults. Sizes are checked against the model when it is
-loaded (``robots/robot_spec.py``).
+loaded (``robots/robot_spec.py``). The model must have its base welded to the world and only 1-DoF
+revolute / prismatic joints: a floating base (with or without joints) or a multi-DoF joint is
+rejected with one line naming the robot (``models.mbp_model.check_fixed_base``; exit 2).
 """
 from __future__ import annotations
 

@@ -1,7 +1,9 @@
 """dampc run on generic robots: one --fast end-to-end run (the others behind -m slow), and bad
 robot input (missing URDF, unknown joint, wrong actuation matrix, nonexistent disturbance
-channel, L1-NMPC on a robot) as one stderr line naming it, exit 2, nothing written."""
+channel, a floating base with a joint, L1-NMPC on a robot) as one stderr line naming it, exit 2,
+nothing written."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,6 +11,8 @@ import yaml
 
 from dampc_drake.cli import main
 from dampc_drake.robots.scenarios import ROBOT_SCENARIOS
+
+FLOATING_ARM = str(Path(__file__).with_name("data") / "robots" / "floating_arm.urdf")
 
 
 def _file(tmp_path, **robot):
@@ -26,6 +30,9 @@ def _file(tmp_path, **robot):
     ({"disturbance": [{"kind": "dof", "joint": "Nope"}]}, "robot.disturbance[0].joint: unknown joint 'Nope'"),
     ({"disturbance": [{"kind": "force", "body": "Nope", "axis": [1, 0, 0]}]}, "robot.disturbance[0].body: unknown body 'Nope'"),
     ({"u_min": [-1.0, -1.0]}, "robot.u_min: must have 1 numbers"),
+    ({"name": "custom", "model": FLOATING_ARM},
+     "robot.model: robot 'custom' (floating_arm.urdf) has a floating base (body 'base', 6 DoF) with 1 joint(s): "
+     "not supported"),
 ])
 def test_bad_robot_input_exit_2(tmp_path, capsys, robot, word):
     out = tmp_path / "out"

@@ -12,7 +12,11 @@ Two kinds of robot:
   body frame with the plant's mass, inertia and gravity, x = (p_W, q_WB, v_B, w_B) as
   ``core.model.quadrotor``; inputs act through a constant body wrench matrix (6, nu) (rows force xyz,
   torque xyz, e.g. ``QuadrotorParams.allocation``), the disturbance is a world wrench at the CoM.
-  (A floating base with joints is not supported.)
+
+A floating base carrying joints is not supported (nor multi-DoF joints): ``check_fixed_base`` names
+the robot in a one-line error (exit 2 from the command line). Supporting it needs the floating
+joint's q_dot = N(q) v in f, a Lie-group NDOB (``core.estimation.ndob_generic`` is Euclidean) and
+tangent-space metrics.
 
 Derivatives: exact. Euclidean robots: Drake's symbolic derivatives of M(q) and C v + g printed as a
 second numba function (``euclidean_jacobian_source``, real arithmetic, one evaluation per RK4
@@ -68,6 +72,28 @@ def velocity_index(plant, joint_name: str, what: str = "robot.actuated_joints") 
     if j.num_velocities() != 1:
         raise ValueError(f"{what}: joint {joint_name!r} has {j.num_velocities()} DoF, need 1")
     return int(j.velocity_start())
+
+
+def check_fixed_base(plant, robot: str, path) -> None:
+    """ValueError (one line naming the robot and its file) unless every joint of the plant is a 1-DoF
+    revolute / prismatic joint on a base fixed to the world (nq == nv: the Euclidean model of this
+    module and the NDOB of ``core.estimation.ndob_generic``). A floating base with or without joints
+    (Drake adds a quaternion floating joint to a body not joined to the world) and multi-DoF joints
+    (ball, planar, ...) are not supported by the generic robot path; the quadrotor's single free body
+    is the built-in ``quadrotor``."""
+    where = f"robot.model: robot {robot!r} ({Path(str(path)).name})"
+    floating = [plant.get_body(b).name() for b in plant.GetFloatingBaseBodies()]
+    if floating:
+        n1 = sum(1 for i in plant.GetJointIndices() if plant.get_joint(i).num_velocities() == 1)
+        raise ValueError(f"{where} has a floating base (body {floating[0]!r}, 6 DoF) with {n1} joint(s): "
+                         "not supported; the generic robot path needs a base welded to the world and 1-DoF "
+                         "revolute / prismatic joints")
+    for i in plant.GetJointIndices():
+        j = plant.get_joint(i)
+        if j.num_velocities() > 1 or j.num_positions() != j.num_velocities():
+            raise ValueError(f"{where}: joint {j.name()!r} is a {j.type_name()} joint ({j.num_positions()} "
+                             f"positions, {j.num_velocities()} velocities): not supported; the generic robot path "
+                             "needs 1-DoF revolute / prismatic joints")
 
 
 def actuation_matrix(plant, actuated_joints=None, matrix=None) -> np.ndarray:

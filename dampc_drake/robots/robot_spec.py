@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..models.mbp_model import euclidean_model, load_plant, ndob_dynamics, velocity_index
+from ..models.mbp_model import check_fixed_base, euclidean_model, load_plant, ndob_dynamics, velocity_index
 from .catalog import BUILTIN_DEFAULTS, model_path
 
 
@@ -45,6 +45,7 @@ def resolve(doc) -> RobotSpec:
         data["disturbance"] = [c if isinstance(c, dict) else c.model_dump() for c in data["disturbance"]]
     path = model_path(doc.model if doc.model is not None else doc.name)
     plant = load_plant(path)
+    check_fixed_base(plant, doc.name, path)
     nq, nv = plant.num_positions(), plant.num_velocities()
     if "actuation_matrix" in data:
         data.pop("actuated_joints", None)
