@@ -361,12 +361,17 @@ def _compile_source(src: str, name: str):
     return njit(ns[name])
 
 
-def euclidean_model(plant, u_lo, u_hi, actuated_joints=None, actuation=None, name: str = "robot"):
-    """``ContinuousModel`` of a Euclidean plant (nd = nv generalized-force disturbance)."""
+def euclidean_model(plant, u_lo, u_hi, actuated_joints=None, actuation=None, name: str = "robot",
+                    jacobians: str = "analytic"):
+    """``ContinuousModel`` of a Euclidean plant (nd = nv generalized-force disturbance). ``jacobians``:
+    "analytic" (``euclidean_jacobian_source``) or "complex_step" (through f; the comparison of
+    ``benchmarks/robots.py``)."""
+    if jacobians not in ("analytic", "complex_step"):
+        raise ValueError(f"jacobians must be 'analytic' or 'complex_step', got {jacobians!r}")
     B = actuation_matrix(plant, actuated_joints, actuation)
     terms = _symbolic_terms(plant)
     f = cached_kernels(_EUCLIDEAN_PRELUDE, euclidean_source(plant, B, terms=terms),
-                       euclidean_jacobian_source(plant, B, terms=terms))
+                       euclidean_jacobian_source(plant, B, terms=terms) if jacobians == "analytic" else None)
     nv = plant.num_velocities()
     m = ContinuousModel(f, 2 * nv, B.shape[1], nv, u_lo, u_hi, quat=-1, name=name)
     m.B, m.nq, m.nv = B, nv, nv

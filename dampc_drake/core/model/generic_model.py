@@ -104,10 +104,10 @@ def tangent_in(x, quat, ndx):
     for i in range(quat):
         E[i, i] = 1.0
     qw, qx, qy, qz = x[quat], x[quat + 1], x[quat + 2], x[quat + 3]
-    Q = 0.5 * np.array([[-qx, -qy, -qz], [qw, -qz, qy], [qz, qw, -qx], [-qy, qx, qw]])
+    Q = ((-qx, -qy, -qz), (qw, -qz, qy), (qz, qw, -qx), (-qy, qx, qw))
     for i in range(4):
         for j in range(3):
-            E[quat + i, quat + j] = Q[i, j]
+            E[quat + i, quat + j] = 0.5 * Q[i][j]
     for i in range(quat + 4, nx):
         E[i, i - 1] = 1.0
     return E
@@ -121,13 +121,20 @@ def rk4_jac_into(f, x, u, d, dt, quat, ndx, want_d, xn, out, S, acc, dk, T, xs, 
     Returns False (xn and out NaN) when the quaternion block is not normalisable."""
     nx, nu, nd = x.shape[0], u.shape[0], d.shape[0]
     ncol = ndx + nu + nd
-    S[:, :] = 0.0
+    # plain loops instead of slice assignments, BLAS products and array literals throughout:
+    # the same arithmetic, much less for numba to compile
+    for i in range(nx):
+        for j in range(ncol):
+            S[i, j] = 0.0
+            acc[i, j] = 0.0
     if quat < 0:
         for i in range(nx):
             S[i, i] = 1.0
     else:
-        S[:, :ndx] = tangent_in(x, quat, ndx)
-    acc[:, :] = 0.0
+        E = tangent_in(x, quat, ndx)
+        for i in range(nx):
+            for j in range(ndx):
+                S[i, j] = E[i, j]
     for s in range(4):
         c = 0.0 if s == 0 else (dt if s == 3 else 0.5 * dt)
         w = 2.0 if (s == 1 or s == 2) else 1.0
@@ -162,21 +169,37 @@ def rk4_jac_into(f, x, u, d, dt, quat, ndx, want_d, xn, out, S, acc, dk, T, xs, 
         return True
     nq = np.sqrt(xn[quat] ** 2 + xn[quat + 1] ** 2 + xn[quat + 2] ** 2 + xn[quat + 3] ** 2)
     if not (nq > 0.0 and np.isfinite(nq)):
-        xn[:] = np.nan
-        out[:, :] = np.nan
+        for i in range(nx):
+            xn[i] = np.nan
+        for i in range(ndx):
+            for j in range(ncol):
+                out[i, j] = np.nan
         return False
     for i in range(quat, quat + 4):
         xn[i] /= nq
-    qn = xn[quat:quat + 4]
-    Ep = 2.0 * np.array([[-qn[1], qn[0], qn[3], -qn[2]], [-qn[2], -qn[3], qn[0], qn[1]],
-                         [-qn[3], qn[2], -qn[1], qn[0]]])  # 4 E(qn)^T
-    Pn = np.eye(4) - np.outer(qn, qn)
-    P = (Ep @ Pn) / nq
+    q0, q1, q2, q3 = xn[quat], xn[quat + 1], xn[quat + 2], xn[quat + 3]
+    qn = (q0, q1, q2, q3)
+    # P = 4 E(qn)^T (I - qn qn^T) / |q| (3, 4); loops, no BLAS call (numba compiles those slowly)
+    Ep = ((-q1, q0, q3, -q2), (-q2, -q3, q0, q1), (-q3, q2, -q1, q0))
+    P = np.empty((3, 4))
+    for i in range(3):
+        for j in range(4):
+            acc = 0.0
+            for m in range(4):
+                acc += 2.0 * Ep[i][m] * ((1.0 if m == j else 0.0) - qn[m] * qn[j])
+            P[i, j] = acc / nq
     for i in range(quat):
-        out[i] = T[i]
-    out[quat:quat + 3] = P @ T[quat:quat + 4]
+        for j in range(ncol):
+            out[i, j] = T[i, j]
+    for i in range(3):
+        for j in range(ncol):
+            acc = 0.0
+            for m in range(4):
+                acc += P[i, m] * T[quat + m, j]
+            out[quat + i, j] = acc
     for i in range(quat + 4, nx):
-        out[i - 1] = T[i]
+        for j in range(ncol):
+            out[i - 1, j] = T[i, j]
     return True
 
 
@@ -190,7 +213,15 @@ def rk4_step_jac(f, x, u, d, dt, quat, ndx, want_d=True):
     out = np.empty((ndx, ncol))
     rk4_jac_into(f, x, u, d, dt, quat, ndx, want_d, xn, out, np.empty((nx, ncol)), np.empty((nx, ncol)),
                  np.zeros((nx, ncol)), np.empty((nx, ncol)), np.empty(nx), np.zeros((4, nx)))
-    return xn, out[:, :ndx].copy(), out[:, ndx:ndx + nu].copy(), out[:, ndx + nu:].copy()
+    A = np.empty((ndx, ndx)); B = np.empty((ndx, nu)); Bd = np.empty((ndx, nd))
+    for i in range(ndx):
+        for j in range(ndx):
+            A[i, j] = out[i, j]
+        for j in range(nu):
+            B[i, j] = out[i, ndx + j]
+        for j in range(nd):
+            Bd[i, j] = out[i, ndx + nu + j]
+    return xn, A, B, Bd
 
 
 @njit(cache=True)
