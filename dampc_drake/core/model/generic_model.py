@@ -266,23 +266,29 @@ def rollout(f, x0, U, d, dt, quat):
 
 
 @njit(cache=True)
-def linearize(f, X, U, d, dt, quat, ndx):
-    """A (N, ndx, ndx), B (N, ndx, nu) along (X, U): all knots in one call, one workspace."""
+def jacobians(f, X, U, d, dt, quat, ndx, want_d):
+    """(X_next (N, nx), A (N, ndx, ndx), B (N, ndx, nu), Bd (N, ndx, nd)): the RK4 step of every knot
+    (X[k], U[k]), k < N = len(U), and its exact tangent Jacobians (``rk4_jac_into``), all in one
+    call with one workspace (Bd zero unless ``want_d``). The solver's linearisation and the
+    single-step Jacobians both come through here: one compiled entry point per robot."""
     N, nu = U.shape
     nx, nd = X.shape[1], d.shape[0]
     ncol = ndx + nu + nd
-    A = np.empty((N, ndx, ndx)); B = np.empty((N, ndx, nu))
-    xn = np.empty(nx); out = np.empty((ndx, ncol))
+    Xn = np.empty((N, nx))
+    A = np.empty((N, ndx, ndx)); B = np.empty((N, ndx, nu)); Bd = np.empty((N, ndx, nd))
+    out = np.empty((ndx, ncol))
     S = np.empty((nx, ncol)); acc = np.empty((nx, ncol)); dk = np.zeros((nx, ncol)); T = np.empty((nx, ncol))
     xs = np.empty(nx); ks = np.zeros((4, nx))
     for k in range(N):
-        rk4_jac_into(f, X[k], U[k], d, dt, quat, ndx, False, xn, out, S, acc, dk, T, xs, ks)
+        rk4_jac_into(f, X[k], U[k], d, dt, quat, ndx, want_d, Xn[k], out, S, acc, dk, T, xs, ks)
         for i in range(ndx):
             for j in range(ndx):
                 A[k, i, j] = out[i, j]
             for j in range(nu):
                 B[k, i, j] = out[i, ndx + j]
-    return A, B
+            for j in range(nd):
+                Bd[k, i, j] = out[i, ndx + nu + j]
+    return Xn, A, B, Bd
 
 
 @njit(cache=True)
@@ -338,14 +344,14 @@ class BoundKernels:
     def rollout(self, x0, U, d, dt, quat):
         return rollout(self.f, x0, U, d, dt, quat)
 
-    def linearize(self, X, U, d, dt, quat, ndx):
-        return linearize(self.f, X, U, d, dt, quat, ndx)
+    def jacobians(self, X, U, d, dt, quat, ndx, want_d):
+        return jacobians(self.f, X, U, d, dt, quat, ndx, want_d)
 
     def forward(self, *args):
         return forward(self.f, *args)
 
 
-_KERNELS = ("cs_jacobian", "rk4_jac_into", "rk4_step", "rk4_step_jac", "rollout", "linearize", "forward")
+_KERNELS = ("cs_jacobian", "rk4_jac_into", "rk4_step", "rk4_step_jac", "rollout", "jacobians", "forward")
 
 
 def _kernel_sources() -> str:
@@ -396,7 +402,9 @@ def cached_kernels(prelude: str, f_source: str, jac_source: str | None = None):
     the complex step. The file name hashes the source, this module's own source and the numba
     version (numba does not invalidate a cached caller when a callee changes). Returns the module
     (attributes ``f``, ``fjac``, ``cs_jacobian``, ``rk4_step``, ``rk4_step_jac``, ``rollout``,
-    ``linearize``, ``forward``: the kernels above without their first argument)."""
+    ``jacobians``, ``forward``: the kernels above without their first argument; the models and
+    the OCP call only ``rollout``, ``jacobians`` and ``forward``, so that numba compiles three
+    entry points per robot)."""
     body = ("import numpy as np\nfrom numba import njit\n"
             "from dampc_drake.core.model.generic_model import H_CS, _normalise, tangent_in, difference, _gain_row\n"
             + prelude + "\n\n@njit(cache=True)\n" + f_source
@@ -461,14 +469,18 @@ class ContinuousModel:
         return self.kern.cs_jacobian(np.asarray(x, float), np.asarray(u, float), d, True)
 
     def step(self, x, u, dt, d=None):
+        """One RK4 step (the kernels' ``rollout`` over one knot)."""
         d = np.zeros(self.nd) if d is None else np.asarray(d, float)
-        return self.kern.rk4_step(np.asarray(x, float), np.asarray(u, float), d, float(dt), self.quat)
+        U = np.array(u, dtype=float).reshape(1, self.nu)
+        return self.kern.rollout(np.asarray(x, float), U, d, float(dt), self.quat)[1].copy()
 
     def step_jacobians(self, x, u, dt, d=None):
-        """(x_next, A, B, Bd) in tangent coordinates."""
+        """(x_next, A, B, Bd) in tangent coordinates (the kernels' ``jacobians`` at one knot)."""
         d = np.zeros(self.nd) if d is None else np.asarray(d, float)
-        return self.kern.rk4_step_jac(np.asarray(x, float), np.asarray(u, float), d, float(dt), self.quat, self.ndx,
-                                      True)
+        X = np.array(x, dtype=float).reshape(1, self.nx)
+        U = np.array(u, dtype=float).reshape(1, self.nu)
+        Xn, A, B, Bd = self.kern.jacobians(X, U, d, float(dt), self.quat, self.ndx, True)
+        return Xn[0], A[0], B[0], Bd[0]
 
     def difference(self, x0, x1):
         return difference(np.asarray(x0, float), np.asarray(x1, float), self.quat)

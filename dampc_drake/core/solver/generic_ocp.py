@@ -132,12 +132,14 @@ class ManifoldOcp:
 
     # -- dynamics
     def step(self, x, u):
-        return self.robot.kern.rk4_step(np.asarray(x, float), np.asarray(u, float), self.d, self.dt, self.robot.quat)
+        U = np.array(u, dtype=float).reshape(1, self.nu)
+        return self.robot.kern.rollout(np.asarray(x, float), U, self.d, self.dt, self.robot.quat)[1].copy()
 
     def step_jacobians(self, x, u):
-        _, A, B, _ = self.robot.kern.rk4_step_jac(np.asarray(x, float), np.asarray(u, float), self.d, self.dt,
-                                     self.robot.quat, self.ndx, False)
-        return A, B
+        X = np.array(x, dtype=float).reshape(1, self.nx)
+        U = np.array(u, dtype=float).reshape(1, self.nu)
+        _, A, B, _ = self.robot.kern.jacobians(X, U, self.d, self.dt, self.robot.quat, self.ndx, False)
+        return A[0], B[0]
 
     def rollout(self, U):
         return self.robot.kern.rollout(self.x0, np.ascontiguousarray(U, dtype=float), self.d, self.dt, self.robot.quat)
@@ -162,7 +164,7 @@ class ManifoldOcp:
         return _BOX_JACOBIANS[key]
 
     def derivatives(self, X, U) -> Derivatives:
-        A, B = self.robot.kern.linearize(X, U, self.d, self.dt, self.robot.quat, self.ndx)
+        _, A, B, _ = self.robot.kern.jacobians(X, U, self.d, self.dt, self.robot.quat, self.ndx, False)
         lx, lu, lxx, luu, lux, VxN, VxxN = self.cost_fn.derivatives(X, U)
         cx, cu = self._box_jacobians()
         return Derivatives(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, self.constraints(X, U), cx, cu)
