@@ -1,5 +1,6 @@
 """Model interface and MultibodyPlant models: the Protocol on every model, the quadrotor from a
-URDF against the analytic quadrotor, Jacobians against finite differences on three robots, the
+URDF against the analytic quadrotor, Jacobians against finite differences and the generated
+analytic Jacobians against the complex step on three robots, the
 symbolic dynamics against Drake's own time derivatives, whole solves of the reference path
 against the compiled one, and the generic NDOB converging on the cart-pole and the acrobot."""
 import numpy as np
@@ -105,6 +106,45 @@ def test_jacobians_match_finite_differences(robot, request):
         Af, Bf = _fd_step_jacobians(model, x, u, 0.02)
         assert np.max(np.abs(A - Af)) < 1e-6 * max(1.0, np.max(np.abs(A))), f"{robot}: A vs FD {np.max(np.abs(A - Af)):.3g}"
         assert np.max(np.abs(B - Bf)) < 1e-6 * max(1.0, np.max(np.abs(B))), f"{robot}: B vs FD {np.max(np.abs(B - Bf)):.3g}"
+
+
+@pytest.mark.parametrize("robot", ["quad", "cart_pole", "acrobot"])
+def test_analytic_jacobians_equal_complex_step(robot, request):
+    """The generated real-arithmetic Jacobians of f (Drake's symbolic derivatives for the Euclidean
+    robots, the written-out free-body ones) against the complex step through the same f, at random
+    states (quaternions of norm 0.8-1.2: f is used off the unit sphere inside RK4)."""
+    fx = request.getfixturevalue(robot)
+    model = fx if robot == "quad" else fx[1]
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        if robot == "quad":
+            x, u = _random_quad_state(rng), rng.uniform(1.0, 9.0, 4)
+            x[3:7] *= rng.uniform(0.8, 1.2)
+        else:
+            x, u = rng.normal(0.0, 1.0, model.nx), rng.normal(0.0, 2.0, model.nu)
+        d = rng.normal(0.0, 1.0, model.nd)
+        ana, cs = model.continuous_jacobians(x, u, d), model.complex_step_jacobians(x, u, d)
+        for name, a, c in zip(("x_dot", "Fx", "Fu", "Fd"), ana, cs):
+            err = float(np.max(np.abs(a - c)))
+            assert err <= 1e-12 * max(1.0, float(np.max(np.abs(c)))), f"{robot}: {name} analytic vs complex step {err:.3g}"
+        np.testing.assert_array_equal(ana[0], model.continuous(x, u, d))
+
+
+def test_array_elimination_path_is_bit_identical_to_unrolled(acrobot):
+    """Above ``UNROLL_MAX_NV`` velocities the generated code solves with arrays (``_solve_spd``,
+    ``_solve_spd_columns``) instead of scalar locals: the same operations in the same order, so the
+    acrobot's f and Jacobians from the array path equal the model's bit for bit."""
+    from dampc_drake.models.mbp_model import compile_source, euclidean_jacobian_source, euclidean_source
+
+    plant, model = acrobot
+    f = compile_source(euclidean_source(plant, model.B, unroll=False))
+    fjac = compile_source(euclidean_jacobian_source(plant, model.B, unroll=False), "fjac")
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        x, u, d = rng.normal(size=4), rng.normal(size=1), rng.normal(size=2)
+        np.testing.assert_array_equal(f(x, u, d), model.continuous(x, u, d))
+        for a, b in zip(fjac(x, u, d, True), model.continuous_jacobians(x, u, d)):
+            np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("robot", ["cart_pole", "acrobot"])

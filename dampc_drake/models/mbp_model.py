@@ -405,7 +405,7 @@ def free_body_function(m: float, J: np.ndarray, g: float, W: np.ndarray, body_di
     arr = lambda a: "np.array(" + repr(np.asarray(a, float).tolist()) + ")"  # noqa: E731 - repr round-trips
     prelude = (f"m = {float(m)!r}\ng = {float(g)!r}\nnu = {W.shape[1]}\nbody = {bool(body_disturbance)}\n"
                f"J = {arr(J)}\nJinv = {arr(np.linalg.inv(J))}\nW = {arr(W)}\n")
-    return cached_kernels(prelude, _FREE_BODY_F)
+    return cached_kernels(prelude, _FREE_BODY_F, _FREE_BODY_JAC)
 
 
 _FREE_BODY_F = '''\
@@ -448,6 +448,112 @@ def f(x, u, d):
     for i in range(3):
         out[10 + i] = Jinv[i, 0] * tau0 + Jinv[i, 1] * tau1 + Jinv[i, 2] * tau2
     return out
+'''
+
+
+# The Jacobians of ``_FREE_BODY_F`` with respect to the raw state (p, q, v, w), u and d, written out
+# (real arithmetic; the complex step through f is the check, ``tests/test_robot_models.py``):
+# d(R v)/dq_j = (dR/dq_j) v, d(R^T f)/dq_j = (dR/dq_j)^T f, d(w x v)/dv = [w]x, d(w x v)/dw = -[v]x,
+# d(w x Jw)/dw = [w]x J - [Jw]x, q_dot = 1/2 q (x) (0, w).
+_FREE_BODY_JAC = '''\
+def fjac(x, u, d, want_d=True):
+    xd = f(x, u, d)
+    Fx = np.zeros((13, 13)); Fu = np.zeros((13, nu)); Fd = np.zeros((13, 6))
+    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    R = np.empty((3, 3))
+    R[0, 0] = 1 - 2 * (qy * qy + qz * qz); R[0, 1] = 2 * (qx * qy - qw * qz); R[0, 2] = 2 * (qx * qz + qw * qy)
+    R[1, 0] = 2 * (qx * qy + qw * qz); R[1, 1] = 1 - 2 * (qx * qx + qz * qz); R[1, 2] = 2 * (qy * qz - qw * qx)
+    R[2, 0] = 2 * (qx * qz - qw * qy); R[2, 1] = 2 * (qy * qz + qw * qx); R[2, 2] = 1 - 2 * (qx * qx + qy * qy)
+    dR = np.empty((4, 3, 3))  # dR / d(qw, qx, qy, qz)
+    dR[0, 0, 0] = 0.0; dR[0, 0, 1] = -2 * qz; dR[0, 0, 2] = 2 * qy
+    dR[0, 1, 0] = 2 * qz; dR[0, 1, 1] = 0.0; dR[0, 1, 2] = -2 * qx
+    dR[0, 2, 0] = -2 * qy; dR[0, 2, 1] = 2 * qx; dR[0, 2, 2] = 0.0
+    dR[1, 0, 0] = 0.0; dR[1, 0, 1] = 2 * qy; dR[1, 0, 2] = 2 * qz
+    dR[1, 1, 0] = 2 * qy; dR[1, 1, 1] = -4 * qx; dR[1, 1, 2] = -2 * qw
+    dR[1, 2, 0] = 2 * qz; dR[1, 2, 1] = 2 * qw; dR[1, 2, 2] = -4 * qx
+    dR[2, 0, 0] = -4 * qy; dR[2, 0, 1] = 2 * qx; dR[2, 0, 2] = 2 * qw
+    dR[2, 1, 0] = 2 * qx; dR[2, 1, 1] = 0.0; dR[2, 1, 2] = 2 * qz
+    dR[2, 2, 0] = -2 * qw; dR[2, 2, 1] = 2 * qz; dR[2, 2, 2] = -4 * qy
+    dR[3, 0, 0] = -4 * qz; dR[3, 0, 1] = -2 * qw; dR[3, 0, 2] = 2 * qx
+    dR[3, 1, 0] = 2 * qw; dR[3, 1, 1] = -4 * qz; dR[3, 1, 2] = 2 * qy
+    dR[3, 2, 0] = 2 * qx; dR[3, 2, 1] = 2 * qy; dR[3, 2, 2] = 0.0
+    v = (x[7], x[8], x[9])
+    w = (x[10], x[11], x[12])
+    if body:  # world gravity only, no world wrench
+        fw = (0.0, 0.0, -m * g)
+        tw = (0.0, 0.0, 0.0)
+    else:
+        fw = (d[0], d[1], d[2] - m * g)
+        tw = (d[3], d[4], d[5])
+    # position rows: R v
+    for i in range(3):
+        for j in range(4):
+            acc = 0.0
+            for k in range(3):
+                acc += dR[j, i, k] * v[k]
+            Fx[i, 3 + j] = acc
+        for k in range(3):
+            Fx[i, 7 + k] = R[i, k]
+    # quaternion rows: 1/2 q (x) (0, w)
+    wx, wy, wz = w
+    Fx[3, 4] = -0.5 * wx; Fx[3, 5] = -0.5 * wy; Fx[3, 6] = -0.5 * wz
+    Fx[4, 3] = 0.5 * wx; Fx[4, 5] = 0.5 * wz; Fx[4, 6] = -0.5 * wy
+    Fx[5, 3] = 0.5 * wy; Fx[5, 4] = -0.5 * wz; Fx[5, 6] = 0.5 * wx
+    Fx[6, 3] = 0.5 * wz; Fx[6, 4] = 0.5 * wy; Fx[6, 5] = -0.5 * wx
+    Fx[3, 10] = -0.5 * qx; Fx[3, 11] = -0.5 * qy; Fx[3, 12] = -0.5 * qz
+    Fx[4, 10] = 0.5 * qw; Fx[4, 11] = -0.5 * qz; Fx[4, 12] = 0.5 * qy
+    Fx[5, 10] = 0.5 * qz; Fx[5, 11] = 0.5 * qw; Fx[5, 12] = -0.5 * qx
+    Fx[6, 10] = -0.5 * qy; Fx[6, 11] = 0.5 * qx; Fx[6, 12] = 0.5 * qw
+    # velocity rows: (W_f u + R^T f_W) / m - w x v (body: + d_f / m)
+    vx, vy, vz = v
+    Fx[7, 8] = wz; Fx[7, 9] = -wy; Fx[8, 7] = -wz; Fx[8, 9] = wx; Fx[9, 7] = wy; Fx[9, 8] = -wx
+    Fx[7, 11] = -vz; Fx[7, 12] = vy; Fx[8, 10] = vz; Fx[8, 12] = -vx; Fx[9, 10] = -vy; Fx[9, 11] = vx
+    Jw = np.empty(3)
+    for i in range(3):
+        Jw[i] = J[i, 0] * wx + J[i, 1] * wy + J[i, 2] * wz
+    # d tau / dw = [Jw]x - [w]x J
+    Tw = np.empty((3, 3))
+    Sw = ((0.0, -wz, wy), (wz, 0.0, -wx), (-wy, wx, 0.0))
+    Sj = ((0.0, -Jw[2], Jw[1]), (Jw[2], 0.0, -Jw[0]), (-Jw[1], Jw[0], 0.0))
+    for i in range(3):
+        for j in range(3):
+            acc = Sj[i][j]
+            for k in range(3):
+                acc -= Sw[i][k] * J[k, j]
+            Tw[i, j] = acc
+    for i in range(3):
+        for j in range(4):
+            af = 0.0
+            for k in range(3):
+                af += dR[j, k, i] * fw[k]
+            Fx[7 + i, 3 + j] = af / m
+        for j in range(nu):
+            Fu[7 + i, j] = W[i, j] / m
+    # angular rows: Jinv (-(w x Jw) + W_t u + R^T t_W) (body: + d_t)
+    for j in range(4):
+        at = np.empty(3)
+        for i in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += dR[j, k, i] * tw[k]
+            at[i] = acc
+        for i in range(3):
+            Fx[10 + i, 3 + j] = Jinv[i, 0] * at[0] + Jinv[i, 1] * at[1] + Jinv[i, 2] * at[2]
+    for i in range(3):
+        for j in range(3):
+            Fx[10 + i, 10 + j] = Jinv[i, 0] * Tw[0, j] + Jinv[i, 1] * Tw[1, j] + Jinv[i, 2] * Tw[2, j]
+        for j in range(nu):
+            Fu[10 + i, j] = Jinv[i, 0] * W[3, j] + Jinv[i, 1] * W[4, j] + Jinv[i, 2] * W[5, j]
+    if want_d:
+        for i in range(3):
+            for j in range(3):
+                if body:
+                    Fd[7 + i, j] = (1.0 if i == j else 0.0) / m
+                    Fd[10 + i, 3 + j] = Jinv[i, j]
+                else:
+                    Fd[7 + i, j] = R[j, i] / m
+                    Fd[10 + i, 3 + j] = Jinv[i, 0] * R[j, 0] + Jinv[i, 1] * R[j, 1] + Jinv[i, 2] * R[j, 2]
+    return xd, Fx, Fu, Fd
 '''
 
 
