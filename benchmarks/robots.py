@@ -7,8 +7,9 @@ quadrotor through the generic path against the analytic path.
   Jacobian generated from Drake's symbolic derivatives (``models.mbp_model.euclidean_jacobian_source``,
   what the MPC uses), the complex step through the generated f, central finite differences of
   Drake float evaluations, Drake ``AutoDiffXd`` (M and h only).
-* warm MPC step (``core.control.robot_mpc.RobotMpc``, 100 Hz, knots of 0.04 s) at N = 20, 25, 50:
-  median / p95 solve time and mean iterations over 300 ticks of the model's own 1 kHz RK4 loop,
+* warm MPC step (``core.control.robot_mpc.RobotMpc``, 100 Hz, a 1 s horizon as the robot scenarios:
+  N = 20, 25, 50 knots of 1/N s; N = 25 is the scenarios' 25 x 0.04 s): median / p95 solve time,
+  mean iterations and time per iteration over 300 ticks of the model's own 1 kHz RK4 loop,
   with the analytic Jacobians and with the complex-step ones, the two interleaved tick by tick
   in this process (same states: the first model's plan is applied, the second solves the same
   problem from its own warm start).
@@ -76,10 +77,10 @@ def derivative_options(spec, n=2000):
             "drake_central_fd_us": _t(fd, n // 10), "drake_autodiff_M_h_only_us": _t(ad, n // 10)}
 
 
-def warm_mpc_ab(spec, model_cs, N, dt=0.04, period=0.01, ticks=300):
+def warm_mpc_ab(spec, model_cs, N, horizon=1.0, period=0.01, ticks=300):
     """Warm MPC step with the analytic (A) and the complex-step (B) Jacobians, interleaved."""
     from dampc_drake.core.control.robot_mpc import RobotMpc, RobotMpcSettings
-    S = RobotMpcSettings(N=N, knot_dt=dt, period=period)
+    S = RobotMpcSettings(N=N, knot_dt=horizon / N, period=period)
     mpcs = {"analytic": RobotMpc(spec.model, S, spec.x_ref, spec.Q, spec.R, spec.QN),
             "complex_step": RobotMpc(model_cs, S, spec.x_ref, spec.Q, spec.R, spec.QN)}
     x = spec.x0.copy()
@@ -98,10 +99,11 @@ def warm_mpc_ab(spec, model_cs, N, dt=0.04, period=0.01, ticks=300):
         du = max(du, float(np.max(np.abs(last["analytic"] - last["complex_step"]))))
         for _ in range(int(round(period / 1e-3))):
             x = spec.model.step(x, last["analytic"], 1e-3)
-    out = {"N": N}
+    out = {"N": N, "knot_dt": S.knot_dt}
     for name in mpcs:
         out[name] = {"median_ms": float(np.median(times[name])), "p95_ms": float(np.percentile(times[name], 95)),
-                     "mean_iterations": float(np.mean(iters[name]))}
+                     "mean_iterations": float(np.mean(iters[name])),
+                     "ms_per_iteration": float(np.sum(times[name]) / max(1, np.sum(iters[name])))}
     out["ratio_complex_step_over_analytic"] = out["complex_step"]["median_ms"] / out["analytic"]["median_ms"]
     out["max_input_difference"] = du
     return out

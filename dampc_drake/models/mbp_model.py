@@ -7,7 +7,8 @@ Two kinds of robot:
   (or given), ``b`` the joints' damping and ``d`` (nv,) a generalized force (the NDOB's d of
   eq. 13-18). M(q) and C v + g are taken from the plant *symbolically* once (``ToSymbolic``,
   ``CalcMassMatrix``, ``CalcBiasTerm - CalcGravityGeneralizedForces``: Drake's tau_g sits on the
-  right) and printed as a numba function, v_dot = M^-1 (...) by ``np.linalg.solve``.
+  right) and printed as a numba function, v_dot = M^-1 (...) by Gaussian elimination written out
+  on scalar locals (``_factor_lines``; arrays and ``_solve_spd`` above ``UNROLL_MAX_NV`` velocities).
 * **Free body** (the plant is a single floating rigid body, quaternion base): Newton-Euler in the
   body frame with the plant's mass, inertia and gravity, x = (p_W, q_WB, v_B, w_B) as
   ``core.model.quadrotor``; inputs act through a constant body wrench matrix (6, nu) (rows force xyz,
@@ -18,12 +19,14 @@ the robot in a one-line error (exit 2 from the command line). Supporting it need
 joint's q_dot = N(q) v in f, a Lie-group NDOB (``core.estimation.ndob_generic`` is Euclidean) and
 tangent-space metrics.
 
-Derivatives: exact. Euclidean robots: Drake's symbolic derivatives of M(q) and C v + g printed as a
-second numba function (``euclidean_jacobian_source``, real arithmetic, one evaluation per RK4
-stage); the free body: the complex step through the generated code (``core.model.generic_model``). The
-alternatives measured in ``benchmarks/robots.py`` are the complex step on the Euclidean code,
-Drake's ``AutoDiffXd`` plant and central finite differences of Drake float evaluations. Integrator: RK4 (``core.model.generic_model``), as the
-quadrotor model, so that a quadrotor described by a URDF reproduces ``core.model.quadrotor``.
+Derivatives: exact, in real arithmetic, one evaluation per RK4 stage. Euclidean robots: Drake's
+symbolic derivatives of M(q) and C v + g printed as a second numba function
+(``euclidean_jacobian_source``); the free body: its Jacobians written out (``_FREE_BODY_JAC``).
+Both are checked against the complex step through f (``core.model.generic_model.cs_jacobian``,
+``ContinuousModel.complex_step_jacobians``). The alternatives measured in ``benchmarks/robots.py``
+are that complex step, Drake's ``AutoDiffXd`` plant and central finite differences of Drake float
+evaluations. Integrator: RK4 (``core.model.generic_model``), as the quadrotor model, so that a
+quadrotor described by a URDF reproduces ``core.model.quadrotor``.
 """
 from __future__ import annotations
 

@@ -1,11 +1,15 @@
 """A robot as a continuous model x_dot = f(x, u, d), discretised by RK4, with exact tangent-space
-Jacobians by the complex step (numba; no Drake here).
+Jacobians (numba; no Drake here).
 
 ``f(x, u, d) -> x_dot`` is a numba-compiled function of arrays x (nx,), u (nu,), d (nd,) that is
 *analytic* (sums, products, quotients, sin / cos, ``np.linalg.solve``; no abs, comparisons or
-normalisation inside): the kernels call it with complex arrays and read the Jacobian column j
-as Im f(x + i h e_j) / h with h = 1e-30 (complex-step derivative: no subtractive cancellation,
-so the result is exact to round-off, unlike finite differences). ``d`` is the disturbance of the
+normalisation inside). The Jacobians of f come from a generated ``fjac`` in real arithmetic
+when the model has one (``cached_kernels``; ``models.mbp_model`` generates them), else from the
+complex step: f called with complex arrays, the Jacobian column j read as Im f(x + i h e_j) / h
+with h = 1e-30 (no subtractive cancellation, so exact to round-off, unlike finite differences);
+the complex step stays the check of the generated ones. The RK4 kernels are plain loops (no BLAS
+products or slice assignments: numba compiles them several times faster, and they allocate
+nothing per knot). ``d`` is the disturbance of the
 model (eq. 8: a generalized force on the velocities for a Euclidean robot; a world wrench at the
 CoM for a free body).
 
