@@ -2,7 +2,7 @@
 the same closed loop (``closed_loop.simulate``) with the default ``core.control.mpc.MpcController``
 (``core.solver.ocp.QuadrotorOcp``, hand-written quadrotor kernels) and with
 ``core.control.generic_quadrotor.GenericQuadrotorController`` (``ManifoldOcp`` of the free body read from
-``robots/quadrotor.urdf``, complex-step derivatives). Prints, per controller, the largest
+``robots/quadrotor.urdf``, written-out free-body Jacobians). Prints, per controller, the largest
 position difference between the two runs and the median / mean MPC solve time of each path.
 
     python benchmarks/quadrotor_generic.py [--fast] [--controllers vanilla-mpc,da-mpc]
