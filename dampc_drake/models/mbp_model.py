@@ -7,17 +7,26 @@ Two kinds of robot:
   (or given), ``b`` the joints' damping and ``d`` (nv,) a generalized force (the NDOB's d of
   eq. 13-18). M(q) and C v + g are taken from the plant *symbolically* once (``ToSymbolic``,
   ``CalcMassMatrix``, ``CalcBiasTerm - CalcGravityGeneralizedForces``: Drake's tau_g sits on the
-  right) and printed as a numba function, v_dot = M^-1 (...) by ``np.linalg.solve``.
+  right) and printed as a numba function, v_dot = M^-1 (...) by Gaussian elimination written out
+  on scalar locals (``_factor_lines``; arrays and ``_solve_spd`` above ``UNROLL_MAX_NV`` velocities).
 * **Free body** (the plant is a single floating rigid body, quaternion base): Newton-Euler in the
   body frame with the plant's mass, inertia and gravity, x = (p_W, q_WB, v_B, w_B) as
   ``core.model.quadrotor``; inputs act through a constant body wrench matrix (6, nu) (rows force xyz,
   torque xyz, e.g. ``QuadrotorParams.allocation``), the disturbance is a world wrench at the CoM.
-  (A floating base with joints is not supported.)
 
-Derivatives: exact, by the complex step through the generated code (``core.model.generic_model``); the
-alternatives measured in ``benchmarks/robots.py`` are Drake's ``AutoDiffXd`` plant and central
-finite differences of Drake float evaluations. Integrator: RK4 (``core.model.generic_model``), as the
-quadrotor model, so that a quadrotor described by a URDF reproduces ``core.model.quadrotor``.
+A floating base carrying joints is not supported (nor multi-DoF joints): ``check_fixed_base`` names
+the robot in a one-line error (exit 2 from the command line). Supporting it needs the floating
+joint's q_dot = N(q) v in f, a Lie-group NDOB (``core.estimation.ndob_generic`` is Euclidean) and
+tangent-space metrics.
+
+Derivatives: exact, in real arithmetic, one evaluation per RK4 stage. Euclidean robots: Drake's
+symbolic derivatives of M(q) and C v + g printed as a second numba function
+(``euclidean_jacobian_source``); the free body: its Jacobians written out (``_FREE_BODY_JAC``).
+Both are checked against the complex step through f (``core.model.generic_model.cs_jacobian``,
+``ContinuousModel.complex_step_jacobians``). The alternatives measured in ``benchmarks/robots.py``
+are that complex step, Drake's ``AutoDiffXd`` plant and central finite differences of Drake float
+evaluations. Integrator: RK4 (``core.model.generic_model``), as the quadrotor model, so that a
+quadrotor described by a URDF reproduces ``core.model.quadrotor``.
 """
 from __future__ import annotations
 
@@ -30,7 +39,7 @@ from ..core.model.generic_model import ContinuousModel, cached_kernels
 
 # names the generated Euclidean f uses (``euclidean_source``, Drake's printing of Expressions)
 _EUCLIDEAN_PRELUDE = ("from numpy import sin, cos, sqrt, exp\n"
-                      "from dampc_drake.models.mbp_model import _pow as pow, _solve_spd\n")
+                      "from dampc_drake.models.mbp_model import _pow as pow, _solve_spd, _solve_spd_columns\n")
 
 
 def load_plant(path, time_step: float = 0.0, scene_graph: bool = False):
@@ -68,6 +77,28 @@ def velocity_index(plant, joint_name: str, what: str = "robot.actuated_joints") 
     return int(j.velocity_start())
 
 
+def check_fixed_base(plant, robot: str, path) -> None:
+    """ValueError (one line naming the robot and its file) unless every joint of the plant is a 1-DoF
+    revolute / prismatic joint on a base fixed to the world (nq == nv: the Euclidean model of this
+    module and the NDOB of ``core.estimation.ndob_generic``). A floating base with or without joints
+    (Drake adds a quaternion floating joint to a body not joined to the world) and multi-DoF joints
+    (ball, planar, ...) are not supported by the generic robot path; the quadrotor's single free body
+    is the built-in ``quadrotor``."""
+    where = f"robot.model: robot {robot!r} ({Path(str(path)).name})"
+    floating = [plant.get_body(b).name() for b in plant.GetFloatingBaseBodies()]
+    if floating:
+        n1 = sum(1 for i in plant.GetJointIndices() if plant.get_joint(i).num_velocities() == 1)
+        raise ValueError(f"{where} has a floating base (body {floating[0]!r}, 6 DoF) with {n1} joint(s): "
+                         "not supported; the generic robot path needs a base welded to the world and 1-DoF "
+                         "revolute / prismatic joints")
+    for i in plant.GetJointIndices():
+        j = plant.get_joint(i)
+        if j.num_velocities() > 1 or j.num_positions() != j.num_velocities():
+            raise ValueError(f"{where}: joint {j.name()!r} is a {j.type_name()} joint ({j.num_positions()} "
+                             f"positions, {j.num_velocities()} velocities): not supported; the generic robot path "
+                             "needs 1-DoF revolute / prismatic joints")
+
+
 def actuation_matrix(plant, actuated_joints=None, matrix=None) -> np.ndarray:
     """B (nv, nu): unit columns at the actuated joints' velocities, or ``matrix`` checked for size."""
     nv = plant.num_velocities()
@@ -103,8 +134,8 @@ def _printed(expr, nq: int = 0) -> str:
     return text
 
 
-def euclidean_source(plant, B: np.ndarray, name: str = "f") -> str:
-    """Python source of f(x, u, d) for a Euclidean plant (module docstring)."""
+def _symbolic_terms(plant):
+    """(q, v, M (nv, nv), bias (nv,)) of the plant as Drake Expressions; bias = C(q, v) v - tau_g(q)."""
     import pydrake.symbolic as sym
 
     nq, nv = plant.num_positions(), plant.num_velocities()
@@ -120,20 +151,146 @@ def euclidean_source(plant, B: np.ndarray, name: str = "f") -> str:
     M = ps.CalcMassMatrix(ctx)
     with np.errstate(invalid="ignore"):  # object arrays of Expressions
         bias = ps.CalcBiasTerm(ctx) - ps.CalcGravityGeneralizedForces(ctx)
-    damp = joint_damping(plant)
-    lines = [f"def {name}(x, u, d):"]
-    lines += [f"    q{i} = x[{i}]" for i in range(nq)] + [f"    v{i} = x[{nq + i}]" for i in range(nv)]
+    return q, v, M, bias
+
+
+#: up to this many velocities the generated code eliminates M with scalar locals (no arrays, no
+#: allocation but the result); above, with arrays and ``_solve_spd`` / ``_solve_spd_columns``
+#: (same operations in the same order: the two give bit-identical results)
+UNROLL_MAX_NV = 6
+
+
+def _mass_and_forces(nq, nv, M, bias, B, damp) -> list:
+    """Source lines computing q_i, v_i, sin / cos of q_i and the scalars M{i}_{j} of M and h{i} of
+    h = B u + d - bias - b v."""
+    lines = [f"    q{i} = x[{i}]" for i in range(nq)] + [f"    v{i} = x[{nq + i}]" for i in range(nv)]
     lines += [f"    s_q{i} = np.sin(q{i})\n    c_q{i} = np.cos(q{i})" for i in range(nq)]
-    lines += ["    z = 0.0 * x[0]", f"    M = np.zeros(({nv}, {nv})) + z", f"    h = np.zeros({nv}) + z"]
     for i in range(nv):
         for j in range(nv):
-            lines.append(f"    M[{i}, {j}] = {_printed(M[i, j], nq)}")
+            lines.append(f"    M{i}_{j} = {_printed(M[i, j], nq)}")
     for i in range(nv):
         act = " + ".join(f"{B[i, j]!r} * u[{j}]" for j in range(B.shape[1]) if B[i, j] != 0.0) or "0.0"
-        lines.append(f"    h[{i}] = {act} + d[{i}] - ({_printed(bias[i], nq)}) - {damp[i]!r} * v{i}")
-    lines += ["    a = _solve_spd(M, h)", "    out = np.empty_like(x)"]
-    lines += [f"    out[{i}] = v{i}" for i in range(nv)] + [f"    out[{nv + i}] = a[{i}]" for i in range(nv)]
+        lines.append(f"    h{i} = {act} + d[{i}] - ({_printed(bias[i], nq)}) - {damp[i]!r} * v{i}")
+    return lines
+
+
+def _factor_lines(n) -> list:
+    """Forward elimination of the scalars M{i}_{j} (the loop of ``_solve_spd``, unrolled):
+    multipliers r{i}_{k}, upper triangle left in M{i}_{j} (j >= i)."""
+    lines = []
+    for k in range(n):
+        for i in range(k + 1, n):
+            lines.append(f"    r{i}_{k} = M{i}_{k} / M{k}_{k}")
+            lines += [f"    M{i}_{j} = M{i}_{j} - r{i}_{k} * M{k}_{j}" for j in range(k + 1, n)]
+    return lines
+
+
+def _substitute_lines(n, col) -> list:
+    """Solve for one right-hand side held in the scalars ``col[i]`` (overwritten with the solution),
+    after ``_factor_lines``: the substitutions of ``_solve_spd``, unrolled."""
+    lines = []
+    for k in range(n):
+        lines += [f"    {col[i]} = {col[i]} - r{i}_{k} * {col[k]}" for i in range(k + 1, n)]
+    for i in range(n - 1, -1, -1):
+        rest = "".join(f" - M{i}_{j} * {col[j]}" for j in range(i + 1, n))
+        lines.append(f"    {col[i]} = ({col[i]}{rest}) / M{i}_{i}")
+    return lines
+
+
+def _as_arrays(nv) -> list:
+    """Lines packing the scalars M{i}_{j}, h{i} into arrays M, h (complex-step safe)."""
+    lines = ["    z = 0.0 * x[0]", f"    M = np.zeros(({nv}, {nv})) + z", f"    h = np.zeros({nv}) + z"]
+    lines += [f"    M[{i}, {j}] = M{i}_{j}" for i in range(nv) for j in range(nv)]
+    return lines + [f"    h[{i}] = h{i}" for i in range(nv)]
+
+
+def euclidean_source(plant, B: np.ndarray, name: str = "f", terms=None, unroll: bool | None = None) -> str:
+    """Python source of f(x, u, d) for a Euclidean plant (module docstring). ``terms``: the result
+    of ``_symbolic_terms`` (computed when None); ``unroll``: scalar elimination (default: nv <=
+    ``UNROLL_MAX_NV``)."""
+    q, v, M, bias = _symbolic_terms(plant) if terms is None else terms
+    nq, nv = len(q), len(v)
+    unroll = nv <= UNROLL_MAX_NV if unroll is None else unroll
+    lines = [f"def {name}(x, u, d):"] + _mass_and_forces(nq, nv, M, bias, B, joint_damping(plant))
+    if unroll:
+        lines += _factor_lines(nv) + [f"    a{i} = h{i}" for i in range(nv)]
+        lines += _substitute_lines(nv, [f"a{i}" for i in range(nv)])
+        acc = [f"a{i}" for i in range(nv)]
+    else:
+        lines += _as_arrays(nv) + ["    a = _solve_spd(M, h)"]
+        acc = [f"a[{i}]" for i in range(nv)]
+    lines.append("    out = np.empty_like(x)")
+    lines += [f"    out[{i}] = v{i}" for i in range(nv)] + [f"    out[{nv + i}] = {acc[i]}" for i in range(nv)]
     lines.append("    return out")
+    return "\n".join(lines) + "\n"
+
+
+def euclidean_jacobian_source(plant, B: np.ndarray, name: str = "fjac", terms=None,
+                              unroll: bool | None = None) -> str:
+    """Python source of fjac(x, u, d, want_d) -> (x_dot, Fx, Fu, Fd) for a Euclidean plant, in real
+    arithmetic from Drake's symbolic derivatives (``Expression.Differentiate``) of M(q) and
+    C(q, v) v - tau_g(q): with a = M^-1 h (eq. 8; x_dot bit-identical to ``euclidean_source``),
+    da/dq_k = M^-1 (dh/dq_k - dM/dq_k a), da/dv_k = M^-1 dh/dv_k, da/du = M^-1 B, da/dd = M^-1,
+    every column by the same elimination of M. One evaluation per RK4 stage instead of the
+    1 + nx + nu (+ nd) complex evaluations of ``core.model.generic_model.cs_jacobian``; the two
+    agree to round-off (``tests/test_robot_models.py``). ``terms``, ``unroll``: as
+    ``euclidean_source``."""
+    q, v, M, bias = _symbolic_terms(plant) if terms is None else terms
+    nq, nv = len(q), len(v)
+    nu = B.shape[1]
+    unroll = nv <= UNROLL_MAX_NV if unroll is None else unroll
+    damp = joint_damping(plant)
+    ncol = nq + nv + nu + nv
+    lines = [f"def {name}(x, u, d, want_d=True):"] + _mass_and_forces(nq, nv, M, bias, B, damp)
+    # the right-hand sides before M is factored (dM/dq needs a, solved first)
+    rhs = [["0.0"] * ncol for _ in range(nv)]
+    a_name = (lambda j: f"a{j}") if unroll else (lambda j: f"a[{j}]")  # noqa: E731
+    for i in range(nv):
+        for k in range(nq):
+            terms_ = []
+            dh = -bias[i].Differentiate(q[k])
+            if not dh.EqualTo(0.0):
+                terms_.append(f"({_printed(dh, nq)})")
+            for j in range(nv):
+                dm = M[i, j].Differentiate(q[k])
+                if not dm.EqualTo(0.0):
+                    terms_.append(f"- ({_printed(dm, nq)}) * {a_name(j)}")
+            if terms_:
+                rhs[i][k] = " ".join(terms_)
+        for k in range(nv):
+            dh = -bias[i].Differentiate(v[k])
+            expr = "" if dh.EqualTo(0.0) else f"({_printed(dh, nq)})"
+            if i == k and damp[i] != 0.0:
+                expr += f" - {damp[i]!r}"
+            if expr:
+                rhs[i][nq + k] = expr
+        for j in range(nu):
+            rhs[i][nq + nv + j] = repr(float(B[i, j]))
+        rhs[i][nq + nv + nu + i] = "1.0"
+    nx = nq + nv
+    if unroll:
+        lines += _factor_lines(nv) + [f"    a{i} = h{i}" for i in range(nv)]
+        lines += _substitute_lines(nv, [f"a{i}" for i in range(nv)])
+        for c in range(ncol):
+            lines += [f"    g{i}_{c} = {rhs[i][c]}" for i in range(nv)]
+            lines += _substitute_lines(nv, [f"g{i}_{c}" for i in range(nv)])
+        g = lambda i, c: f"g{i}_{c}"  # noqa: E731
+        acc = [f"a{i}" for i in range(nv)]
+    else:
+        lines += _as_arrays(nv) + ["    a = _solve_spd(M, h)", f"    R = np.empty(({nv}, {ncol}))"]
+        lines += [f"    R[{i}, {c}] = {rhs[i][c]}" for i in range(nv) for c in range(ncol)]
+        lines.append("    G = _solve_spd_columns(M, R)")
+        g = lambda i, c: f"G[{i}, {c}]"  # noqa: E731
+        acc = [f"a[{i}]" for i in range(nv)]
+    lines += [f"    xd = np.empty({nx})", f"    Fx = np.zeros(({nx}, {nx}))", f"    Fu = np.empty(({nx}, {nu}))",
+              f"    Fd = np.zeros(({nx}, {nv}))"]
+    for i in range(nv):
+        lines += [f"    xd[{i}] = v{i}", f"    xd[{nq + i}] = {acc[i]}", f"    Fx[{i}, {nq + i}] = 1.0"]
+        lines += [f"    Fx[{nq + i}, {c}] = {g(i, c)}" for c in range(nx)]
+        lines += [f"    Fu[{i}, {j}] = 0.0\n    Fu[{nq + i}, {j}] = {g(i, nx + j)}" for j in range(nu)]
+    lines.append("    if want_d:")
+    lines += [f"        Fd[{nq + i}, {j}] = {g(i, nx + nu + j)}" for i in range(nv) for j in range(nv)]
+    lines.append("    return xd, Fx, Fu, Fd")
     return "\n".join(lines) + "\n"
 
 
@@ -165,6 +322,28 @@ def _solve_spd(M, h):
     return b
 
 
+@njit(cache=True)
+def _solve_spd_columns(M, R):
+    """M^-1 R (n, m) by the elimination of ``_solve_spd`` applied to every column at once."""
+    n, m = R.shape
+    A = M.copy()
+    G = R.copy()
+    for k in range(n):
+        for i in range(k + 1, n):
+            r = A[i, k] / A[k, k]
+            for j in range(k, n):
+                A[i, j] -= r * A[k, j]
+            for c in range(m):
+                G[i, c] -= r * G[k, c]
+    for i in range(n - 1, -1, -1):
+        for c in range(m):
+            acc = G[i, c]
+            for j in range(i + 1, n):
+                acc -= A[i, j] * G[j, c]
+            G[i, c] = acc / A[i, i]
+    return G
+
+
 _COMPILED: dict = {}
 
 
@@ -179,15 +358,23 @@ def compile_source(src: str, name: str = "f"):
 
 
 def _compile_source(src: str, name: str):
-    ns = {"np": np, "sin": np.sin, "cos": np.cos, "sqrt": np.sqrt, "exp": np.exp, "pow": _pow, "_solve_spd": _solve_spd}
+    ns = {"np": np, "sin": np.sin, "cos": np.cos, "sqrt": np.sqrt, "exp": np.exp, "pow": _pow, "_solve_spd": _solve_spd,
+          "_solve_spd_columns": _solve_spd_columns}
     exec(compile(src, f"<generated {name}>", "exec"), ns)  # noqa: S102 - our own generated code
     return njit(ns[name])
 
 
-def euclidean_model(plant, u_lo, u_hi, actuated_joints=None, actuation=None, name: str = "robot"):
-    """``ContinuousModel`` of a Euclidean plant (nd = nv generalized-force disturbance)."""
+def euclidean_model(plant, u_lo, u_hi, actuated_joints=None, actuation=None, name: str = "robot",
+                    jacobians: str = "analytic"):
+    """``ContinuousModel`` of a Euclidean plant (nd = nv generalized-force disturbance). ``jacobians``:
+    "analytic" (``euclidean_jacobian_source``) or "complex_step" (through f; the comparison of
+    ``benchmarks/robots.py``)."""
+    if jacobians not in ("analytic", "complex_step"):
+        raise ValueError(f"jacobians must be 'analytic' or 'complex_step', got {jacobians!r}")
     B = actuation_matrix(plant, actuated_joints, actuation)
-    f = cached_kernels(_EUCLIDEAN_PRELUDE, euclidean_source(plant, B))
+    terms = _symbolic_terms(plant)
+    f = cached_kernels(_EUCLIDEAN_PRELUDE, euclidean_source(plant, B, terms=terms),
+                       euclidean_jacobian_source(plant, B, terms=terms) if jacobians == "analytic" else None)
     nv = plant.num_velocities()
     m = ContinuousModel(f, 2 * nv, B.shape[1], nv, u_lo, u_hi, quat=-1, name=name)
     m.B, m.nq, m.nv = B, nv, nv
@@ -221,7 +408,7 @@ def free_body_function(m: float, J: np.ndarray, g: float, W: np.ndarray, body_di
     arr = lambda a: "np.array(" + repr(np.asarray(a, float).tolist()) + ")"  # noqa: E731 - repr round-trips
     prelude = (f"m = {float(m)!r}\ng = {float(g)!r}\nnu = {W.shape[1]}\nbody = {bool(body_disturbance)}\n"
                f"J = {arr(J)}\nJinv = {arr(np.linalg.inv(J))}\nW = {arr(W)}\n")
-    return cached_kernels(prelude, _FREE_BODY_F)
+    return cached_kernels(prelude, _FREE_BODY_F, _FREE_BODY_JAC)
 
 
 _FREE_BODY_F = '''\
@@ -264,6 +451,112 @@ def f(x, u, d):
     for i in range(3):
         out[10 + i] = Jinv[i, 0] * tau0 + Jinv[i, 1] * tau1 + Jinv[i, 2] * tau2
     return out
+'''
+
+
+# The Jacobians of ``_FREE_BODY_F`` with respect to the raw state (p, q, v, w), u and d, written out
+# (real arithmetic; the complex step through f is the check, ``tests/test_robot_models.py``):
+# d(R v)/dq_j = (dR/dq_j) v, d(R^T f)/dq_j = (dR/dq_j)^T f, d(w x v)/dv = [w]x, d(w x v)/dw = -[v]x,
+# d(w x Jw)/dw = [w]x J - [Jw]x, q_dot = 1/2 q (x) (0, w).
+_FREE_BODY_JAC = '''\
+def fjac(x, u, d, want_d=True):
+    xd = f(x, u, d)
+    Fx = np.zeros((13, 13)); Fu = np.zeros((13, nu)); Fd = np.zeros((13, 6))
+    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    R = np.empty((3, 3))
+    R[0, 0] = 1 - 2 * (qy * qy + qz * qz); R[0, 1] = 2 * (qx * qy - qw * qz); R[0, 2] = 2 * (qx * qz + qw * qy)
+    R[1, 0] = 2 * (qx * qy + qw * qz); R[1, 1] = 1 - 2 * (qx * qx + qz * qz); R[1, 2] = 2 * (qy * qz - qw * qx)
+    R[2, 0] = 2 * (qx * qz - qw * qy); R[2, 1] = 2 * (qy * qz + qw * qx); R[2, 2] = 1 - 2 * (qx * qx + qy * qy)
+    dR = np.empty((4, 3, 3))  # dR / d(qw, qx, qy, qz)
+    dR[0, 0, 0] = 0.0; dR[0, 0, 1] = -2 * qz; dR[0, 0, 2] = 2 * qy
+    dR[0, 1, 0] = 2 * qz; dR[0, 1, 1] = 0.0; dR[0, 1, 2] = -2 * qx
+    dR[0, 2, 0] = -2 * qy; dR[0, 2, 1] = 2 * qx; dR[0, 2, 2] = 0.0
+    dR[1, 0, 0] = 0.0; dR[1, 0, 1] = 2 * qy; dR[1, 0, 2] = 2 * qz
+    dR[1, 1, 0] = 2 * qy; dR[1, 1, 1] = -4 * qx; dR[1, 1, 2] = -2 * qw
+    dR[1, 2, 0] = 2 * qz; dR[1, 2, 1] = 2 * qw; dR[1, 2, 2] = -4 * qx
+    dR[2, 0, 0] = -4 * qy; dR[2, 0, 1] = 2 * qx; dR[2, 0, 2] = 2 * qw
+    dR[2, 1, 0] = 2 * qx; dR[2, 1, 1] = 0.0; dR[2, 1, 2] = 2 * qz
+    dR[2, 2, 0] = -2 * qw; dR[2, 2, 1] = 2 * qz; dR[2, 2, 2] = -4 * qy
+    dR[3, 0, 0] = -4 * qz; dR[3, 0, 1] = -2 * qw; dR[3, 0, 2] = 2 * qx
+    dR[3, 1, 0] = 2 * qw; dR[3, 1, 1] = -4 * qz; dR[3, 1, 2] = 2 * qy
+    dR[3, 2, 0] = 2 * qx; dR[3, 2, 1] = 2 * qy; dR[3, 2, 2] = 0.0
+    v = (x[7], x[8], x[9])
+    w = (x[10], x[11], x[12])
+    if body:  # world gravity only, no world wrench
+        fw = (0.0, 0.0, -m * g)
+        tw = (0.0, 0.0, 0.0)
+    else:
+        fw = (d[0], d[1], d[2] - m * g)
+        tw = (d[3], d[4], d[5])
+    # position rows: R v
+    for i in range(3):
+        for j in range(4):
+            acc = 0.0
+            for k in range(3):
+                acc += dR[j, i, k] * v[k]
+            Fx[i, 3 + j] = acc
+        for k in range(3):
+            Fx[i, 7 + k] = R[i, k]
+    # quaternion rows: 1/2 q (x) (0, w)
+    wx, wy, wz = w
+    Fx[3, 4] = -0.5 * wx; Fx[3, 5] = -0.5 * wy; Fx[3, 6] = -0.5 * wz
+    Fx[4, 3] = 0.5 * wx; Fx[4, 5] = 0.5 * wz; Fx[4, 6] = -0.5 * wy
+    Fx[5, 3] = 0.5 * wy; Fx[5, 4] = -0.5 * wz; Fx[5, 6] = 0.5 * wx
+    Fx[6, 3] = 0.5 * wz; Fx[6, 4] = 0.5 * wy; Fx[6, 5] = -0.5 * wx
+    Fx[3, 10] = -0.5 * qx; Fx[3, 11] = -0.5 * qy; Fx[3, 12] = -0.5 * qz
+    Fx[4, 10] = 0.5 * qw; Fx[4, 11] = -0.5 * qz; Fx[4, 12] = 0.5 * qy
+    Fx[5, 10] = 0.5 * qz; Fx[5, 11] = 0.5 * qw; Fx[5, 12] = -0.5 * qx
+    Fx[6, 10] = -0.5 * qy; Fx[6, 11] = 0.5 * qx; Fx[6, 12] = 0.5 * qw
+    # velocity rows: (W_f u + R^T f_W) / m - w x v (body: + d_f / m)
+    vx, vy, vz = v
+    Fx[7, 8] = wz; Fx[7, 9] = -wy; Fx[8, 7] = -wz; Fx[8, 9] = wx; Fx[9, 7] = wy; Fx[9, 8] = -wx
+    Fx[7, 11] = -vz; Fx[7, 12] = vy; Fx[8, 10] = vz; Fx[8, 12] = -vx; Fx[9, 10] = -vy; Fx[9, 11] = vx
+    Jw = np.empty(3)
+    for i in range(3):
+        Jw[i] = J[i, 0] * wx + J[i, 1] * wy + J[i, 2] * wz
+    # d tau / dw = [Jw]x - [w]x J
+    Tw = np.empty((3, 3))
+    Sw = ((0.0, -wz, wy), (wz, 0.0, -wx), (-wy, wx, 0.0))
+    Sj = ((0.0, -Jw[2], Jw[1]), (Jw[2], 0.0, -Jw[0]), (-Jw[1], Jw[0], 0.0))
+    for i in range(3):
+        for j in range(3):
+            acc = Sj[i][j]
+            for k in range(3):
+                acc -= Sw[i][k] * J[k, j]
+            Tw[i, j] = acc
+    for i in range(3):
+        for j in range(4):
+            af = 0.0
+            for k in range(3):
+                af += dR[j, k, i] * fw[k]
+            Fx[7 + i, 3 + j] = af / m
+        for j in range(nu):
+            Fu[7 + i, j] = W[i, j] / m
+    # angular rows: Jinv (-(w x Jw) + W_t u + R^T t_W) (body: + d_t)
+    for j in range(4):
+        at = np.empty(3)
+        for i in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += dR[j, k, i] * tw[k]
+            at[i] = acc
+        for i in range(3):
+            Fx[10 + i, 3 + j] = Jinv[i, 0] * at[0] + Jinv[i, 1] * at[1] + Jinv[i, 2] * at[2]
+    for i in range(3):
+        for j in range(3):
+            Fx[10 + i, 10 + j] = Jinv[i, 0] * Tw[0, j] + Jinv[i, 1] * Tw[1, j] + Jinv[i, 2] * Tw[2, j]
+        for j in range(nu):
+            Fu[10 + i, j] = Jinv[i, 0] * W[3, j] + Jinv[i, 1] * W[4, j] + Jinv[i, 2] * W[5, j]
+    if want_d:
+        for i in range(3):
+            for j in range(3):
+                if body:
+                    Fd[7 + i, j] = (1.0 if i == j else 0.0) / m
+                    Fd[10 + i, 3 + j] = Jinv[i, j]
+                else:
+                    Fd[7 + i, j] = R[j, i] / m
+                    Fd[10 + i, 3 + j] = Jinv[i, 0] * R[j, 0] + Jinv[i, 1] * R[j, 1] + Jinv[i, 2] * R[j, 2]
+    return xd, Fx, Fu, Fd
 '''
 
 

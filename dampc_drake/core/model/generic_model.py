@@ -1,11 +1,15 @@
 """A robot as a continuous model x_dot = f(x, u, d), discretised by RK4, with exact tangent-space
-Jacobians by the complex step (numba; no Drake here).
+Jacobians (numba; no Drake here).
 
 ``f(x, u, d) -> x_dot`` is a numba-compiled function of arrays x (nx,), u (nu,), d (nd,) that is
 *analytic* (sums, products, quotients, sin / cos, ``np.linalg.solve``; no abs, comparisons or
-normalisation inside): the kernels call it with complex arrays and read the Jacobian column j
-as Im f(x + i h e_j) / h with h = 1e-30 (complex-step derivative: no subtractive cancellation,
-so the result is exact to round-off, unlike finite differences). ``d`` is the disturbance of the
+normalisation inside). The Jacobians of f come from a generated ``fjac`` in real arithmetic
+when the model has one (``cached_kernels``; ``models.mbp_model`` generates them), else from the
+complex step: f called with complex arrays, the Jacobian column j read as Im f(x + i h e_j) / h
+with h = 1e-30 (no subtractive cancellation, so exact to round-off, unlike finite differences);
+the complex step stays the check of the generated ones. The RK4 kernels are plain loops (no BLAS
+products or slice assignments: numba compiles them several times faster, and they allocate
+nothing per knot). ``d`` is the disturbance of the
 model (eq. 8: a generalized force on the velocities for a Euclidean robot; a world wrench at the
 CoM for a free body).
 
@@ -104,60 +108,124 @@ def tangent_in(x, quat, ndx):
     for i in range(quat):
         E[i, i] = 1.0
     qw, qx, qy, qz = x[quat], x[quat + 1], x[quat + 2], x[quat + 3]
-    Q = 0.5 * np.array([[-qx, -qy, -qz], [qw, -qz, qy], [qz, qw, -qx], [-qy, qx, qw]])
+    Q = ((-qx, -qy, -qz), (qw, -qz, qy), (qz, qw, -qx), (-qy, qx, qw))
     for i in range(4):
         for j in range(3):
-            E[quat + i, quat + j] = Q[i, j]
+            E[quat + i, quat + j] = 0.5 * Q[i][j]
     for i in range(quat + 4, nx):
         E[i, i - 1] = 1.0
     return E
 
 
 @njit(cache=True)
-def rk4_step_jac(f, x, u, d, dt, quat, ndx, want_d=True):
-    """(x_next (nx,), A (ndx, ndx), B (ndx, nu), Bd (ndx, nd)): RK4 step and its exact Jacobians
-    in tangent coordinates (module docstring)."""
+def rk4_jac_into(f, x, u, d, dt, quat, ndx, want_d, xn, out, S, acc, dk, T, xs, ks):
+    """RK4 step of x into ``xn`` (nx,) and its Jacobians in tangent coordinates into ``out``
+    (ndx, ndx + nu + nd) = [A, B, Bd] (module docstring); ``S, acc, dk, T`` (nx, ndx + nu + nd),
+    ``xs`` (nx,), ``ks`` (4, nx) are workspaces (no allocation here but the Jacobians of f).
+    Returns False (xn and out NaN) when the quaternion block is not normalisable."""
     nx, nu, nd = x.shape[0], u.shape[0], d.shape[0]
     ncol = ndx + nu + nd
-    S = np.zeros((nx, ncol))
-    S[:, :ndx] = tangent_in(x, quat, ndx)
-    acc = np.zeros((nx, ncol))
-    ks = np.zeros((4, nx))
-    dk = np.zeros((nx, ncol))
-    coef = (0.0, 0.5 * dt, 0.5 * dt, dt)
-    wts = (1.0, 2.0, 2.0, 1.0)
-    for s in range(4):
-        xs = x + coef[s] * ks[s - 1] if s > 0 else x.copy()
-        T = S + coef[s] * dk if s > 0 else S.copy()
-        k, Fx, Fu, Fd = cs_jacobian(f, xs, u, d, want_d)
-        ks[s] = k
-        dk = Fx @ T
-        dk[:, ndx:ndx + nu] += Fu
-        dk[:, ndx + nu:] += Fd
-        acc += wts[s] * dk
-    xn = x + (dt / 6.0) * (ks[0] + 2.0 * ks[1] + 2.0 * ks[2] + ks[3])
-    T = S + (dt / 6.0) * acc
+    # plain loops instead of slice assignments, BLAS products and array literals throughout:
+    # the same arithmetic, much less for numba to compile
+    for i in range(nx):
+        for j in range(ncol):
+            S[i, j] = 0.0
+            acc[i, j] = 0.0
     if quat < 0:
-        return xn, T[:, :ndx].copy(), T[:, ndx:ndx + nu].copy(), T[:, ndx + nu:].copy()
+        for i in range(nx):
+            S[i, i] = 1.0
+    else:
+        E = tangent_in(x, quat, ndx)
+        for i in range(nx):
+            for j in range(ndx):
+                S[i, j] = E[i, j]
+    for s in range(4):
+        c = 0.0 if s == 0 else (dt if s == 3 else 0.5 * dt)
+        w = 2.0 if (s == 1 or s == 2) else 1.0
+        for i in range(nx):
+            xs[i] = x[i] + c * ks[s - 1, i] if s > 0 else x[i]
+            for j in range(ncol):
+                T[i, j] = S[i, j] + c * dk[i, j] if s > 0 else S[i, j]
+        k, Fx, Fu, Fd = cs_jacobian(f, xs, u, d, want_d)
+        for i in range(nx):
+            ks[s, i] = k[i]
+            for j in range(ncol):
+                a = 0.0
+                for m in range(nx):
+                    a += Fx[i, m] * T[m, j]
+                dk[i, j] = a
+            for j in range(nu):
+                dk[i, ndx + j] += Fu[i, j]
+            if want_d:
+                for j in range(nd):
+                    dk[i, ndx + nu + j] += Fd[i, j]
+            for j in range(ncol):
+                acc[i, j] += w * dk[i, j]
+    h6 = dt / 6.0
+    for i in range(nx):
+        xn[i] = x[i] + h6 * (ks[0, i] + 2.0 * ks[1, i] + 2.0 * ks[2, i] + ks[3, i])
+        for j in range(ncol):
+            T[i, j] = S[i, j] + h6 * acc[i, j]
+    if quat < 0:
+        for i in range(nx):
+            for j in range(ncol):
+                out[i, j] = T[i, j]
+        return True
     nq = np.sqrt(xn[quat] ** 2 + xn[quat + 1] ** 2 + xn[quat + 2] ** 2 + xn[quat + 3] ** 2)
     if not (nq > 0.0 and np.isfinite(nq)):
-        xn[:] = np.nan
-        nanm = np.full((ndx, ncol), np.nan)
-        return xn, nanm[:, :ndx].copy(), nanm[:, ndx:ndx + nu].copy(), nanm[:, ndx + nu:].copy()
+        for i in range(nx):
+            xn[i] = np.nan
+        for i in range(ndx):
+            for j in range(ncol):
+                out[i, j] = np.nan
+        return False
     for i in range(quat, quat + 4):
         xn[i] /= nq
-    qn = xn[quat:quat + 4]
-    Ep = 2.0 * np.array([[-qn[1], qn[0], qn[3], -qn[2]], [-qn[2], -qn[3], qn[0], qn[1]],
-                         [-qn[3], qn[2], -qn[1], qn[0]]])  # 4 E(qn)^T
-    Pn = np.eye(4) - np.outer(qn, qn)
-    P = (Ep @ Pn) / nq
-    out = np.empty((ndx, ncol))
+    q0, q1, q2, q3 = xn[quat], xn[quat + 1], xn[quat + 2], xn[quat + 3]
+    qn = (q0, q1, q2, q3)
+    # P = 4 E(qn)^T (I - qn qn^T) / |q| (3, 4); loops, no BLAS call (numba compiles those slowly)
+    Ep = ((-q1, q0, q3, -q2), (-q2, -q3, q0, q1), (-q3, q2, -q1, q0))
+    P = np.empty((3, 4))
+    for i in range(3):
+        for j in range(4):
+            acc = 0.0
+            for m in range(4):
+                acc += 2.0 * Ep[i][m] * ((1.0 if m == j else 0.0) - qn[m] * qn[j])
+            P[i, j] = acc / nq
     for i in range(quat):
-        out[i] = T[i]
-    out[quat:quat + 3] = P @ T[quat:quat + 4]
+        for j in range(ncol):
+            out[i, j] = T[i, j]
+    for i in range(3):
+        for j in range(ncol):
+            acc = 0.0
+            for m in range(4):
+                acc += P[i, m] * T[quat + m, j]
+            out[quat + i, j] = acc
     for i in range(quat + 4, nx):
-        out[i - 1] = T[i]
-    return xn, out[:, :ndx].copy(), out[:, ndx:ndx + nu].copy(), out[:, ndx + nu:].copy()
+        for j in range(ncol):
+            out[i - 1, j] = T[i, j]
+    return True
+
+
+@njit(cache=True)
+def rk4_step_jac(f, x, u, d, dt, quat, ndx, want_d=True):
+    """(x_next (nx,), A (ndx, ndx), B (ndx, nu), Bd (ndx, nd)): RK4 step and its exact Jacobians
+    in tangent coordinates (module docstring; ``rk4_jac_into``)."""
+    nx, nu, nd = x.shape[0], u.shape[0], d.shape[0]
+    ncol = ndx + nu + nd
+    xn = np.empty(nx)
+    out = np.empty((ndx, ncol))
+    rk4_jac_into(f, x, u, d, dt, quat, ndx, want_d, xn, out, np.empty((nx, ncol)), np.empty((nx, ncol)),
+                 np.zeros((nx, ncol)), np.empty((nx, ncol)), np.empty(nx), np.zeros((4, nx)))
+    A = np.empty((ndx, ndx)); B = np.empty((ndx, nu)); Bd = np.empty((ndx, nd))
+    for i in range(ndx):
+        for j in range(ndx):
+            A[i, j] = out[i, j]
+        for j in range(nu):
+            B[i, j] = out[i, ndx + j]
+        for j in range(nd):
+            Bd[i, j] = out[i, ndx + nu + j]
+    return xn, A, B, Bd
 
 
 @njit(cache=True)
@@ -202,13 +270,39 @@ def rollout(f, x0, U, d, dt, quat):
 
 
 @njit(cache=True)
-def linearize(f, X, U, d, dt, quat, ndx):
-    """A (N, ndx, ndx), B (N, ndx, nu) along (X, U)."""
+def jacobians(f, X, U, d, dt, quat, ndx, want_d):
+    """(X_next (N, nx), A (N, ndx, ndx), B (N, ndx, nu), Bd (N, ndx, nd)): the RK4 step of every knot
+    (X[k], U[k]), k < N = len(U), and its exact tangent Jacobians (``rk4_jac_into``), all in one
+    call with one workspace (Bd zero unless ``want_d``). The solver's linearisation and the
+    single-step Jacobians both come through here: one compiled entry point per robot."""
     N, nu = U.shape
-    A = np.empty((N, ndx, ndx)); B = np.empty((N, ndx, nu))
+    nx, nd = X.shape[1], d.shape[0]
+    ncol = ndx + nu + nd
+    Xn = np.empty((N, nx))
+    A = np.empty((N, ndx, ndx)); B = np.empty((N, ndx, nu)); Bd = np.empty((N, ndx, nd))
+    out = np.empty((ndx, ncol))
+    S = np.empty((nx, ncol)); acc = np.empty((nx, ncol)); dk = np.zeros((nx, ncol)); T = np.empty((nx, ncol))
+    xs = np.empty(nx); ks = np.zeros((4, nx))
     for k in range(N):
-        _, A[k], B[k], _ = rk4_step_jac(f, X[k], U[k], d, dt, quat, ndx, False)
-    return A, B
+        rk4_jac_into(f, X[k], U[k], d, dt, quat, ndx, want_d, Xn[k], out, S, acc, dk, T, xs, ks)
+        for i in range(ndx):
+            for j in range(ndx):
+                A[k, i, j] = out[i, j]
+            for j in range(nu):
+                B[k, i, j] = out[i, ndx + j]
+            for j in range(nd):
+                Bd[k, i, j] = out[i, ndx + nu + j]
+    return Xn, A, B, Bd
+
+
+@njit(cache=True)
+def _gain_row(out, base, step, G, dx, alpha):
+    """out = base + alpha step + G dx (rows of ``forward``; a loop: no BLAS call for small sizes)."""
+    for i in range(out.shape[0]):
+        acc = 0.0
+        for j in range(dx.shape[0]):
+            acc += G[i, j] * dx[j]
+        out[i] = base[i] + alpha * step[i] + acc
 
 
 @njit(cache=True)
@@ -216,11 +310,16 @@ def forward(f, x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, d, dt, quat, Xn, U
     """Closed-loop rollout of the gains (E6 of ``core.solver.ipddp``); False on a non-finite state."""
     N, nu = U.shape
     Xn[0] = x0
+    dx = np.empty(KK.shape[2])
     for k in range(N):
-        dx = difference(X[k], Xn[k], quat)
-        Un[k] = U[k] + alpha * kk[k] + KK[k] @ dx
-        sn[k] = s[k] + alpha * ks[k] + Ks[k] @ dx
-        yn[k] = y[k] + alpha * ky[k] + Ky[k] @ dx
+        if quat < 0:
+            for i in range(dx.shape[0]):
+                dx[i] = Xn[k, i] - X[k, i]
+        else:
+            dx[:] = difference(X[k], Xn[k], quat)
+        _gain_row(Un[k], U[k], kk[k], KK[k], dx, alpha)
+        _gain_row(sn[k], s[k], ks[k], Ks[k], dx, alpha)
+        _gain_row(yn[k], y[k], ky[k], Ky[k], dx, alpha)
         Xn[k + 1] = rk4_step(f, Xn[k], Un[k], d, dt, quat)
         for i in range(Xn.shape[1]):
             if not np.isfinite(Xn[k + 1, i]):
@@ -237,6 +336,9 @@ class BoundKernels:
     def cs_jacobian(self, x, u, d, want_d):
         return cs_jacobian(self.f, x, u, d, want_d)
 
+    def fjac(self, x, u, d, want_d):
+        return cs_jacobian(self.f, x, u, d, want_d)
+
     def rk4_step(self, x, u, d, dt, quat):
         return rk4_step(self.f, x, u, d, dt, quat)
 
@@ -246,25 +348,28 @@ class BoundKernels:
     def rollout(self, x0, U, d, dt, quat):
         return rollout(self.f, x0, U, d, dt, quat)
 
-    def linearize(self, X, U, d, dt, quat, ndx):
-        return linearize(self.f, X, U, d, dt, quat, ndx)
+    def jacobians(self, X, U, d, dt, quat, ndx, want_d):
+        return jacobians(self.f, X, U, d, dt, quat, ndx, want_d)
 
     def forward(self, *args):
         return forward(self.f, *args)
 
 
-_KERNELS = ("cs_jacobian", "rk4_step", "rk4_step_jac", "rollout", "linearize", "forward")
+_KERNELS = ("cs_jacobian", "rk4_jac_into", "rk4_step", "rk4_step_jac", "rollout", "jacobians", "forward")
 
 
 def _kernel_sources() -> str:
     """The kernels taking ``f`` above, as source text calling a module-level ``f`` instead (numba
-    lowers a function passed as an argument to a process-specific address: not cacheable)."""
+    lowers a function passed as an argument to a process-specific address: not cacheable). The
+    RK4 Jacobian takes the Jacobians of f from a module-level ``fjac(x, u, d, want_d)`` with the
+    result of ``cs_jacobian`` (``cached_kernels``: a generated analytic one, or the complex step)."""
     import inspect
     import re
 
     out = []
     for name in _KERNELS:
         src = inspect.getsource(globals()[name].py_func)
+        src = src.replace("cs_jacobian(f, xs, u, d, want_d)", "fjac(xs, u, d, want_d)")
         src = re.sub(r"\b(" + "|".join(_KERNELS) + r")\(f, ", r"\1(", src)
         out.append(src)
     return "\n\n" + "\n\n".join(out)
@@ -288,20 +393,27 @@ def kernel_cache_dir() -> Path:
     return d
 
 
-def cached_kernels(prelude: str, f_source: str):
+def cached_kernels(prelude: str, f_source: str, jac_source: str | None = None):
     """The kernels of this module specialised to one ``f``, as a generated module on disk whose
     functions are all ``njit(cache=True)``: numba cannot cache a kernel that takes a function as an
     argument, but it can cache the same kernels written against a module-level ``f``, so a robot's
     complex-step dynamics are compiled once per machine instead of once per process.
 
     ``prelude``: imports / constants for ``f_source`` (which defines ``def f(x, u, d)``, analytic,
-    module docstring). The file name hashes the source, this module's own source and the numba
+    module docstring). ``jac_source`` (optional) defines ``def fjac(x, u, d, want_d)`` returning
+    what ``cs_jacobian`` returns (x_dot, Fx, Fu, Fd) in real arithmetic (e.g. from symbolic
+    derivatives, ``models.mbp_model.euclidean_jacobian_source``); without it the RK4 Jacobians use
+    the complex step. The file name hashes the source, this module's own source and the numba
     version (numba does not invalidate a cached caller when a callee changes). Returns the module
-    (attributes ``f``, ``cs_jacobian``, ``rk4_step``, ``rk4_step_jac``, ``rollout``, ``linearize``,
-    ``forward``: the kernels above without their first argument)."""
+    (attributes ``f``, ``fjac``, ``cs_jacobian``, ``rk4_step``, ``rk4_step_jac``, ``rollout``,
+    ``jacobians``, ``forward``: the kernels above without their first argument; the models and
+    the OCP call only ``rollout``, ``jacobians`` and ``forward``, so that numba compiles three
+    entry points per robot)."""
     body = ("import numpy as np\nfrom numba import njit\n"
-            "from dampc_drake.core.model.generic_model import H_CS, _normalise, tangent_in, difference\n"
-            + prelude + "\n\n@njit(cache=True)\n" + f_source + _kernel_sources())
+            "from dampc_drake.core.model.generic_model import H_CS, _normalise, tangent_in, difference, _gain_row\n"
+            + prelude + "\n\n@njit(cache=True)\n" + f_source
+            + ("\n\n@njit(cache=True)\n" + jac_source if jac_source else "") + _kernel_sources()
+            + ("" if jac_source else "\n\nfjac = cs_jacobian\n"))
     h = hashlib.sha256((body + Path(__file__).read_text() + numba.__version__).encode()).hexdigest()[:20]
     name = f"dampc_robot_kernels_{h}"
     if name in _LOADED:
@@ -346,22 +458,33 @@ class ContinuousModel:
 
     def continuous(self, x, u, d=None):
         d = np.zeros(self.nd) if d is None else np.asarray(d, float)
-        return self.kern.cs_jacobian(np.asarray(x, float), np.asarray(u, float), d, True)[0]
+        return self.f(np.asarray(x, float), np.asarray(u, float), d)
 
     def continuous_jacobians(self, x, u, d=None):
-        """(x_dot, Fx, Fu, Fd) in raw coordinates."""
+        """(x_dot, Fx, Fu, Fd) in raw coordinates (the kernels' ``fjac``: analytic when generated,
+        else the complex step)."""
+        d = np.zeros(self.nd) if d is None else np.asarray(d, float)
+        return self.kern.fjac(np.asarray(x, float), np.asarray(u, float), d, True)
+
+    def complex_step_jacobians(self, x, u, d=None):
+        """(x_dot, Fx, Fu, Fd) in raw coordinates by the complex step through f (the check of
+        ``continuous_jacobians``)."""
         d = np.zeros(self.nd) if d is None else np.asarray(d, float)
         return self.kern.cs_jacobian(np.asarray(x, float), np.asarray(u, float), d, True)
 
     def step(self, x, u, dt, d=None):
+        """One RK4 step (the kernels' ``rollout`` over one knot)."""
         d = np.zeros(self.nd) if d is None else np.asarray(d, float)
-        return self.kern.rk4_step(np.asarray(x, float), np.asarray(u, float), d, float(dt), self.quat)
+        U = np.array(u, dtype=float).reshape(1, self.nu)
+        return self.kern.rollout(np.asarray(x, float), U, d, float(dt), self.quat)[1].copy()
 
     def step_jacobians(self, x, u, dt, d=None):
-        """(x_next, A, B, Bd) in tangent coordinates."""
+        """(x_next, A, B, Bd) in tangent coordinates (the kernels' ``jacobians`` at one knot)."""
         d = np.zeros(self.nd) if d is None else np.asarray(d, float)
-        return self.kern.rk4_step_jac(np.asarray(x, float), np.asarray(u, float), d, float(dt), self.quat, self.ndx,
-                                      True)
+        X = np.array(x, dtype=float).reshape(1, self.nx)
+        U = np.array(u, dtype=float).reshape(1, self.nu)
+        Xn, A, B, Bd = self.kern.jacobians(X, U, d, float(dt), self.quat, self.ndx, True)
+        return Xn[0], A[0], B[0], Bd[0]
 
     def difference(self, x0, x1):
         return difference(np.asarray(x0, float), np.asarray(x1, float), self.quat)
