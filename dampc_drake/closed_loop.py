@@ -54,10 +54,10 @@ from pydrake.systems.primitives import DiscreteTimeDelay, LogVectorOutput
 from functools import lru_cache
 
 from . import controllers as registry
-from .core import bounds
+from .core import bounds, profiles
 from .core.estimation import state_estimator as est_core
 from .core.control.mpc import MpcController, MpcSettings
-from .core.estimation.ndob import NdobParams, design_gains
+from .core.estimation.ndob import NdobParams, body_to_world_unchecked, design_gains
 from .core.model.params import QuadrotorParams, hover_state
 from .core.profiles import PiecewiseConstantReference
 from .systems.mpc_system import MpcSystem
@@ -140,8 +140,20 @@ def obstacle_constraints(scenario, params: QuadrotorParams) -> tuple:
 
 def disturbance_bound_terms(scenario):
     """(d_bar, r_d_bar) of eq. 26/41 from the scenario's disturbance over its duration."""
-    ts = np.arange(0.0, scenario.duration + 1e-12, 1e-3)
-    return bounds.disturbance_bounds(scenario.disturbance.value, ts, dt=bound_period(scenario))
+    key = (scenario.disturbance, float(scenario.duration), bound_period(scenario))
+    try:
+        hash(key)
+    except TypeError:  # a profile that is not a frozen dataclass: no cache
+        return _disturbance_bound_terms.__wrapped__(*key)
+    return _disturbance_bound_terms(*key)
+
+
+@lru_cache(maxsize=64)
+def _disturbance_bound_terms(disturbance, duration: float, dt: float):
+    # one evaluation per (profile, duration, Delta t): a build asks for it up to four times, and a
+    # campaign's controllers share it; ``profiles.evaluator`` gives profile.value bit for bit
+    ts = np.arange(0.0, duration + 1e-12, 1e-3)
+    return bounds.disturbance_bounds(profiles.evaluator(disturbance), ts, dt=dt)
 
 
 def bound_period(scenario) -> float:
@@ -367,11 +379,14 @@ def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float) -> dict:
             out[key] = get(key)[1][:n]
     nx = loop.plant.GetOutputPort("state").size()
     nd = loop.plant.GetInputPort("disturbance_wrench").size()
-    for key, width in (("x_nominal", nx), ("d_hat_world", nd)):
-        if key in loop.loggers:
-            out[key] = get(key)[1][:n]
-        else:
-            out[key] = np.full((n, width), np.nan)
+    if "ndob_state" in loop.loggers:  # [x_n, d_hat] (systems/ndob_system.py, port observer_state)
+        s = get("ndob_state")[1][:n]
+        out["x_nominal"] = s[:, :nx].copy()
+        # the NDOB's disturbance_estimate_world port, sample by sample (body_to_world with q_n)
+        out["d_hat_world"] = np.array([body_to_world_unchecked(r[nx:nx + nd], r[3:7]) for r in s]).reshape(-1, nd)
+    else:
+        out["x_nominal"] = np.full((n, nx), np.nan)
+        out["d_hat_world"] = np.full((n, nd), np.nan)
     # x_pred: prediction for time t_i made one MPC period earlier (see module docstring).
     _, xpr = get("x_pred_raw")
     dtp = scenario.plant_dt

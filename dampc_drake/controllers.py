@@ -108,8 +108,9 @@ def _wire_da(w: Wiring):
     b.Connect(ndob.GetOutputPort("nominal_state"), w.mpc.GetInputPort("nominal_state"))
     b.Connect(ndob.GetOutputPort("disturbance_estimate"), w.mpc.GetInputPort("disturbance_estimate"))
     b.Connect(w.mpc_u, w.plant_u)
-    w.logs["x_nominal"] = LogVectorOutput(ndob.GetOutputPort("nominal_state"), b, dtp)
-    w.logs["d_hat_world"] = LogVectorOutput(ndob.GetOutputPort("disturbance_estimate_world"), b, dtp)
+    # one log of the observer's state [x_n, d_hat] (a state port, no Python at 1 kHz);
+    # closed_loop.collect_logs splits it into x_nominal and d_hat_world
+    w.logs["ndob_state"] = LogVectorOutput(ndob.GetOutputPort("observer_state"), b, dtp)
     return w.mpc_u
 
 

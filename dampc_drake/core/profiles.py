@@ -222,3 +222,36 @@ def scenario3_disturbance() -> SinusoidalWrench:
 def scenario3_reference() -> LinearReference:
     """(0, 0, 2) to (5, 0, 2) over 10 s."""
     return LinearReference()
+
+
+# --- scalar evaluation in the loop ------------------------------------------------------------
+
+def evaluator(profile):
+    """A function ``t -> profile.value(t)`` for one finite time, bit for bit the same numbers, without
+    the vectorised path's validation and temporaries: the closed loop's disturbance source calls it
+    at every plant step and ``closed_loop.disturbance_bound_terms`` on its whole time grid.
+    Piecewise-constant profiles look the piece up with ``bisect`` (the same piece as
+    ``np.searchsorted(..., side="right")``), sinusoids evaluate the same elementwise numpy
+    operations on the 6-vectors; any other profile falls back to ``profile.value``."""
+    import bisect
+
+    kind = type(profile)
+    if kind in (PiecewiseConstantWrench, PiecewiseConstantReference):
+        times = [float(t) for t in profile.times]
+        table = np.array(profile.wrenches if kind is PiecewiseConstantWrench else profile.positions, dtype=float)
+        last = len(times) - 1
+
+        def piecewise(t):
+            i = bisect.bisect_right(times, t) - 1
+            return table[0 if i < 0 else (last if i > last else i)].copy()
+
+        return piecewise
+    if kind is SinusoidalWrench:
+        off, amp = np.array(profile.offset), np.array(profile.amplitude)
+        om, ph = np.array(profile.omega, dtype=float), np.array(profile.phase)
+
+        def sinusoid(t):
+            return off + amp * np.sin(t * om + ph)
+
+        return sinusoid
+    return profile.value

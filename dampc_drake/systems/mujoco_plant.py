@@ -30,6 +30,8 @@ warning during a step (bad qacc, ...) raises ``RuntimeError`` instead of continu
 """
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
@@ -128,10 +130,17 @@ class MujocoQuadrotor(LeafSystem):
         u_port = self._u_in
         if not u_port.HasValue(context):
             raise RuntimeError("MujocoQuadrotor: input port 'rotor_thrust' is not connected")
-        u = check_input("rotor_thrust", u_port.Eval(context), NU)
+        # The ports fix the sizes; u.u is finite iff u is (or it overflowed: the full check then passes)
+        u = u_port.Eval(context)
+        if not math.isfinite(u.dot(u)):
+            u = check_input("rotor_thrust", u, NU)
         d_port = self._d_in
-        d_W = check_input("disturbance_wrench", d_port.Eval(context), ND) if d_port.HasValue(context) \
-            else np.zeros(ND)
+        if d_port.HasValue(context):
+            d_W = d_port.Eval(context)
+            if not math.isfinite(d_W.dot(d_W)):
+                d_W = check_input("disturbance_wrench", d_W, ND)
+        else:
+            d_W = np.zeros(ND)
         m, d = self.model, self._data
         mujoco.mj_setState(m, d, context.get_discrete_state(self._state_index).value(), _SIG)
         self._warn[:] = 0

@@ -7,7 +7,9 @@
 * output ``disturbance_estimate`` (6): d_hat, body-frame generalized force of eq. 46 [N, N m];
 * output ``disturbance_estimate_world`` (6): d_hat rotated to the world frame with the *nominal*
   attitude q_n (the body frame in which d_hat acts on the nominal model; q_n ~ q_r);
-* output ``nominal_state`` (13): x_n (the DA-MPC starts its OCP from it, eq. 37c).
+* output ``nominal_state`` (13): x_n (the DA-MPC starts its OCP from it, eq. 37c);
+* output ``observer_state`` (19): the state [x_n, d_hat] itself (no Python callback; the closed
+  loop logs it and derives ``x_nominal`` and ``d_hat_world`` from it after the run).
 
 State: one discrete group of 19 = [x_n (13), d_hat (6)]. Outputs read only that state.
 
@@ -39,10 +41,12 @@ generalized forces) and ``nominal_state`` (nq + nv)).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
-from ..core.estimation.ndob import NdobParams, QuadrotorNdob, body_to_world
+from ..core.estimation.ndob import NdobParams, QuadrotorNdob, body_to_world_unchecked, ndob_tick_kernel
 from ..core.estimation.ndob_generic import EulerLagrangeNdob
 from ..core.model.params import QuadrotorParams
 
@@ -134,7 +138,23 @@ class NdobSystem(_NdobSystemBase):
                                      prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("nominal_state", 13, self._calc_nominal,
                                      prerequisites_of_calc={self.xd_ticket()})
-        # fixed port order: plant_state, applied_input | disturbance_estimate, ..._world, nominal_state
+        # the whole state [x_n, d_hat] (19) without a Python callback: what the closed loop logs
+        self.DeclareStateOutputPort("observer_state", self._state_index)
+        # fixed port order: plant_state, applied_input | disturbance_estimate, ..._world, nominal_state,
+        # observer_state
+        self._kernel_args = obs.kernel_args
+
+    def _update(self, context, discrete_state):
+        # One compiled call per tick (core.estimation.ndob.ndob_tick_kernel): the finiteness checks
+        # of the documented hold, the quaternion normalisation of ``_clean`` and the update, on a
+        # copy of the state; the quaternion's norm is computed here exactly as numpy.linalg.norm does.
+        s = np.array(context.get_discrete_state(self._state_index).value())
+        x_r = self._x_port.Eval(context)
+        q = x_r[3:7]
+        if ndob_tick_kernel(s, x_r, self._u_port.Eval(context), math.sqrt(q.dot(q)), *self._kernel_args):
+            return EventStatus.DidNothing()  # hold x_n and d_hat (module docstring)
+        discrete_state.get_mutable_vector(self._state_index).SetFromVector(s)
+        return EventStatus.Succeeded()
 
     def _clean(self, x_r):
         x_r = x_r.copy()
@@ -149,8 +169,8 @@ class NdobSystem(_NdobSystemBase):
         return self.observer.update_unchecked(x_n, d_hat, x_r, u)
 
     def _calc_world(self, context, output: BasicVector):
-        x_n, d = self._split(context)
-        output.SetFromVector(body_to_world(d, x_n[3:7]))
+        s = context.get_discrete_state(self._state_index).value()
+        output.SetFromVector(body_to_world_unchecked(s[13:19], s[3:7]))
 
 
 class EulerLagrangeNdobSystem(_NdobSystemBase):

@@ -168,8 +168,13 @@ def check_discrete_stability(ndob: NdobParams, M_diag, scheme: str = "rk4") -> n
 
 def body_to_world(d_B, q) -> np.ndarray:
     """Body-frame wrench (f_B, tau_B) -> world-frame (R f_B, R tau_B), R = R_WB(q)."""
-    d_B = finite_vector("d_B", d_B, 6)
-    R = quat_to_rot(finite_vector("q", q, 4) / np.linalg.norm(q))
+    return body_to_world_unchecked(finite_vector("d_B", d_B, 6), finite_vector("q", q, 4))
+
+
+def body_to_world_unchecked(d_B: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """:func:`body_to_world` on float64 arrays of sizes 6 and 4 without validation (a non-finite
+    input gives non-finite output); ``closed_loop.collect_logs`` applies it to every logged sample."""
+    R = quat_to_rot(q / np.linalg.norm(q))
     return np.concatenate([R @ d_B[:3], R @ d_B[3:]])
 
 
@@ -192,6 +197,42 @@ def ndob_update_kernel(xn, dhat, xr, u, dt, Kg, kp, m, g, J, Jinv, Bal):
     for i in range(6):
         d1[i] = -Kg[i] * ((xn1[7 + i] - xr[7 + i]) + kp * e[i])
     return xn1, d1
+
+
+@njit(cache=True)
+def _divide_quaternion(xr, nq):
+    # exact IEEE division, as numpy's ``x_r[3:7] /= norm`` (this function has no fastmath flags, so
+    # no reciprocal multiplication even when inlined into a fastmath caller)
+    for i in range(3, 7):
+        xr[i] = xr[i] / nq
+
+
+@njit(cache=True)
+def ndob_tick_kernel(s, xr, u, nq, dt, Kg, kp, m, g, J, Jinv, Bal):
+    """The Drake system's observer tick in one call, in place: ``s`` = [x_n (13), d_hat (6)].
+
+    Checks that x_r (13) and u (4) are finite, divides x_r's quaternion by ``nq`` (its norm,
+    computed by the caller as ``numpy.linalg.norm`` does, so the numbers are those of
+    :meth:`QuadrotorNdob.update_unchecked` on the normalised x_r), runs :func:`ndob_update_kernel`
+    and writes the result into ``s``. Returns 0 (updated), 1 (non-finite x_r or u: ``s`` and x_r
+    untouched) or 2 (the step produced non-finite numbers: ``s`` untouched)."""
+    for i in range(13):
+        if not np.isfinite(xr[i]):
+            return 1
+    for i in range(4):
+        if not np.isfinite(u[i]):
+            return 1
+    _divide_quaternion(xr, nq)
+    xn1, d1 = ndob_update_kernel(s[0:13], s[13:19], xr, u, dt, Kg, kp, m, g, J, Jinv, Bal)
+    for i in range(13):
+        if not np.isfinite(xn1[i]):
+            return 2
+    for i in range(6):
+        if not np.isfinite(d1[i]):
+            return 2
+    s[0:13] = xn1
+    s[13:19] = d1
+    return 0
 
 
 @njit(cache=True)
@@ -229,6 +270,8 @@ class QuadrotorNdob:
         self._Kg = np.ascontiguousarray(self.ndob.K_gamma)
         self._kp = float(self.ndob.kp)
         self._dt = float(self.ndob.dt)
+        # the constant arguments of ndob_update_kernel / ndob_tick_kernel after the state ones
+        self.kernel_args = (self._dt, self._Kg, self._kp) + tuple(self.arrays)
 
     @property
     def dt(self) -> float:
