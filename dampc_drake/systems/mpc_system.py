@@ -12,7 +12,8 @@ outputs: ``rotor_thrust`` (4, zero-order hold of the last solve), ``predicted_st
          at the knots, row-major, NaN after a failed solve).
 
 State (all in the Context): discrete groups ``u`` (4), ``x_pred`` (13), ``stats`` (6); abstract
-state: the ``WarmStart`` (inputs, duals, slacks, barrier parameter), replaced at every tick.
+state: the ``WarmStart`` (inputs, duals, slacks, barrier parameter), replaced at every tick (in a
+holder that Context clones share: the warm start is never mutated, so it is not copied).
 An initialization event computes a converged cold plan from the initial plant state, so the
 first periodic solve is warm-started (a real vehicle plans before it takes off).
 One periodic unrestricted update at ``settings.period`` computes all of them; outputs only read
@@ -39,6 +40,24 @@ from ..core.model.params import ND, NX, hover_state
 LOG = logging.getLogger("dampc_drake.mpc")
 
 
+class _Held:
+    """The abstract state's value: a ``WarmStart``, which the MPC replaces and never mutates
+    (``core.solver.ipddp.WarmStart``). Drake deep-copies abstract state at every unrestricted
+    update and Context clone; a copy of this holder is the holder itself, so clones share the
+    (immutable) warm start instead of copying its arrays twice per MPC tick."""
+
+    __slots__ = ("warm",)
+
+    def __init__(self, warm):
+        self.warm = warm
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __copy__(self):
+        return self
+
+
 class MpcSystem(LeafSystem):
     def __init__(self, controller: MpcController, offset: float = 0.0, state_time_shift: float = 0.0):
         """``state_time_shift`` [s]: the physical time of the plant state read at an event is the
@@ -60,7 +79,7 @@ class MpcSystem(LeafSystem):
         self._iu = self.DeclareDiscreteState(hover)
         self._ix = self.DeclareDiscreteState(np.full(NX, np.nan))
         self._is = self.DeclareDiscreteState(np.array([-1.0, 0.0, 0.0, np.nan, 0.0, 0.0]))
-        self._iw = self.DeclareAbstractState(AbstractValue.Make(controller.initial_warm_start()))
+        self._iw = self.DeclareAbstractState(AbstractValue.Make(_Held(controller.initial_warm_start())))
         self._ntraj = (S.N + 1) * NX
         self._it = self.DeclareDiscreteState(np.full(self._ntraj, np.nan))
         self.DeclareStateOutputPort("rotor_thrust", self._iu)
@@ -79,7 +98,7 @@ class MpcSystem(LeafSystem):
             LOG.warning("MPC initial plan: %s; starting from hover", step.status)
             return
         state.get_mutable_discrete_state(self._iu).set_value(step.u)
-        state.get_mutable_abstract_state(self._iw).set_value(step.warm)
+        state.get_mutable_abstract_state(self._iw).set_value(_Held(step.warm))
 
     def _update(self, context, state):
         t = context.get_time() + self.state_time_shift
@@ -90,7 +109,7 @@ class MpcSystem(LeafSystem):
             d_hat = self._disturbance.Eval(context)
         else:
             x_start = x_meas
-        warm = context.get_abstract_state(self._iw).get_value()
+        warm = context.get_abstract_state(self._iw).get_value().warm
         last_u = context.get_discrete_state(self._iu).get_value()
         prev = context.get_discrete_state(self._is).get_value()
         step = self.controller.step(x_start, t, warm, last_u=last_u, d_hat_B=d_hat, x_meas=x_meas)
@@ -106,6 +125,6 @@ class MpcSystem(LeafSystem):
         state.get_mutable_discrete_state(self._is).set_value(
             np.array([code, step.iterations, step.solve_time_s, step.cost, float(step.fallback),
                       float(step.cold_restart)]))
-        state.get_mutable_abstract_state(self._iw).set_value(step.warm)
+        state.get_mutable_abstract_state(self._iw).set_value(_Held(step.warm))
         traj = np.full(self._ntraj, np.nan) if step.X is None else np.asarray(step.X, float).ravel()
         state.get_mutable_discrete_state(self._it).set_value(traj)

@@ -100,6 +100,10 @@ class MujocoQuadrotor(LeafSystem):
         R = quat_to_rot(np.ascontiguousarray(qpos[3:7]))
         x[3:7] = qpos[3:7]
         x[10:13] = qvel[3:6]
+        if self._com is None:  # origin = CoM: com_from_origin is the identity (no arithmetic)
+            x[:3] = qpos[:3]
+            x[7:10] = R.T @ qvel[:3]
+            return x
         # report the CoM frame (module docstring; core/model/state_maps.py)
         x[:3], x[7:10] = com_from_origin(qpos[:3], R, R.T @ qvel[:3], x[10:13], self._com)
         return x

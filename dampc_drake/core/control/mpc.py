@@ -49,6 +49,7 @@ from ..solver.ocp import (BENCHMARK_WEIGHTS, INTERSAMPLE_METHOD, RECOVERY_DEAD_T
                   QuadrotorCostWeights, QuadrotorOcp, relaxation_from_profile, relaxation_profile)
 from ..model.params import QuadrotorParams
 from ..model.quadrotor import QuadrotorModel
+from ..profiles import PiecewiseConstantReference, evaluator
 from ..solver.warmstart import shifted_warm_start
 
 MODES = ("vanilla", "da")
@@ -157,6 +158,8 @@ class MpcController:
         # unless a caller deliberately gives it one (benchmarks/ablation_tightening.py)
         self.obstacles = settings.tightened_obstacles()
         self.hover = np.full(4, self.params.hover_thrust)
+        # a set point's reference.value(t), bit for bit (core.profiles.evaluator)
+        self._ref_value = evaluator(reference) if type(reference) is PiecewiseConstantReference else None
         # recovery_profile returned None: no constraint is violated at the start, so the
         # relaxation ``core.solver.ocp.start_relaxation`` would compute is all zeros (a constant, never
         # written: QuadrotorOcp only reads it)
@@ -177,6 +180,9 @@ class MpcController:
         return np.clip(u, P.u_min, P.u_max)
 
     def horizon_reference(self, t: float):
+        if not self.settings.preview and type(self.reference) is PiecewiseConstantReference:
+            # a held set point: the same rows as values() / velocities() of N + 1 equal times
+            return np.tile(self._ref_value(t), (self.settings.N + 1, 1)), np.zeros((self.settings.N + 1, 3))
         if self.settings.preview:
             ts = t + self.settings.knot_dt * np.arange(self.settings.N + 1)
         else:  # a set point changes without warning: the MPC must not see it coming
