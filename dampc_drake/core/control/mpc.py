@@ -153,7 +153,7 @@ class MpcController:
         self.solver = IpddpSolver(settings.solver_options)
         self.cold_solver = IpddpSolver(IpddpOptions(tol=settings.tol, max_iter=settings.cold_max_iter,
                                                     time_budget_s=settings.time_budget_s, fail_on_violation=False))
-        self.fallback = HoverLqr(self.params, settings.weights, settings.period)
+        self._fallback = None  # HoverLqr, built at its first use (see ``fallback``)
         # the margin is whatever the settings say: the eq. 45 radius for DA-MPC, 0 for Problem 1
         # unless a caller deliberately gives it one (benchmarks/ablation_tightening.py)
         self.obstacles = settings.tightened_obstacles()
@@ -164,6 +164,15 @@ class MpcController:
         # relaxation ``core.solver.ocp.start_relaxation`` would compute is all zeros (a constant, never
         # written: QuadrotorOcp only reads it)
         self._no_relax = np.zeros((settings.N, len(self.obstacles)))
+
+    @property
+    def fallback(self) -> HoverLqr:
+        """The closed-loop fallback law, built when first needed: most runs never fall back, and
+        its construction compiles the step Jacobian kernel (``core.model.quadrotor.step_jac``,
+        a third of a fresh install's numba compile time) that nothing else in the loop uses."""
+        if self._fallback is None:
+            self._fallback = HoverLqr(self.params, self.settings.weights, self.settings.period)
+        return self._fallback
 
     def initial_plan(self, x0, t0: float = 0.0, max_iter: int = 200) -> MpcStep:
         """A converged cold solve from ``x0`` (the plan a vehicle computes before it starts), so
