@@ -45,6 +45,13 @@ def bench_quadrotor(n):
         ("quadrotor: update_unchecked", _time(lambda: obs.update_unchecked(x_n, d, x_r, u), n)),
         ("quadrotor: update (validated)", _time(lambda: obs.update(x_n, d, x_r, u), n)),
     ]
+    try:  # the Drake system's single compiled call per tick (checks, normalisation, update in place)
+        from dampc_drake.core.estimation.ndob import ndob_tick_kernel
+        s0 = np.concatenate([x_n, d])
+        rows.append(("quadrotor: ndob_tick_kernel (one call per tick)",
+                     _time(lambda: ndob_tick_kernel(s0.copy(), x_r.copy(), u, 1.0, *obs.kernel_args), n)))
+    except ImportError:  # an older tree without it
+        pass
     # inside a Drake Simulator (NdobSystem alone, inputs fixed): wall time per periodic update
     from pydrake.systems.analysis import Simulator
 
@@ -95,7 +102,7 @@ def main():
     print(f"{'case':48s} {'median us':>10s} {'min us':>10s}")
     for name, (med, mn) in rows:
         print(f"{name:48s} {med:10.2f} {mn:10.2f}")
-    print("target: quadrotor update <= 50 us (1 kHz at <= 5 % of real time)")
+    print("target: NdobSystem per tick in the Simulator <= 10 us (1 kHz at <= 1 % of real time)")
     if a.json:
         out = {"machine": platform.platform(), "python": platform.python_version(),
                "results": [{"case": nme, "median_us": med, "min_us": mn} for nme, (med, mn) in rows],

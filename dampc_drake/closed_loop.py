@@ -31,7 +31,9 @@ physical instant, the NDOB reads the input the plant actually applied over its l
 reads the NDOB's nominal state of that instant, and the plant applies a new input at its next
 step (no extra delay beyond the zero-order hold).
 
-Logs (VectorLogSink at ``plant_dt``; a publish at t sees the state of physical time t):
+Logs (VectorLogSink at ``plant_dt``; a publish at t sees the state of physical time t; DA-MPC's
+``x_nominal`` and ``d_hat_world`` are split from one log of the NDOB's ``observer_state`` port, the
+world estimate computed per sample after the run exactly as the NDOB's world port would):
 ``t``, ``x_real``, ``x_nominal`` (NaN without observer), ``d_hat_world`` lags ``d_true_world`` by one
 plant step (the estimate at t is computed from the state at t, i.e. of the wrench that acted up to t), ``x_pred`` (the MPC model's prediction
 FOR time t made one MPC period earlier, eq. 40; only at the instants where such a prediction

@@ -156,7 +156,6 @@ class MujocoQuadrotor(LeafSystem):
             warn = [(mujoco.mjtWarning(i).name, int(n)) for i, n in enumerate(self._warn) if n]
             raise RuntimeError(f"MuJoCo warning(s) {warn} at t={context.get_time():.6g} with "
                                f"rotor_thrust={u}, disturbance_wrench={d_W}")
-        s = np.empty(self._nstate)
-        mujoco.mj_getState(m, d, s, _SIG)
-        discrete_state.get_mutable_vector(self._state_index).SetFromVector(s)
+        # straight into the update's output vector (a writable view of Drake's storage)
+        mujoco.mj_getState(m, d, discrete_state.get_mutable_vector(self._state_index).get_mutable_value(), _SIG)
         return EventStatus.Succeeded()

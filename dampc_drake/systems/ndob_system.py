@@ -146,14 +146,15 @@ class NdobSystem(_NdobSystemBase):
 
     def _update(self, context, discrete_state):
         # One compiled call per tick (core.estimation.ndob.ndob_tick_kernel): the finiteness checks
-        # of the documented hold, the quaternion normalisation of ``_clean`` and the update, on a
-        # copy of the state; the quaternion's norm is computed here exactly as numpy.linalg.norm does.
-        s = np.array(context.get_discrete_state(self._state_index).value())
+        # of the documented hold, the quaternion normalisation of ``_clean`` and the update, written
+        # in place into the update's output (Drake fills it with the current state first, so a
+        # rejected tick leaves x_n and d_hat as they were); the quaternion's norm is computed here
+        # exactly as numpy.linalg.norm does.
+        s = discrete_state.get_mutable_vector(self._state_index).get_mutable_value()
         x_r = self._x_port.Eval(context)
         q = x_r[3:7]
         if ndob_tick_kernel(s, x_r, self._u_port.Eval(context), math.sqrt(q.dot(q)), *self._kernel_args):
             return EventStatus.DidNothing()  # hold x_n and d_hat (module docstring)
-        discrete_state.get_mutable_vector(self._state_index).SetFromVector(s)
         return EventStatus.Succeeded()
 
     def _clean(self, x_r):
