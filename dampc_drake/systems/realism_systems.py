@@ -163,7 +163,8 @@ class LatencyBuffer(LeafSystem):
         return max(0, int(math.ceil(float(solve_time_s) / self.dt - 1e-9)))
 
     def _update(self, context, discrete_state):
-        s = np.array(context.get_discrete_state(self._i).get_value())
+        # in place in the update's output (Drake fills it with the current state first)
+        s = discrete_state.get_mutable_vector(self._i).get_mutable_value()
         k = int(round(context.get_time() / self.dt - 0.5))  # plant step of this event (offset < dt)
         slots = s[4:].reshape(self.cap, 6)
         if k % self.nper == 0:
@@ -177,8 +178,6 @@ class LatencyBuffer(LeafSystem):
             j = int(due[np.argmax(slots[due, 0])])
             s[0:4] = slots[j, 2:6]
             slots[slots[:, 0] <= slots[j, 0]] = -1.0
-        s[4:] = slots.ravel()
-        discrete_state.get_mutable_vector(self._i).SetFromVector(s)
 
 
 class RotorLag(LeafSystem):
