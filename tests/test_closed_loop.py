@@ -101,3 +101,46 @@ def test_mpc_outputs_predicted_trajectory():
     # the plan starts at the nominal state and heads for the set point (0.3, -0.2, 1.2)
     assert np.linalg.norm(X[-1, :3] - np.array([0.3, -0.2, 1.2])) < np.linalg.norm(X[0, :3] - np.array([0.3, -0.2, 1.2]))
     np.testing.assert_allclose(np.linalg.norm(X[:, 3:7], axis=1), 1.0, atol=1e-12)
+
+
+def test_profile_evaluator_is_value_bit_for_bit():
+    """The loop's scalar path (core.profiles.evaluator: the disturbance source, the eq. 45 grid, the
+    MPC's held set point) must give exactly profile.value(t), including at piece boundaries."""
+    from dampc_drake import builtin_scenarios
+    from dampc_drake.core import profiles
+
+    rng = np.random.default_rng(3)
+    extra = (profiles.PiecewiseConstantWrench(times=(-1.0, 0.5, 2.0), wrenches=((1, 2, 3, 4, 5, 6), (0,) * 6, (-1,) * 6)),
+             profiles.SinusoidalWrench(offset=(1, 0, 0, 0, 0, 2), amplitude=(0.3,) * 6, omega=(1, 2, 3, 4, 5, 6),
+                                       phase=(0.1,) * 6))
+    profs = [p for s in builtin_scenarios.BUILTIN.values() for p in (s.disturbance, s.reference)] + list(extra)
+    for prof in profs:
+        f = profiles.evaluator(prof)
+        bounds_ = [float(t) for t in getattr(prof, "times", ())]
+        ts = np.r_[rng.uniform(-2.0, 25.0, 400), bounds_, np.nextafter(bounds_, -np.inf), 0.0]
+        for t in ts:
+            a, b = f(float(t)), prof.value(float(t))
+            assert a.shape == b.shape and np.array_equal(a, b), (type(prof).__name__, t, a, b)
+        assert f(1.0) is not f(1.0), "each call returns its own array"
+
+
+def test_ndob_logs_are_the_observer_state_split():
+    """DA-MPC logs the NDOB's observer_state once; x_nominal and d_hat_world are its split, the world
+    estimate computed after the run: the last row must equal the NDOB's own output ports exactly."""
+    from dampc_drake.closed_loop import collect_logs
+
+    sc = _scenario(force=(1.0, 0.5, -0.5), duration=0.2)
+    loop = build_diagram(sc, "da-mpc")
+    assert "ndob_state" in loop.loggers and "x_nominal" not in loop.loggers
+    sim = Simulator(loop.diagram)
+    ctx = sim.get_mutable_context()
+    set_plant_state(loop.plant, loop.plant.GetMyMutableContextFromRoot(ctx), hover_state(sc.p0))
+    sim.Initialize()
+    sim.AdvanceTo(sc.duration)
+    log = collect_logs(sc, loop, ctx, 0.0)
+    ndob = loop.diagram.GetSubsystemByName("ndob")
+    nctx = ndob.GetMyContextFromRoot(ctx)
+    np.testing.assert_array_equal(log["x_nominal"][-1], ndob.GetOutputPort("nominal_state").Eval(nctx))
+    np.testing.assert_array_equal(log["d_hat_world"][-1], ndob.GetOutputPort("disturbance_estimate_world").Eval(nctx))
+    assert np.max(np.abs(log["d_hat_world"][-1][:3] - [1.0, 0.5, -0.5])) < 0.1, "the estimate sees the force"
+    assert log["x_nominal"].shape == log["x_real"].shape and log["d_hat_world"].shape == (log["t"].size, 6)

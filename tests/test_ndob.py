@@ -467,3 +467,51 @@ def test_ndob_system_offset():
     assert NdobSystem(P, NdobParams(), offset=0.25e-3).offset == 0.25e-3
     with pytest.raises(ValueError, match="offset"):
         NdobSystem(P, NdobParams(), offset=-1.0)
+
+
+def test_tick_kernel_is_the_system_update_and_holds():
+    """ndob_tick_kernel (the NdobSystem's one call per tick) = update_unchecked on the normalised
+    x_r, written into s; status 1 / 2 leave s (and, for 1, x_r) untouched."""
+    import math
+
+    from dampc_drake.core.estimation.ndob import ndob_tick_kernel
+    obs = QuadrotorNdob(P, NdobParams())
+    x_n = hover_state((0, 0, 1))
+    d = np.array([0.1, -0.2, 0.3, 0.01, 0.0, -0.02])
+    x_r = hover_state((0.01, 0, 1.0))
+    x_r[3:7] = [0.9, 0.1, -0.05, 0.2]  # not unit: the kernel normalises it
+    x_r[7:] = [0.1, -0.2, 0.05, 0.3, -0.1, 0.2]
+    u = np.full(4, P.hover_thrust) + [0.1, -0.1, 0.2, 0.0]
+    clean = x_r.copy()
+    clean[3:7] /= np.linalg.norm(clean[3:7])
+    ref = np.concatenate(obs.update_unchecked(x_n, d, clean, u))
+    s = np.concatenate([x_n, d])
+    xr = x_r.copy()
+    q = xr[3:7]
+    assert ndob_tick_kernel(s, xr, u, math.sqrt(q.dot(q)), *obs.kernel_args) == 0
+    np.testing.assert_array_equal(s, ref)
+    for bad_x, bad_u in ((np.nan, 0.0), (0.0, np.inf)):
+        s1, xr1, u1 = np.concatenate([x_n, d]), x_r.copy(), u.copy()
+        xr1[8] += bad_x
+        u1[2] += bad_u
+        before = (s1.copy(), xr1.copy())
+        assert ndob_tick_kernel(s1, xr1, u1, 1.0, *obs.kernel_args) == 1
+        np.testing.assert_array_equal(s1, before[0])
+        np.testing.assert_array_equal(xr1, before[1])
+    s2 = np.concatenate([x_n, d])
+    assert ndob_tick_kernel(s2, x_r.copy(), u, 0.0, *obs.kernel_args) == 2, "norm 0: non-finite step"
+    np.testing.assert_array_equal(s2, np.concatenate([x_n, d]))
+
+
+def test_observer_state_port_is_the_state():
+    from dampc_drake.core.estimation.ndob import body_to_world
+    from dampc_drake.systems.ndob_system import NdobSystem
+    sys_ = NdobSystem(P, NdobParams(), initialize_from_plant=False)
+    ctx = sys_.CreateDefaultContext()
+    x = hover_state((0, 0, 1))
+    x[3:7] = [0.96, 0.1, -0.2, 0.15]
+    x[3:7] /= np.linalg.norm(x[3:7])
+    d = np.array([1.0, -2.0, 3.0, 0.1, 0.2, -0.3])
+    ctx.SetDiscreteState(0, np.concatenate([x, d]))
+    np.testing.assert_array_equal(sys_.GetOutputPort("observer_state").Eval(ctx), np.concatenate([x, d]))
+    np.testing.assert_array_equal(sys_.GetOutputPort("disturbance_estimate_world").Eval(ctx), body_to_world(d, x[3:7]))

@@ -219,3 +219,21 @@ def test_relaxation_is_never_negative():
         r = relaxation_from_profile(prof, t, 20, 0.05, True)
         assert np.all(r >= 0.0), f"negative relaxation at t = {t}"
     assert np.all(relaxation_from_profile(prof, 0.165, 20, 0.05, True)[4:] == 0.0)
+
+
+def test_fallback_law_is_built_at_first_use_and_is_the_same_law():
+    """The MPC builds its HoverLqr only when it first falls back (its construction compiles a kernel
+    nothing else uses); the lazily built law is the one built directly."""
+    from dampc_drake.core.control.fallback import HoverLqr
+
+    P = QuadrotorParams()
+    S = MpcSettings(mode="vanilla")
+    ctl = MpcController(S, LinearReference(), P)
+    assert ctl._fallback is None, "no fallback law before it is needed"
+    step = ctl.step(hover_state((0.0, 0.0, 2.0)), 0.0, None)
+    assert step.status in ("converged", "iteration_cap") and ctl._fallback is None, "a valid solve needs no fallback"
+    x = hover_state((0.2, -0.1, 2.1))
+    u = ctl.fallback_input(x, 0.0)
+    direct = HoverLqr(P, S.weights, S.period)
+    np.testing.assert_array_equal(ctl.fallback.K, direct.K)
+    np.testing.assert_array_equal(u, direct.input(x, LinearReference().value(0.0), LinearReference().velocity(0.0)))

@@ -199,10 +199,11 @@ def ndob_update_kernel(xn, dhat, xr, u, dt, Kg, kp, m, g, J, Jinv, Bal):
     return xn1, d1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _divide_quaternion(xr, nq):
     # exact IEEE division, as numpy's ``x_r[3:7] /= norm`` (this function has no fastmath flags, so
-    # no reciprocal multiplication even when inlined into a fastmath caller)
+    # no reciprocal multiplication even when inlined into a fastmath caller); a zero norm gives
+    # inf / nan as in numpy (error_model), which the caller then rejects, instead of raising
     for i in range(3, 7):
         xr[i] = xr[i] / nq
 
