@@ -315,13 +315,15 @@ class MpcController:
                           self.initial_warm_start() if cold else warm, faulted)
         iterations, solve_time = res.iterations, res.solve_time_s
         cold_restart = cold and solver is None
-        if not self.valid(res) and not cold:
+        ok = self.valid(res)
+        if not ok and not cold:
             # discard the warm start: cold re-solve with a hover guess and a fresh barrier
             cold_restart = True
             res = self._solve(self.cold_solver, ocp, self.initial_warm_start(), faulted)
             iterations += res.iterations
             solve_time += res.solve_time_s
-        if not self.valid(res):
+            ok = self.valid(res)
+        if not ok:
             u = self.fallback_input(x_fb, t, warm)
             return MpcStep(u=u, x_pred=self.model.step(x_start, u, S.period, d_W=ocp.d_W, d_B=ocp.d_B),
                            warm=self._fallback_warm(warm, recovery, recovery_t0), status="failed",
