@@ -45,6 +45,7 @@ tick solved cold after discarding its warm start, ``core.control.mpc``), ``vehic
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -58,7 +59,7 @@ from functools import lru_cache
 from . import controllers as registry
 from .core import bounds, profiles
 from .core.estimation import state_estimator as est_core
-from .core.control.mpc import MpcController, MpcSettings
+from .core.control.mpc import MPC_WEIGHTS, MpcController, MpcSettings
 from .core.estimation.ndob import NdobParams, body_to_world_unchecked, design_gains
 from .core.model.params import QuadrotorParams, hover_state
 from .core.profiles import PiecewiseConstantReference
@@ -208,6 +209,13 @@ def eq45_bound(scenario, params: QuadrotorParams) -> float:
                                     bound_period(scenario))
 
 
+#: Attitude weight (roll, pitch, yaw of Log(q_ref^-1 q)) the MPC uses when the reference has a yaw
+#: (``core.profiles.WaypointReference``) and the controller's settings give no ``Watt``: the yaw
+#: alone is tracked; roll and pitch stay free for the position tracking, as in the paper's cost
+#: (whose Watt is 0, ``core.control.mpc.MPC_WEIGHTS``).
+YAW_TRACKING_WATT = (0.0, 0.0, 2.0)
+
+
 def mpc_settings_for(scenario, controller: str, params: QuadrotorParams, tightening: float | None = None,
                      fault_windows=()) -> MpcSettings:
     """MPC settings of ``controller`` on ``scenario``. ``tightening`` [m] overrides the obstacle
@@ -226,11 +234,14 @@ def mpc_settings_for(scenario, controller: str, params: QuadrotorParams, tighten
     preview = not isinstance(scenario.reference, PiecewiseConstantReference)
     r = realism_of(scenario)
     held = scenario.held_estimate_frame if r is None or r.held_estimate_frame is None else r.held_estimate_frame
+    cfg = scenario.controller_config(controller)
+    fields = cfg.mpc_fields()
+    if getattr(scenario.reference, "has_yaw", False) and "Watt" not in (cfg.mpc.get("weights") or {}):
+        fields["weights"] = dataclasses.replace(fields.get("weights", MPC_WEIGHTS), Watt=YAW_TRACKING_WATT)
     return MpcSettings(mode=entry.mpc_mode, period=scenario.mpc_dt, N=scenario.horizon_steps, knot_dt=scenario.horizon_dt,
                        obstacles=obstacles, tightening=tight, preview=preview, held_frame=held,
                        intersample=bool(getattr(scenario, "intersample", True)),
-                       fault_windows=tuple(fault_windows),
-                       **scenario.controller_config(controller).mpc_fields())
+                       fault_windows=tuple(fault_windows), **fields)
 
 
 @dataclass
@@ -241,13 +252,16 @@ class ClosedLoop:
     controller: str
     settings: MpcSettings
     bound: float
+    visualizer: object = None  # MeshcatVisualizer of the live view (build_diagram(meshcat=...)), else None
 
 
 def build_diagram(scenario, controller: str, tightening: float | None = None, fault_windows=(),
-                  controller_cls=None) -> ClosedLoop:
+                  controller_cls=None, meshcat=None) -> ClosedLoop:
     """The closed loop of ``controller`` on ``scenario``. ``tightening``: see :func:`mpc_settings_for`;
     ``fault_windows`` ((t0, t1), ...) [s]: MPC solves forced to fail there (fault injection);
-    ``controller_cls``: an ``MpcController`` subclass (e.g. ``core.control.generic_quadrotor``), default the analytic one."""
+    ``controller_cls``: an ``MpcController`` subclass (e.g. ``core.control.generic_quadrotor``), default the analytic one;
+    ``meshcat``: a ``pydrake.geometry.Meshcat`` for a live view of the plant's state
+    (``systems/meshcat_live.py``; it reads the state only), default none."""
     entry = registry.get(controller)
     params = scenario.vehicle
     settings = mpc_settings_for(scenario, controller, params, tightening, fault_windows)
@@ -320,9 +334,14 @@ def build_diagram(scenario, controller: str, tightening: float | None = None, fa
     logs["d_true_world"] = LogVectorOutput(dist.get_output_port(0), b, dtp)
     logs["x_pred_raw"] = LogVectorOutput(mpc.GetOutputPort("predicted_state"), b, dtp)
     logs["solver_stats"] = LogVectorOutput(mpc.GetOutputPort("solver_stats"), b, scenario.mpc_dt)
+    visualizer = None
+    if meshcat is not None:
+        from .systems.meshcat_live import add_live_meshcat
+
+        visualizer = add_live_meshcat(b, plant.GetOutputPort("state"), scenario, meshcat)
     diagram = b.Build()
     bound = eq45_bound(scenario, params) if entry.tightened else float("nan")
-    return ClosedLoop(diagram, plant, logs, controller, settings, bound)
+    return ClosedLoop(diagram, plant, logs, controller, settings, bound, visualizer)
 
 
 def initialize_realism(loop: ClosedLoop, ctx, x0) -> None:
@@ -338,11 +357,12 @@ def initialize_realism(loop: ClosedLoop, ctx, x0) -> None:
 
 
 def simulate(scenario, controller: str, progress_cb=None, chunk_s: float = 0.1, tightening: float | None = None,
-             fault_windows=(), controller_cls=None) -> dict:
+             fault_windows=(), controller_cls=None, meshcat=None) -> dict:
     """Simulate one controller on one scenario; return the log dict (module docstring).
-    ``controller_cls``: see :func:`build_diagram`."""
+    ``controller_cls``, ``meshcat``: see :func:`build_diagram`; with ``meshcat`` the run is recorded
+    and the recording published to it when the run ends."""
     loop = build_diagram(scenario, controller, tightening=tightening, fault_windows=fault_windows,
-                         controller_cls=controller_cls)
+                         controller_cls=controller_cls, meshcat=meshcat)
     sim = Simulator(loop.diagram)
     ctx = sim.get_mutable_context()
     set_plant_state(loop.plant, loop.plant.GetMyMutableContextFromRoot(ctx), hover_state(scenario.p0))
@@ -352,6 +372,8 @@ def simulate(scenario, controller: str, progress_cb=None, chunk_s: float = 0.1, 
         n = dctx.get_discrete_state(0).size()
         dctx.SetDiscreteState(0, np.full(n, scenario.vehicle.hover_thrust))
     initialize_realism(loop, ctx, hover_state(scenario.p0))
+    if loop.visualizer is not None:
+        loop.visualizer.StartRecording()
     wall0 = time.perf_counter()
     sim.Initialize()
     T = float(scenario.duration)
@@ -362,6 +384,9 @@ def simulate(scenario, controller: str, progress_cb=None, chunk_s: float = 0.1, 
         if progress_cb is not None:
             progress_cb(t)
     wall = time.perf_counter() - wall0
+    if loop.visualizer is not None:
+        loop.visualizer.StopRecording()
+        loop.visualizer.PublishRecording()
     return collect_logs(scenario, loop, ctx, wall)
 
 
@@ -407,6 +432,8 @@ def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float) -> dict:
     out["cold_restart"] = st[ticks, 5].astype(bool)
     out["vehicle_radius_m"] = scenario.resolved_vehicle_radius()
     out["p_ref"] = np.asarray(scenario.reference.values(t), float)
+    if getattr(scenario.reference, "has_yaw", False):
+        out["yaw_ref"] = np.asarray(scenario.reference.yaws(t), float)
     out["bound_eq45"] = np.full(n, loop.bound)
     out["tightening_m"] = float(loop.settings.tightening)
     out["wall_time_s"] = float(wall)
