@@ -30,6 +30,8 @@ warning during a step (bad qacc, ...) raises ``RuntimeError`` instead of continu
 """
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
@@ -98,6 +100,10 @@ class MujocoQuadrotor(LeafSystem):
         R = quat_to_rot(np.ascontiguousarray(qpos[3:7]))
         x[3:7] = qpos[3:7]
         x[10:13] = qvel[3:6]
+        if self._com is None:  # origin = CoM: com_from_origin is the identity (no arithmetic)
+            x[:3] = qpos[:3]
+            x[7:10] = R.T @ qvel[:3]
+            return x
         # report the CoM frame (module docstring; core/model/state_maps.py)
         x[:3], x[7:10] = com_from_origin(qpos[:3], R, R.T @ qvel[:3], x[10:13], self._com)
         return x
@@ -128,10 +134,17 @@ class MujocoQuadrotor(LeafSystem):
         u_port = self._u_in
         if not u_port.HasValue(context):
             raise RuntimeError("MujocoQuadrotor: input port 'rotor_thrust' is not connected")
-        u = check_input("rotor_thrust", u_port.Eval(context), NU)
+        # The ports fix the sizes; u.u is finite iff u is (or it overflowed: the full check then passes)
+        u = u_port.Eval(context)
+        if not math.isfinite(u.dot(u)):
+            u = check_input("rotor_thrust", u, NU)
         d_port = self._d_in
-        d_W = check_input("disturbance_wrench", d_port.Eval(context), ND) if d_port.HasValue(context) \
-            else np.zeros(ND)
+        if d_port.HasValue(context):
+            d_W = d_port.Eval(context)
+            if not math.isfinite(d_W.dot(d_W)):
+                d_W = check_input("disturbance_wrench", d_W, ND)
+        else:
+            d_W = np.zeros(ND)
         m, d = self.model, self._data
         mujoco.mj_setState(m, d, context.get_discrete_state(self._state_index).value(), _SIG)
         self._warn[:] = 0
@@ -143,7 +156,6 @@ class MujocoQuadrotor(LeafSystem):
             warn = [(mujoco.mjtWarning(i).name, int(n)) for i, n in enumerate(self._warn) if n]
             raise RuntimeError(f"MuJoCo warning(s) {warn} at t={context.get_time():.6g} with "
                                f"rotor_thrust={u}, disturbance_wrench={d_W}")
-        s = np.empty(self._nstate)
-        mujoco.mj_getState(m, d, s, _SIG)
-        discrete_state.get_mutable_vector(self._state_index).SetFromVector(s)
+        # straight into the update's output vector (a writable view of Drake's storage)
+        mujoco.mj_getState(m, d, discrete_state.get_mutable_vector(self._state_index).get_mutable_value(), _SIG)
         return EventStatus.Succeeded()

@@ -66,6 +66,7 @@ from ..solver.ocp import (BENCHMARK_WEIGHTS, INTERSAMPLE_METHOD, RECOVERY_DEAD_T
                   QuadrotorCostWeights, QuadrotorOcp, relaxation_from_profile, relaxation_profile)
 from ..model.params import QuadrotorParams
 from ..model.quadrotor import QuadrotorModel
+from ..profiles import PiecewiseConstantReference, evaluator
 from ..solver.warmstart import shifted_warm_start
 
 MODES = ("vanilla", "da")
@@ -177,15 +178,26 @@ class MpcController:
         self.solver = IpddpSolver(settings.solver_options)
         self.cold_solver = IpddpSolver(IpddpOptions(tol=settings.tol, max_iter=settings.cold_max_iter,
                                                     time_budget_s=settings.time_budget_s, fail_on_violation=False))
-        self.fallback = HoverLqr(self.params, settings.weights, settings.period)
+        self._fallback = None  # HoverLqr, built at its first use (see ``fallback``)
         # the margin is whatever the settings say: the eq. 45 radius for DA-MPC, 0 for Problem 1
         # unless a caller deliberately gives it one (benchmarks/ablation_tightening.py)
         self.obstacles = settings.tightened_obstacles()
         self.hover = np.full(4, self.params.hover_thrust)
+        # a set point's reference.value(t), bit for bit (core.profiles.evaluator)
+        self._ref_value = evaluator(reference) if type(reference) is PiecewiseConstantReference else None
         # recovery_profile returned None: no constraint is violated at the start, so the
         # relaxation ``core.solver.ocp.start_relaxation`` would compute is all zeros (a constant, never
         # written: QuadrotorOcp only reads it)
         self._no_relax = np.zeros((settings.N, len(self.obstacles)))
+
+    @property
+    def fallback(self) -> HoverLqr:
+        """The closed-loop fallback law, built when first needed: most runs never fall back, and
+        its construction compiles the step Jacobian kernel (``core.model.quadrotor.step_jac``,
+        a third of a fresh install's numba compile time) that nothing else in the loop uses."""
+        if self._fallback is None:
+            self._fallback = HoverLqr(self.params, self.settings.weights, self.settings.period)
+        return self._fallback
 
     def initial_plan(self, x0, t0: float = 0.0, max_iter: int = 200) -> MpcStep:
         """A converged cold solve from ``x0`` (the plan a vehicle computes before it starts), so
@@ -202,6 +214,9 @@ class MpcController:
         return np.clip(u, P.u_min, P.u_max)
 
     def horizon_reference(self, t: float):
+        if not self.settings.preview and type(self.reference) is PiecewiseConstantReference:
+            # a held set point: the same rows as values() / velocities() of N + 1 equal times
+            return np.tile(self._ref_value(t), (self.settings.N + 1, 1)), np.zeros((self.settings.N + 1, 3))
         if self.settings.preview:
             ts = t + self.settings.knot_dt * np.arange(self.settings.N + 1)
         else:  # a set point changes without warning: the MPC must not see it coming
@@ -337,13 +352,15 @@ class MpcController:
                           self.initial_warm_start() if cold else warm, faulted)
         iterations, solve_time = res.iterations, res.solve_time_s
         cold_restart = cold and solver is None
-        if not self.valid(res) and not cold:
+        ok = self.valid(res)
+        if not ok and not cold:
             # discard the warm start: cold re-solve with a hover guess and a fresh barrier
             cold_restart = True
             res = self._solve(self.cold_solver, ocp, self.initial_warm_start(), faulted)
             iterations += res.iterations
             solve_time += res.solve_time_s
-        if not self.valid(res):
+            ok = self.valid(res)
+        if not ok:
             u = self.fallback_input(x_fb, t, warm)
             return MpcStep(u=u, x_pred=self.model.step(x_start, u, S.period, d_W=ocp.d_W, d_B=ocp.d_B),
                            warm=self._fallback_warm(warm, recovery, recovery_t0), status="failed",
