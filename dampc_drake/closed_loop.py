@@ -160,7 +160,7 @@ def _disturbance_bound_terms(disturbance, duration: float, dt: float):
 
 
 def bound_period(scenario) -> float:
-    """Delta t of eq. 41-45: SPEC's 0.005 s (``bound_dt``), the 200 Hz MPC period of scenarios 3-4;
+    """Delta t of eq. 41-45: 0.005 s (``bound_dt``), the 200 Hz MPC period of scenarios 3-4;
     never shorter than the MPC period actually used (``--fast`` runs the MPC at 100 Hz, and the
     bound must cover the prediction it is compared with)."""
     return max(float(scenario.bound_dt), float(scenario.mpc_dt))

@@ -60,7 +60,7 @@ from .schema import validate
 
 PLANTS = ("mujoco", "drake")
 
-#: MPC period with state (obstacle) constraints, 200 Hz (SPEC.md), and without, 500 Hz.
+#: MPC period with state (obstacle) constraints, 200 Hz, and without, 500 Hz.
 MPC_DT_OBSTACLES = 5e-3
 MPC_DT_FREE = 2e-3
 #: ``Scenario.fast()``: at most this many simulated seconds, MPC at 100 Hz.

@@ -41,7 +41,7 @@ def test_weights_validation_and_packing():
     W = QuadrotorCostWeights().packed()
     assert W.shape == (7, 4)
     np.testing.assert_array_equal(W[:, :3], [[10] * 3, [1] * 3, [0.1] * 3, [0] * 3, [0.01] * 3, [100] * 3, [10] * 3],
-                                  err_msg="SPEC benchmark weights")
+                                  err_msg="benchmark weights")
     np.testing.assert_array_equal(W[:, 3], [0, 0, 0, 0, 0.01, 0, 0], err_msg="padding")
 
 

@@ -1,4 +1,4 @@
-"""Scenario data: the four built-in scenarios match SPEC.md, validation errors name the field,
+"""Scenario data: the four built-in scenarios match the paper (Sec. V-B, V-C), validation errors name the field,
 dict/YAML round-trips, fast() variants, and the obstacle layouts of scenarios 3 and 4."""
 import importlib.util
 import math

@@ -175,9 +175,9 @@ def tightening_radius(ndob: NdobParams, M_n, d_bar: float, r_d_bar: float, dt_mp
 
 
 def disturbance_bounds(profile_fn, t_grid, dt: float = 0.005, mode: str = "norm"):
-    """(d_bar, r_d_bar) for a disturbance profile, SPEC scenario 3.
+    """(d_bar, r_d_bar) for a disturbance profile.
 
-    d_bar = max_t ||d(t)||; r_d_bar = max_t | ||d(t + dt)|| - ||d(t)|| | (mode "norm", SPEC) or
+    d_bar = max_t ||d(t)||; r_d_bar = max_t | ||d(t + dt)|| - ||d(t)|| | (mode "norm", the default) or
     max_t ||d(t + dt) - d(t)|| (mode "vector", the quantity of eq. 41; never smaller).
     ``profile_fn`` maps a time [s] to a wrench (n,).
     """

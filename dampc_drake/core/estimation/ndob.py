@@ -81,8 +81,8 @@ class NdobParams:
 
     K: tuple = DEFAULT_K  # diagonal of K > 0 [N s/m for forces, N m s/rad for torques]
     kp: float = 3.0  # K_p = kp I > 0 [1/s]
-    gamma2: float = 0.02  # gamma^2 > 0 [same units as 1/K]; SPEC: 0.02 (Fig. 9b)
-    dt: float = 1e-3  # observer step [s] (1 kHz, SPEC)
+    gamma2: float = 0.02  # gamma^2 > 0 [same units as 1/K]; 0.02 (paper Fig. 9b)
+    dt: float = 1e-3  # observer step [s] (1 kHz)
 
     def __post_init__(self):
         K = np.array(self.K, dtype=float)

@@ -258,7 +258,7 @@ class QuadrotorCostWeights:
         return W
 
 
-# The benchmark OCP of SPEC.md (and the default MPC cost).
+# The benchmark OCP (benchmarks/problems.py) and the default MPC cost.
 BENCHMARK_WEIGHTS = QuadrotorCostWeights()
 #: The default vehicle, built once: ``QuadrotorParams`` is frozen, and validating it (a rank test
 #: of the allocation matrix) cost more than a warm solve when every problem built its own.

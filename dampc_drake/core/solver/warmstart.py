@@ -1,7 +1,7 @@
 """Warm starts for receding-horizon use of IP-DDP.
 
 The MPC runs every 2-5 ms on 50 ms knots, so the previous solution is shifted by the *fraction*
-of a knot that elapsed (linear interpolation in time), not by whole knots (simple-mpc issue 64).
+of a knot that elapsed (linear interpolation in time), not by whole knots.
 Inputs, duals and slacks are interpolated; the last knot is held. The barrier parameter is
 carried over (and floored, so the first iterations after a change can move).
 """
