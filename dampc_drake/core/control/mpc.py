@@ -66,10 +66,11 @@ from ..solver.ocp import (BENCHMARK_WEIGHTS, INTERSAMPLE_METHOD, RECOVERY_DEAD_T
                   QuadrotorCostWeights, QuadrotorOcp, relaxation_from_profile, relaxation_profile)
 from ..model.params import QuadrotorParams
 from ..model.quadrotor import QuadrotorModel
-from ..solver.warmstart import shifted_warm_start
+from ..solver.warmstart import FeedbackWarmStart, feedback_rollout, feedback_warm_start, shifted_warm_start
 
 MODES = ("vanilla", "da")
 HELD_FRAMES = ("world", "body")
+WARM_STARTS = ("shift", "feedback")
 STATUS_CODES = {"converged": 0, "iteration_cap": 1, "time_cap": 2, "failed": 3, "unsafe_state": 4}
 
 # The MPC cost used by every controller in the scenarios: written once, here.
@@ -100,12 +101,16 @@ class MpcSettings:
     accept_tol: float | None = None  # optimality error a capped solve must reach to be applied; None: 100 tol
     fault_windows: tuple = ()  # ((t0, t1), ...) [s]: every solve in [t0, t1) is forced to fail (fault injection)
     held_frame: str = "body"  # frame in which DA-MPC holds d_hat over the horizon: "body" (eq. 37b) | "world"
+    warm_start: str = "shift"  # "shift": the previous inputs shifted | "feedback": closed-loop (module docstring)
+    fallback_filter: bool = False  # the fallback's obstacle safety filter (core.control.fallback)
 
     def __post_init__(self):
         if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 1:
             raise ValueError(f"MPC horizon N must be a positive integer, got {self.N!r}")
         if self.held_frame not in HELD_FRAMES:
             raise ValueError(f"held_frame must be one of {HELD_FRAMES}, got {self.held_frame!r}")
+        if self.warm_start not in WARM_STARTS:
+            raise ValueError(f"warm_start must be one of {WARM_STARTS}, got {self.warm_start!r}")
         if self.mode not in MODES:
             raise ValueError(f"MPC mode must be one of {MODES}, got {self.mode!r}")
         if not (np.isfinite(self.period) and self.period > 0):
@@ -177,7 +182,8 @@ class MpcController:
         self.solver = IpddpSolver(settings.solver_options)
         self.cold_solver = IpddpSolver(IpddpOptions(tol=settings.tol, max_iter=settings.cold_max_iter,
                                                     time_budget_s=settings.time_budget_s, fail_on_violation=False))
-        self.fallback = HoverLqr(self.params, settings.weights, settings.period)
+        self.fallback = HoverLqr(self.params, settings.weights, settings.period,
+                                 obstacles=settings.obstacles if settings.fallback_filter else ())
         # the margin is whatever the settings say: the eq. 45 radius for DA-MPC, 0 for Problem 1
         # unless a caller deliberately gives it one (benchmarks/ablation_tightening.py)
         self.obstacles = settings.tightened_obstacles()
@@ -333,6 +339,8 @@ class MpcController:
         ocp = self.build_ocp(x_start, t, d_hat_B, recovery, recovery_t0)
         faulted = S.faulted(t)
         cold = warm is None or warm.s is None or warm.U.shape != (S.N, 4) or warm.s.shape[1] != ocp.nc
+        if not cold and S.warm_start == "feedback" and isinstance(warm, FeedbackWarmStart) and warm.K is not None:
+            warm = self.closed_loop_warm(ocp, warm)
         res = self._solve(solver or (self.cold_solver if cold else self.solver), ocp,
                           self.initial_warm_start() if cold else warm, faulted)
         iterations, solve_time = res.iterations, res.solve_time_s
@@ -351,11 +359,22 @@ class MpcController:
                            solve_time_s=solve_time, cost=res.cost, fallback=True, cold_restart=cold_restart)
         u = np.clip(res.U[0], self.params.u_min, self.params.u_max)
         x_pred = self.model.step(x_start, u, S.period, d_W=ocp.d_W, d_B=ocp.d_B)
-        nxt = shifted_warm_start(res, S.period, S.knot_dt, mu_floor=S.mu_floor)
+        shift = feedback_warm_start if S.warm_start == "feedback" else shifted_warm_start
+        nxt = shift(res, S.period, S.knot_dt, mu_floor=S.mu_floor)
         nxt.plan_X, nxt.plan_t0 = res.X.copy(), float(t)
         nxt.recovery, nxt.recovery_t0 = recovery, recovery_t0
         return MpcStep(u=u, x_pred=x_pred, warm=nxt, status=res.status, iterations=iterations,
                        solve_time_s=solve_time, cost=res.cost, X=res.X, cold_restart=cold_restart)
+
+    @staticmethod
+    def closed_loop_warm(ocp, warm: FeedbackWarmStart) -> WarmStart:
+        """The warm start with its inputs replaced by the closed-loop rollout of the shifted
+        previous plan from the OCP's start state (``core.solver.warmstart.feedback_rollout``);
+        duals, slacks, barrier and the kept plan unchanged (a new object: warm starts are never
+        mutated)."""
+        return WarmStart(U=feedback_rollout(ocp, warm.U, warm.X_nom, warm.K), s=warm.s, y=warm.y, mu=warm.mu,
+                         plan_X=warm.plan_X, plan_t0=warm.plan_t0, recovery=warm.recovery,
+                         recovery_t0=warm.recovery_t0)
 
     @staticmethod
     def _solve(solver: IpddpSolver, ocp, warm: WarmStart, faulted: bool) -> OcpResult:

@@ -42,3 +42,59 @@ def shifted_warm_start(result: OcpResult, elapsed_s: float, knot_dt: float, mu_f
     if mu_cap is not None:
         mu = min(mu, mu_cap)
     return WarmStart(U=U, s=s, y=y, mu=mu)
+
+
+class FeedbackWarmStart(WarmStart):
+    """A ``WarmStart`` that also carries the previous plan's states and feedback gains, shifted like
+    its inputs, for the closed-loop warm start (``feedback_rollout``). The solver reads only the
+    ``WarmStart`` fields."""
+
+    def __init__(self, *args, X_nom: np.ndarray | None = None, K: np.ndarray | None = None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.X_nom = X_nom  # (N+1, nx) previous plan's states at the new knots
+        self.K = K  # (N, nu, ndx) previous plan's feedback gains at the new knots
+
+    def __deepcopy__(self, memo):
+        base = WarmStart.__deepcopy__(self, memo)
+        return FeedbackWarmStart(U=base.U, s=base.s, y=base.y, mu=base.mu, plan_X=base.plan_X,
+                                 plan_t0=base.plan_t0, recovery=base.recovery, recovery_t0=base.recovery_t0,
+                                 X_nom=self.X_nom, K=self.K)
+
+
+def _normalise_quaternions(X: np.ndarray) -> np.ndarray:
+    if X.shape[1] == 13:  # the quadrotor state (p, q, v_B, w_B): the interpolated q is re-normalised
+        X[:, 3:7] /= np.linalg.norm(X[:, 3:7], axis=1, keepdims=True)
+    return X
+
+
+def feedback_warm_start(result: OcpResult, elapsed_s: float, knot_dt: float, mu_floor: float = 1e-6,
+                        mu_cap: float | None = None) -> WarmStart:
+    """``shifted_warm_start`` plus the plan's states and last backward-pass gains ``result.K``,
+    shifted by the same fraction of a knot (a plain ``WarmStart`` when the result has no gains)."""
+    w = shifted_warm_start(result, elapsed_s, knot_dt, mu_floor=mu_floor, mu_cap=mu_cap)
+    if result.K is None or not np.all(np.isfinite(result.K)):
+        return w
+    sh = elapsed_s / knot_dt
+    X = _normalise_quaternions(shift_array(np.asarray(result.X, float), sh))
+    K = shift_array(np.asarray(result.K, float).reshape(result.K.shape[0], -1), sh).reshape(result.K.shape)
+    return FeedbackWarmStart(U=w.U, s=w.s, y=w.y, mu=w.mu, X_nom=X, K=K)
+
+
+def feedback_rollout(ocp, U: np.ndarray, X_nom: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Closed-loop warm start (the DDP forward pass E6 of ``core.solver.ipddp`` with step size 0):
+    from the OCP's start state ``ocp.x0``, ``u_k = clip(U_k + K_k (x_k ⊖ X_nom_k), box)``,
+    ``x_{k+1} = f(x_k, u_k)`` with the OCP's own dynamics. Returns the inputs (N, nu); their
+    open-loop rollout from ``ocp.x0`` is the closed-loop trajectory, so the solver starts from it.
+    When the start state equals the plan's (``x_0 = X_nom_0``) and no input saturates this returns
+    ``U`` unchanged. Falls back to ``U`` if the rollout stops being finite."""
+    N = U.shape[0]
+    lo, hi = ocp.input_bounds() if ocp.n_box else (np.full(U.shape[1], -np.inf), np.full(U.shape[1], np.inf))
+    Uc = np.empty_like(U, dtype=float)
+    x = np.asarray(ocp.x0, float)
+    for k in range(N):
+        dx = ocp.difference(X_nom[k], x)
+        Uc[k] = np.clip(U[k] + K[k] @ dx, lo, hi)
+        x = ocp.step(x, Uc[k])
+        if not np.all(np.isfinite(x)):
+            return np.array(U, dtype=float)
+    return Uc
