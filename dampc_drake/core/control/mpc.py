@@ -50,6 +50,15 @@ Recovery (documented, tested in ``tests/test_safety.py`` and ``tests/test_realis
 * a non-finite start state: the fallback from the measured state when that is finite, else the
   last input (hover when there is none), status ``unsafe_state``.
 
+Warm start (``MpcSettings.warm_start``): ``"shift"`` gives the solver the previous plan's inputs
+shifted by the elapsed fraction of a knot (``core.solver.warmstart.shifted_warm_start``);
+``"feedback"`` rolls the shifted plan forward from the new start state with the plan's feedback
+gains, ``u_k = clip(u_k^prev + K_k (x_k ⊖ x_k^prev), box)`` (``core.solver.warmstart.feedback_rollout``),
+so that the noise in the start state and in d_hat does not carry the warm start open loop into
+the tightened margin. ``MpcSettings.fallback_filter`` adds the obstacle safety filter of
+``core.control.fallback`` (a control-barrier-function projection of the LQR's reference) to the
+fallback, with the un-tightened obstacles (grown by the vehicle radius).
+
 Each tick reports whether the fallback was applied and whether a cold restart was done
 (``MpcStep.fallback``, ``MpcStep.cold_restart``); the metrics count them.
 """
@@ -101,8 +110,8 @@ class MpcSettings:
     accept_tol: float | None = None  # optimality error a capped solve must reach to be applied; None: 100 tol
     fault_windows: tuple = ()  # ((t0, t1), ...) [s]: every solve in [t0, t1) is forced to fail (fault injection)
     held_frame: str = "body"  # frame in which DA-MPC holds d_hat over the horizon: "body" (eq. 37b) | "world"
-    warm_start: str = "shift"  # "shift": the previous inputs shifted | "feedback": closed-loop (module docstring)
-    fallback_filter: bool = False  # the fallback's obstacle safety filter (core.control.fallback)
+    warm_start: str = "feedback"  # "shift": the previous inputs shifted | "feedback": closed-loop (module docstring)
+    fallback_filter: bool = True  # the fallback's obstacle safety filter (core.control.fallback)
 
     def __post_init__(self):
         if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 1:

@@ -4,6 +4,15 @@ The MPC runs every 2-5 ms on 50 ms knots, so the previous solution is shifted by
 of a knot that elapsed (linear interpolation in time), not by whole knots (simple-mpc issue 64).
 Inputs, duals and slacks are interpolated; the last knot is held. The barrier parameter is
 carried over (and floored, so the first iterations after a change can move).
+
+Closed-loop warm start (``feedback_warm_start`` / ``feedback_rollout``; the MPC's
+``MpcSettings.warm_start = "feedback"``), the standard one of DDP-based MPC: the previous plan's
+states and its feedback gains K (E3 of ``core.solver.ipddp``, from the solve's last backward pass)
+are shifted like the inputs, and at the next tick the shifted plan is rolled forward from the
+new start state with ``u_k = clip(u_k^prev + K_k (x_k ⊖ x_k^prev), box)`` (the forward pass E6
+with step size 0). Noise in the start state or in the held estimate then moves the warm start's
+rollout back towards the previous plan instead of carrying it open loop, e.g. into an obstacle's
+tightened margin.
 """
 from __future__ import annotations
 
