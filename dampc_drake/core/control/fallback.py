@@ -3,8 +3,8 @@
 While no valid MPC plan exists (a failed solve, a solve whose iterate is worse than its warm
 start, a cold restart that failed too), the MPC applies this stabilising state feedback instead
 of holding an input open loop. Open-loop hover thrust lets the vehicle drift and, under a
-torque, tumble; this law holds the reference position (ignoring obstacles) until the MPC has a
-plan again.
+torque, tumble; this law holds the reference position (obstacles only through the safety filter
+below) until the MPC has a plan again.
 
 Law (tangent coordinates of ``core.model.lie.state_difference``)::
 
