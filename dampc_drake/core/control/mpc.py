@@ -111,7 +111,7 @@ class MpcSettings:
     fault_windows: tuple = ()  # ((t0, t1), ...) [s]: every solve in [t0, t1) is forced to fail (fault injection)
     held_frame: str = "body"  # frame in which DA-MPC holds d_hat over the horizon: "body" (eq. 37b) | "world"
     warm_start: str = "feedback"  # "shift": the previous inputs shifted | "feedback": closed-loop (module docstring)
-    fallback_filter: bool = True  # the fallback's obstacle safety filter (core.control.fallback)
+    fallback_filter: bool = False  # the fallback's obstacle safety filter (core.control.fallback)
 
     def __post_init__(self):
         if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 1:
