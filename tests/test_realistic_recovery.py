@@ -81,8 +81,8 @@ def test_realistic_scenario3_window_in_the_crease_stays_bounded():
     this 1 s, falling (no fallback, every solve reported valid). Now it must stay upright and
     near its start, and the controller must report the unusable solves (cold restarts,
     fallback). Measured after the fix: tilt 7 deg, 0.19 m, 96 % of the ticks on the fallback
-    (it hovers in the crease); with the feedback warm start and the fallback's safety filter
-    (the defaults, ``core.control.mpc``): tilt 11 deg, 0.34 m, 92 % on the fallback, 0.60 m clear."""
+    (it hovers in the crease); with the opt-in feedback warm start and fallback safety filter
+    (``core.control.mpc``, both on): tilt 11 deg, 0.34 m, 92 % on the fallback, 0.60 m clear."""
     full = _realistic_s3()
     tightening = mpc_settings_for(full, "da-mpc", full.vehicle).tightening  # of the whole run, not the window's
     p0 = (2.1, -0.05, 3.07)

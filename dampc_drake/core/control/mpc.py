@@ -55,7 +55,10 @@ shifted by the elapsed fraction of a knot (``core.solver.warmstart.shifted_warm_
 ``"feedback"`` rolls the shifted plan forward from the new start state with the plan's feedback
 gains, ``u_k = clip(u_k^prev + K_k (x_k ⊖ x_k^prev), box)`` (``core.solver.warmstart.feedback_rollout``),
 so that the noise in the start state and in d_hat does not carry the warm start open loop into
-the tightened margin. ``MpcSettings.fallback_filter`` adds the obstacle safety filter of
+the tightened margin. The default is ``"shift"``: ``"feedback"`` helped DA-MPC in the realistic
+scenarios 3 and 4 but lost vanilla MPC in the realistic scenario 4 and makes two solves fail
+after leaving the obstacle in ``tests/test_safety.py`` (measurements in ``docs/realism.md``).
+``MpcSettings.fallback_filter`` (default off, same document) adds the obstacle safety filter of
 ``core.control.fallback`` (a control-barrier-function projection of the LQR's reference) to the
 fallback, with the un-tightened obstacles (grown by the vehicle radius).
 
@@ -110,7 +113,7 @@ class MpcSettings:
     accept_tol: float | None = None  # optimality error a capped solve must reach to be applied; None: 100 tol
     fault_windows: tuple = ()  # ((t0, t1), ...) [s]: every solve in [t0, t1) is forced to fail (fault injection)
     held_frame: str = "body"  # frame in which DA-MPC holds d_hat over the horizon: "body" (eq. 37b) | "world"
-    warm_start: str = "feedback"  # "shift": the previous inputs shifted | "feedback": closed-loop (module docstring)
+    warm_start: str = "shift"  # "shift": the previous inputs shifted | "feedback": closed-loop (module docstring)
     fallback_filter: bool = False  # the fallback's obstacle safety filter (core.control.fallback)
 
     def __post_init__(self):
