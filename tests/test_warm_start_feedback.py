@@ -119,3 +119,13 @@ def test_cbf_reference_is_the_closed_form_projection():
     far = np.array([-3.0, 0.05, 2.0])  # outside the braking distance: untouched
     p2, v2 = cbf_reference(far, np.zeros(3), np.array([2.5, 0.0, 2.0]), np.array([1.0, 0.0, 0.0]), (SPHERE,))
     assert np.allclose(p2, [2.5, 0.0, 2.0]) and np.allclose(v2, [1.0, 0.0, 0.0])
+
+
+def test_fallback_filter_setting_reaches_the_controllers_fallback():
+    on = MpcController(MpcSettings(obstacles=(SPHERE,), fallback_filter=True), REF, P)
+    off = MpcController(MpcSettings(obstacles=(SPHERE,)), REF, P)
+    assert on.fallback.obstacles == (SPHERE,) and off.fallback.obstacles == ()
+    x = hover_state(np.array([0.5, 0.05, 2.0]))
+    x[7:10] = (1.0, 0.0, 0.0)  # flying at the sphere, 0.25 m from its grown surface
+    u_on, u_off = on.fallback_input(x, 0.3), off.fallback_input(x, 0.3)
+    assert np.all(np.isfinite(u_on)) and not np.allclose(u_on, u_off)
