@@ -50,6 +50,18 @@ Recovery (documented, tested in ``tests/test_safety.py`` and ``tests/test_realis
 * a non-finite start state: the fallback from the measured state when that is finite, else the
   last input (hover when there is none), status ``unsafe_state``.
 
+Warm start (``MpcSettings.warm_start``): ``"shift"`` gives the solver the previous plan's inputs
+shifted by the elapsed fraction of a knot (``core.solver.warmstart.shifted_warm_start``);
+``"feedback"`` rolls the shifted plan forward from the new start state with the plan's feedback
+gains, ``u_k = clip(u_k^prev + K_k (x_k ⊖ x_k^prev), box)`` (``core.solver.warmstart.feedback_rollout``),
+so that the noise in the start state and in d_hat does not carry the warm start open loop into
+the tightened margin. The default is ``"shift"``: ``"feedback"`` helped DA-MPC in the realistic
+scenarios 3 and 4 but lost vanilla MPC in the realistic scenario 4 and makes two solves fail
+after leaving the obstacle in ``tests/test_safety.py`` (measurements in ``docs/realism.md``).
+``MpcSettings.fallback_filter`` (default off, same document) adds the obstacle safety filter of
+``core.control.fallback`` (a control-barrier-function projection of the LQR's reference) to the
+fallback, with the un-tightened obstacles (grown by the vehicle radius).
+
 Each tick reports whether the fallback was applied and whether a cold restart was done
 (``MpcStep.fallback``, ``MpcStep.cold_restart``); the metrics count them.
 """
@@ -67,10 +79,11 @@ from ..solver.ocp import (BENCHMARK_WEIGHTS, INTERSAMPLE_METHOD, RECOVERY_DEAD_T
 from ..model.params import QuadrotorParams
 from ..model.quadrotor import QuadrotorModel
 from ..profiles import PiecewiseConstantReference, evaluator
-from ..solver.warmstart import shifted_warm_start
+from ..solver.warmstart import FeedbackWarmStart, feedback_rollout, feedback_warm_start, shifted_warm_start
 
 MODES = ("vanilla", "da")
 HELD_FRAMES = ("world", "body")
+WARM_STARTS = ("shift", "feedback")
 STATUS_CODES = {"converged": 0, "iteration_cap": 1, "time_cap": 2, "failed": 3, "unsafe_state": 4}
 
 # The MPC cost used by every controller in the scenarios: written once, here.
@@ -101,12 +114,16 @@ class MpcSettings:
     accept_tol: float | None = None  # optimality error a capped solve must reach to be applied; None: 100 tol
     fault_windows: tuple = ()  # ((t0, t1), ...) [s]: every solve in [t0, t1) is forced to fail (fault injection)
     held_frame: str = "body"  # frame in which DA-MPC holds d_hat over the horizon: "body" (eq. 37b) | "world"
+    warm_start: str = "shift"  # "shift": the previous inputs shifted | "feedback": closed-loop (module docstring)
+    fallback_filter: bool = False  # the fallback's obstacle safety filter (core.control.fallback)
 
     def __post_init__(self):
         if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 1:
             raise ValueError(f"MPC horizon N must be a positive integer, got {self.N!r}")
         if self.held_frame not in HELD_FRAMES:
             raise ValueError(f"held_frame must be one of {HELD_FRAMES}, got {self.held_frame!r}")
+        if self.warm_start not in WARM_STARTS:
+            raise ValueError(f"warm_start must be one of {WARM_STARTS}, got {self.warm_start!r}")
         if self.mode not in MODES:
             raise ValueError(f"MPC mode must be one of {MODES}, got {self.mode!r}")
         if not (np.isfinite(self.period) and self.period > 0):
@@ -196,7 +213,8 @@ class MpcController:
         its construction compiles the step Jacobian kernel (``core.model.quadrotor.step_jac``,
         a third of a fresh install's numba compile time) that nothing else in the loop uses."""
         if self._fallback is None:
-            self._fallback = HoverLqr(self.params, self.settings.weights, self.settings.period)
+            self._fallback = HoverLqr(self.params, self.settings.weights, self.settings.period,
+                                      obstacles=self.settings.obstacles if self.settings.fallback_filter else ())
         return self._fallback
 
     def initial_plan(self, x0, t0: float = 0.0, max_iter: int = 200) -> MpcStep:
@@ -348,6 +366,8 @@ class MpcController:
         ocp = self.build_ocp(x_start, t, d_hat_B, recovery, recovery_t0)
         faulted = S.faulted(t)
         cold = warm is None or warm.s is None or warm.U.shape != (S.N, 4) or warm.s.shape[1] != ocp.nc
+        if not cold and S.warm_start == "feedback" and isinstance(warm, FeedbackWarmStart) and warm.K is not None:
+            warm = self.closed_loop_warm(ocp, warm)
         res = self._solve(solver or (self.cold_solver if cold else self.solver), ocp,
                           self.initial_warm_start() if cold else warm, faulted)
         iterations, solve_time = res.iterations, res.solve_time_s
@@ -368,11 +388,22 @@ class MpcController:
                            solve_time_s=solve_time, cost=res.cost, fallback=True, cold_restart=cold_restart)
         u = np.clip(res.U[0], self.params.u_min, self.params.u_max)
         x_pred = self.model.step(x_start, u, S.period, d_W=ocp.d_W, d_B=ocp.d_B)
-        nxt = shifted_warm_start(res, S.period, S.knot_dt, mu_floor=S.mu_floor)
+        shift = feedback_warm_start if S.warm_start == "feedback" else shifted_warm_start
+        nxt = shift(res, S.period, S.knot_dt, mu_floor=S.mu_floor)
         nxt.plan_X, nxt.plan_t0 = res.X.copy(), float(t)
         nxt.recovery, nxt.recovery_t0 = recovery, recovery_t0
         return MpcStep(u=u, x_pred=x_pred, warm=nxt, status=res.status, iterations=iterations,
                        solve_time_s=solve_time, cost=res.cost, X=res.X, cold_restart=cold_restart)
+
+    @staticmethod
+    def closed_loop_warm(ocp, warm: FeedbackWarmStart) -> WarmStart:
+        """The warm start with its inputs replaced by the closed-loop rollout of the shifted
+        previous plan from the OCP's start state (``core.solver.warmstart.feedback_rollout``);
+        duals, slacks, barrier and the kept plan unchanged (a new object: warm starts are never
+        mutated)."""
+        return WarmStart(U=feedback_rollout(ocp, warm.U, warm.X_nom, warm.K), s=warm.s, y=warm.y, mu=warm.mu,
+                         plan_X=warm.plan_X, plan_t0=warm.plan_t0, recovery=warm.recovery,
+                         recovery_t0=warm.recovery_t0)
 
     @staticmethod
     def _solve(solver: IpddpSolver, ocp, warm: WarmStart, faulted: bool) -> OcpResult:
