@@ -105,7 +105,8 @@ def resolve_targets(target: str) -> list:
     path = Path(target)
     if path.suffix.lower() in (".yaml", ".yml", ".json") or path.exists():
         if not path.is_file():
-            raise ValueError(f"scenario file {target!r} does not exist")
+            what = "is not a regular file" if path.exists() else "does not exist"
+            raise ValueError(f"scenario file {target!r} {what}")
         return [load_scenario_file(path)]
     return [builtin_scenarios.get(target)]  # raises with the list of known names
 

@@ -104,21 +104,42 @@ def display_name(path: Path) -> str:
     return Path(path).name[:100]
 
 
+def read_text(path, what: str = "file", encoding: str = "utf-8") -> str:
+    """The text of the regular file ``path``: at most ``MAX_BYTES`` bytes of ``encoding`` (UTF-8;
+    ``"utf-8-sig"`` also drops a byte-order mark). ValueError ``cannot read <what> '<file>': ...``
+    or ``<file>: <what> is ...``. The file is opened without blocking and must be a regular file:
+    a FIFO, a device or a directory is refused rather than waited on or read for ever."""
+    import os
+    import stat
+
+    path = Path(path)
+    name = display_name(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
+        reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+        raise ValueError(f"cannot read {what} {name!r}: {reason}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise ValueError(f"cannot read {what} {name!r}: not a regular file")
+    with os.fdopen(fd, "rb") as f:
+        try:
+            raw = f.read(MAX_BYTES + 1)
+        except OSError as exc:
+            raise ValueError(f"cannot read {what} {name!r}: {exc.strerror or type(exc).__name__}") from None
+    if len(raw) > MAX_BYTES:
+        raise ValueError(f"{name}: {what} is larger than {MAX_BYTES // 1000} kB")
+    try:
+        return raw.decode(encoding)
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{name}: not a UTF-8 text {what} (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
+
+
 def load_document(path, what: str = "file"):
     """Parse ``path`` (.json as JSON, anything else as YAML); ValueError ``<file>: <reason>``."""
     path = Path(path)
     name = display_name(path)
-    try:
-        with path.open("rb") as f:
-            raw = f.read(MAX_BYTES + 1)
-    except OSError as exc:
-        raise ValueError(f"cannot read {what} {name!r}: {exc.strerror or type(exc).__name__}") from None
-    if len(raw) > MAX_BYTES:
-        raise ValueError(f"{name}: {what} is larger than {MAX_BYTES // 1000} kB")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{name}: not a UTF-8 text {what} (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
+    text = read_text(path, what)
     if "\x00" in text:
         raise ValueError(f"{name}: not a text {what} (NUL byte at offset {text.index(chr(0))})")
     try:

@@ -134,6 +134,8 @@ def _check_controllers(scenario: Scenario, controllers) -> tuple:
 def prepare_out_dir(out_dir) -> Path:
     """Create ``out_dir`` if needed and check that it is a writable directory (ValueError if not)."""
     out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"output directory {str(out_dir)!r} exists and is not a directory")
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         probe = tempfile.NamedTemporaryFile(dir=out_dir, prefix=".probe-", delete=True)
@@ -255,6 +257,19 @@ def _write_replays(scenario, logs, tmp) -> list:
         return []
 
 
+def _start_live_meshcat():
+    """The process's live Meshcat view (``systems/meshcat_live.py``), or None with one warning line
+    when it cannot start (no free port, ...): like a replay, the live view is an extra, and the
+    run goes on without it."""
+    try:
+        from dampc_drake.systems.meshcat_live import live_meshcat
+
+        return live_meshcat()
+    except Exception as exc:  # noqa: BLE001 - the simulation and its results do not need the view
+        print(f"dampc: warning: --meshcat: live view not started: {one_line(exc)}", file=sys.stderr)
+        return None
+
+
 def run_scenario(
     scenario: Scenario,
     controllers=None,
@@ -274,7 +289,8 @@ def run_scenario(
     ValueError for bad input (unknown controller, unwritable out_dir) before anything is written.
     ``meshcat``: a live Meshcat view of each run (``systems/meshcat_live.py``): the controllers
     run one after the other in this process with ``closed_loop.simulate`` (``simulate_fn`` and
-    ``jobs`` are not used), and each recording is also written as ``meshcat_<controller>.html``.
+    ``jobs`` are not used), and each recording is also written as ``meshcat_<controller>.html``;
+    when Meshcat cannot start, a warning and the run without it (``_start_live_meshcat``).
     """
     if fast:
         scenario = scenario.fast()
@@ -293,11 +309,8 @@ def run_scenario(
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it 0700; the result is an ordinary folder
-    live = None
-    if meshcat:
-        from dampc_drake.systems.meshcat_live import live_meshcat
-
-        live = live_meshcat()
+    live = _start_live_meshcat() if meshcat else None
+    if live is not None:
         simulate_fn, jobs = live.simulate, 1
     try:
         raw = _simulate_all(scenario, controllers, simulate_fn, jobs, progress)

@@ -429,21 +429,11 @@ def read_waypoint_csv(path) -> dict:
     naming the file and line (the range checks are the schema's, ``WaypointReferenceDoc``)."""
     import math
 
-    from dampc_drake.io_yaml import MAX_BYTES, display_name
+    from dampc_drake.io_yaml import display_name, read_text
 
     path = Path(path)
     name = display_name(path)
-    try:
-        with path.open("rb") as f:
-            raw = f.read(MAX_BYTES + 1)
-    except OSError as exc:
-        raise ValueError(f"cannot read {name!r}: {exc.strerror or type(exc).__name__}") from None
-    if len(raw) > MAX_BYTES:
-        raise ValueError(f"{name} is larger than {MAX_BYTES // 1000} kB")
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"{name} is not UTF-8 text (byte offset {exc.start})") from None
+    text = read_text(path, "waypoint file", encoding="utf-8-sig")
     rows, ncol = [], None
     for lineno, line in enumerate(text.splitlines(), 1):
         line = line.strip()

@@ -66,6 +66,9 @@ MAX_SCALE = 100.0  #: campaign disturbance scale factor
 MAX_DELAY_CHOICES = 20  #: campaign input-delay choices
 MAX_VALUE_CHARS = 80  #: characters of an offending value quoted in an error
 MAX_WAYPOINTS = 10_000  #: waypoints of a WaypointReference (inline or CSV)
+#: s, least time between two waypoints: the finest MPC knot spacing (MIN_HORIZON_DT_S); closer ones
+#: are no manoeuvre any horizon resolves, and at 1e-300 s the spline's slopes overflow to inf
+MIN_WAYPOINT_GAP_S = MIN_HORIZON_DT_S
 MAX_YAW_RAD = 1e3  #: rad, a yaw angle (about 160 turns; angles are not wrapped)
 MAX_WIND_MPS = 100.0  #: m/s, mean wind component and airspeed (hurricane force is 33 m/s)
 MIN_AIRSPEED_MPS = 0.1  #: m/s, Dryden airspeed V (the time constants L / V grow without bound as V -> 0)
@@ -204,6 +207,10 @@ class WaypointReferenceDoc(BaseModel):
     @model_validator(mode="after")
     def _shape(self):
         _rows_per_time("positions", self.times, self.positions)
+        for k, (a, b) in enumerate(zip(self.times, self.times[1:])):
+            if b - a < MIN_WAYPOINT_GAP_S * (1.0 - 1e-9):  # a 1 ms grid written in decimals passes
+                raise ValueError(f"times must be at least {MIN_WAYPOINT_GAP_S:g} s apart, got {b - a:.3g} s between "
+                                 f"times[{k}] = {a!r} and times[{k + 1}] = {b!r}")
         y, n = self.yaw, len(self.times)
         if y is not None:
             angles = y if isinstance(y, list) else [y]

@@ -196,3 +196,37 @@ def test_cli_run_failure_exit_1(tmp_path, capsys, monkeypatch):
     assert rc == 1 and err.count("\n") == 1 and "synthetic failure" in err, err
     doc = json.loads((tmp_path / "scenario3" / "metrics.json").read_text())
     assert "synthetic failure" in doc["failed"]["da-mpc"], doc["failed"]
+
+
+def test_out_that_is_a_file_exit_2_and_file_kept(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(runner, "default_simulate_fn", lambda: fake_sim.fake_simulate)
+    blocker = tmp_path / "results"
+    blocker.write_text("keep me")
+    rc, _, err = _main(["run", "scenario1", "--fast", "--out", str(blocker)], capsys)
+    assert rc == 2 and err.count("\n") == 1 and "exists and is not a directory" in err, err
+    assert blocker.read_text() == "keep me" and sorted(p.name for p in tmp_path.iterdir()) == ["results"]
+
+
+def test_scenario_target_that_is_a_directory_exit_2(tmp_path, capsys, monkeypatch):
+    (tmp_path / "scen.yaml").mkdir()
+    rc, _, err = _main(["run", str(tmp_path / "scen.yaml"), "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2 and err.count("\n") == 1 and "is not a regular file" in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_meshcat_that_cannot_start_is_a_warning_and_the_run_goes_on(tmp_path, capfd, monkeypatch):
+    """``--meshcat`` whose server cannot start (here: raises): one warning line, the results written
+    by the usual simulation, no temporary folder left (it leaked before, and the run was exit 1
+    without a result)."""
+    from dampc_drake.systems import meshcat_live
+
+    def no_server():
+        raise RuntimeError("no free port (synthetic)")
+
+    monkeypatch.setattr(meshcat_live, "live_meshcat", no_server)
+    res = runner.run_scenario(bs.SCENARIO1, ["vanilla-mpc"], out_dir=tmp_path, fast=True,
+                              simulate_fn=fake_sim.fake_simulate, jobs=1, progress=False, replay=False, meshcat=True)
+    err = capfd.readouterr().err
+    assert err.count("--meshcat: live view not started") == 1 and "synthetic" in err, err
+    assert res.failures == {} and (tmp_path / "scenario1" / "metrics.json").exists()
+    assert not list((tmp_path / "scenario1").glob("meshcat_*.html")) and _leftovers(tmp_path) == []

@@ -257,3 +257,89 @@ def test_campaign_spec_reads_waypoints_beside_it(tmp_path, monkeypatch):
     monkeypatch.chdir(os.path.dirname(__file__))  # not the spec's folder
     spec = load_spec(tmp_path / "spec.yaml")
     assert spec.base.reference.yaw == (0.0, 0.5)
+
+
+# ------------------------------------------------------------------ adversarial inputs (regressions)
+GAPS = [
+    ({"reference": {**WP, "times": [0.0, 1e-300, 2.0]}}, None, "scenario.reference", "at least 0.001 s apart"),
+    ({"reference": {"type": "WaypointReference", "file": "wp.csv"}}, "0,0,0,1\n0.0005,1,0,1\n", "scenario.reference",
+     "got 0.0005 s between times[0]"),
+]
+
+
+@pytest.mark.parametrize("change,csv,field,words", GAPS, ids=["inline_1e-300", "csv_half_ms"])
+def test_waypoints_closer_than_a_knot_exit_2(tmp_path, capsys, change, csv, field, words):
+    """Times 1e-300 s apart made the spline's slopes overflow (RuntimeWarnings on stderr, exit 0);
+    0.5 ms apart gave a 1.9 km overshoot between two waypoints 1 m apart."""
+    doc = {**bs.SCENARIO1.fast().to_dict(), **change}
+    rc, err, out = _run_doc(tmp_path, doc, capsys, csv)
+    assert rc == 2 and err.count("\n") == 1 and f" {field}:" in err and words in err, err
+    assert not out.exists() or list(out.iterdir()) == []
+
+
+def test_waypoints_on_a_one_millisecond_grid_are_accepted():
+    """Decimal times on the 1 ms limit pass although some differences round below 1e-3 (0.006 - 0.005)."""
+    times = [i / 1000 for i in range(60)]
+    assert min(b - a for a, b in zip(times, times[1:])) < 1e-3
+    sc = Scenario.from_dict({**bs.SCENARIO1.fast().to_dict(), "reference": {
+        "type": "WaypointReference", "times": times, "positions": [[0.01 * i, 0.0, 1.0] for i in range(60)]}})
+    assert sc.reference.times == tuple(times)
+
+
+def _special_file(kind, tmp_path):
+    if kind == "directory":
+        (tmp_path / "wp").mkdir()
+        return "wp"
+    if kind == "fifo":
+        os.mkfifo(tmp_path / "wp")
+        return "wp"
+    return "/dev/zero"
+
+
+@pytest.mark.parametrize("kind", ["directory", "fifo", "device"])
+def test_waypoint_file_that_is_not_a_regular_file_exit_2(tmp_path, capsys, kind):
+    """A FIFO blocked the reader for ever (a hang), a directory was exit 1 with a traceback's
+    message; each is now bad input. A writer thread opens the FIFO after 10 s, so that a reader
+    that blocks fails this test instead of hanging it."""
+    import threading
+
+    name = _special_file(kind, tmp_path)
+    if kind == "fifo":
+        def unblock():
+            import time
+
+            time.sleep(10.0)
+            try:
+                os.close(os.open(tmp_path / name, os.O_WRONLY | os.O_NONBLOCK))
+            except OSError:  # no reader: nothing to unblock
+                pass
+        threading.Thread(target=unblock, daemon=True).start()
+    doc = {**bs.SCENARIO1.fast().to_dict(), "reference": {"type": "WaypointReference", "file": name}}
+    rc, err, out = _run_doc(tmp_path, doc, capsys)
+    assert rc == 2 and err.count("\n") == 1, err
+    assert " scenario.reference.file: cannot read waypoint file " in err and "not a regular file" in err, err
+    assert not out.exists() or list(out.iterdir()) == []
+
+
+def test_a_sum_of_many_dryden_terms_computes_each_grid_once(monkeypatch):
+    """With more distinct Dryden terms than the module cache holds (16), every evaluation of the sum
+    recomputed the grids (about 1 s per evaluation for 20 terms: a run of hours). Each profile now
+    keeps its grid; a pickled copy (a worker process) recomputes it and gives the same values."""
+    import pickle
+
+    from dampc_drake import schema
+
+    calls = []
+    real = P._exact_discretization
+    monkeypatch.setattr(P, "_exact_discretization", lambda *a: calls.append(1) or real(*a))
+    monkeypatch.setattr(P, "_GUST_CACHE", {})
+    terms = tuple(P.DrydenGust(seed=100 + i) for i in range(schema.MAX_SUM_TERMS))
+    total = P.SumWrench(sum=terms)
+    first = total.values(np.array([0.0, 1.0]))
+    for t in (2.0, 3.0, 4.0):
+        total.value(t)
+    assert len(calls) == 3 * len(terms), len(calls)
+    again = pickle.loads(pickle.dumps(total))
+    assert len(pickle.dumps(total)) < 100_000, "the grids are not pickled"
+    np.testing.assert_array_equal(again.values(np.array([0.0, 1.0])), first)
+    assert again == total

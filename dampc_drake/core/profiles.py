@@ -502,10 +502,23 @@ class DrydenGust(_Profile):
         u = h / nh if nh > 1e-9 else np.array([1.0, 0.0, 0.0])
         return np.column_stack([u, np.cross([0.0, 0.0, 1.0], u), [0.0, 0.0, 1.0]])
 
+    def _grid(self) -> np.ndarray:
+        """This profile's gust grid (``_dryden_grid``), kept by the profile itself: a sum of more
+        Dryden terms than the module cache holds must not recompute them at every evaluation."""
+        g = self.__dict__.get("_gust_grid")
+        if g is None:
+            g = _dryden_grid(self.intensity, self.length_scale, self.airspeed, self.seed)
+            object.__setattr__(self, "_gust_grid", g)
+        return g
+
+    def __getstate__(self):
+        """Pickled without the grid (2.9 MB; a worker process recomputes it from the fields)."""
+        return {k: v for k, v in self.__dict__.items() if k != "_gust_grid"}
+
     def gust(self, ts) -> np.ndarray:
         """Gust velocity (len(ts), 3) [m/s] along (u, v, w), without the mean wind."""
         ts = np.atleast_1d(np.asarray(ts, dtype=float))
-        g = _dryden_grid(self.intensity, self.length_scale, self.airspeed, self.seed)
+        g = self._grid()
         f = np.clip(ts, 0.0, GUST_HORIZON_S) / GUST_DT
         k = np.clip(np.floor(f).astype(int), 0, g.shape[0] - 2)
         a = (f - k)[:, None]
