@@ -18,11 +18,8 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from dampc_drake.builtin_scenarios import SCENARIO3, SCENARIO4
 from dampc_drake.closed_loop import eq45_bound, simulate
-from dampc_drake.core.model.params import QuadrotorParams
 from dampc_drake.metrics import compute_metrics, normalize_log
 
 
@@ -37,7 +34,7 @@ def main(argv=None):
     for sc in (SCENARIO3, SCENARIO4):
         if args.fast:
             sc = sc.fast()
-        margin = eq45_bound(sc, QuadrotorParams())
+        margin = eq45_bound(sc, sc.vehicle)
         rows = {}
         for name, ctrl, tight in (("vanilla-mpc", "vanilla-mpc", None),
                                   ("vanilla-mpc + margin", "vanilla-mpc", margin),

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Where the time of a warm IP-DDP MPC step goes (issue 15, item 1): B4 and B4-obs, per phase.
+"""Where the time of a warm IP-DDP MPC step goes: B4 and B4-obs, per phase.
 
 The instances are those of ``benchmarks/solver.py`` (built here, not imported): hover at
 (1, 0, 1) to the set point (0, 0, 0.5), N = 20 knots of 50 ms, the benchmark cost

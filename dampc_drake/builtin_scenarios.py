@@ -1,4 +1,4 @@
-"""The paper's four scenarios (Sec. V-B, V-C; SPEC.md "The four scenarios") as ``Scenario`` data.
+"""The paper's four scenarios (Sec. V-B, V-C) as ``Scenario`` data.
 
 They live inside the package so that an installed ``dampc`` finds them; ``scenarios/scenarioN.py``
 in the repository are thin runnable scripts that import them from here.

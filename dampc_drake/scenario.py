@@ -54,13 +54,13 @@ import numpy as np
 
 from . import schema
 from .controllers import NAMES as CONTROLLERS, ControllerConfig
-from .core.solver.ocp import OBSTACLE_KINDS, ObstacleConstraint
+from .core.solver.ocp import ObstacleConstraint
 from .core.model.params import QuadrotorParams
 from .schema import validate
 
 PLANTS = ("mujoco", "drake")
 
-#: MPC period with state (obstacle) constraints, 200 Hz (SPEC.md), and without, 500 Hz.
+#: MPC period with state (obstacle) constraints, 200 Hz, and without, 500 Hz (paper Sec. V-A).
 MPC_DT_OBSTACLES = 5e-3
 MPC_DT_FREE = 2e-3
 #: ``Scenario.fast()``: at most this many simulated seconds, MPC at 100 Hz.

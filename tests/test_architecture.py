@@ -88,3 +88,13 @@ def test_core_is_grouped_by_concern():
     assert {"model", "solver", "estimation", "control"} <= subs, subs
     flat = {m.name for m in pkgutil.iter_modules(dampc_drake.core.__path__) if not m.ispkg}
     assert flat <= {"bounds", "profiles", "validation"}, flat
+
+
+def test_sources_cite_no_file_outside_the_repository():
+    """Docstrings and comments of the package and the benchmarks cite the paper or files of this
+    repository; the project's specification and reference notes are not part of it."""
+    pat = re.compile(r"\b(SPEC|REFERENCES)\.md\b")
+    roots = (PKG, PKG.parent / "benchmarks")
+    hits = sorted(str(p.relative_to(PKG.parent)) for r in roots for p in r.rglob("*") if p.suffix in (".py", ".md")
+                  and pat.search(p.read_text(errors="replace")))
+    assert hits == [], hits

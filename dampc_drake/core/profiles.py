@@ -196,7 +196,7 @@ class LinearReference(_Reference):
         return inside * (np.array(self.p1) - np.array(self.p0)) / self.duration
 
 
-# --- scenario profiles of SPEC.md -------------------------------------------------------------
+# --- scenario profiles of the paper (Sec. V-B, V-C) ------------------------------------------
 
 def scenario1_disturbance() -> PiecewiseConstantWrench:
     """3 N along world -z for t < 4 s, then 3 N along world +x."""

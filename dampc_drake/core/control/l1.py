@@ -80,7 +80,7 @@ class L1Params:
 
     * ``Ts = 1 ms``: the sample time of the adaptation law. L1's estimation error bound shrinks
       with Ts, and the augmentation is an inner loop, so it runs as fast as the measurements come:
-      1 kHz is the plant's step and the NDOB rate of SPEC.md, which keeps the comparison with
+      1 kHz is the plant's step and the NDOB rate of the paper (Sec. V-A), which keeps the comparison with
       DA-MPC fair (same measurement rate for both estimators) and puts one fresh plant state in
       every sample. L1Quad runs it at 400 Hz (2.5 ms) only because that is ArduCopter's main loop;
       the Python ports use 5-10 ms for the same reason (their simulation step).

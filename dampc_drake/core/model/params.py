@@ -1,4 +1,4 @@
-"""Quadrotor parameters (SPEC.md, paper Sec. V-A, eq. 46-47) as one frozen, validated object.
+"""Quadrotor parameters (paper Sec. V-A, eq. 46-47) as one frozen, validated object.
 
 State convention used throughout the package (13 numbers)::
 

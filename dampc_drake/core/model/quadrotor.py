@@ -1,4 +1,4 @@
-"""Quadrotor dynamics of eq. 46 (with the m w x v term, SPEC.md), RK4 step and analytic Jacobians.
+"""Quadrotor dynamics of eq. 46 (with the m w x v term of body-frame velocities), RK4 step, analytic Jacobians.
 
 Shapes: x (13,) = [p_W, q_WB (wxyz), v_B, w_B]; u (4,) rotor thrusts [N];
 d_W (6,) world-frame wrench at the CoM [N, N m]; d_B (6,) body-frame generalized force of eq. 46

@@ -24,7 +24,7 @@ Here ``Qx, Qu`` already contain ``c^T s`` and the dynamics enter to first order 
 iLQR form: no second derivatives of f or c). The feasible variant is the special case ``y = -c``
 (then ``r̂ = r``, the reference code's ``else`` branch); we use it for input boxes, so every iterate
 and the returned first input satisfy the box, and the infeasible variant for state (obstacle)
-constraints, so an initial guess that crosses an obstacle is admissible (REFERENCES.md).
+constraints, so an initial guess that crosses an obstacle is admissible.
 
 Forward pass (E6): ``u = u + a k + K dx`` with ``dx = x̂ ⊖ x`` on the state manifold, and likewise
 ``s``, ``y``; fraction-to-boundary ``s, y >= (1 - tau) s_old, y_old`` with ``tau = max(0.99, 1 - mu)``;

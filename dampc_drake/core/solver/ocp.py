@@ -55,7 +55,6 @@ tests compare the kernels with. Other robots: ``core.solver.generic_ocp.Manifold
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -258,7 +257,7 @@ class QuadrotorCostWeights:
         return W
 
 
-# The benchmark OCP of SPEC.md (and the default MPC cost).
+# The benchmark OCP of benchmarks/problems.py (and the default MPC cost).
 BENCHMARK_WEIGHTS = QuadrotorCostWeights()
 #: The default vehicle, built once: ``QuadrotorParams`` is frozen, and validating it (a rank test
 #: of the allocation matrix) cost more than a warm solve when every problem built its own.
