@@ -178,6 +178,60 @@ def test_fuzz_raw_bytes(data, capsys, recorder):
     _bytes_case(data, capsys, recorder)
 
 
+cells = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr), st.integers(-10**6, 10**6).map(str),
+                  st.sampled_from(["", "t", "x", "yaw", "nan", "1e400", "-0", "1_0", " 1 ", "0x1p0", "\x00", "\u00e9"]),
+                  st.text(max_size=6))
+csv_lines = st.one_of(st.lists(cells, min_size=0, max_size=7).map(",".join),
+                      st.sampled_from(["t,x,y,z", "t,x,y,z,yaw", "# comment", "", "0,0,0,1", "1,1,0,1,0.5"]))
+
+
+@st.composite
+def csv_texts(draw):
+    """Valid waypoint rows (with or without a yaw column), then up to 3 lines replaced or inserted."""
+    n, yaw = draw(st.integers(2, 8)), draw(st.booleans())
+    xs = draw(st.lists(st.floats(-5, 5), min_size=n, max_size=n))
+    lines = [f"{0.5 * i!r},{x!r},0.0,1.0" + (f",{0.3 * i!r}" if yaw else "") for i, x in enumerate(xs)]
+    for _ in range(draw(st.integers(0, 3))):
+        k = draw(st.integers(0, len(lines)))
+        if draw(st.booleans()) and k < len(lines):
+            lines[k] = draw(csv_lines)
+        else:
+            lines.insert(k, draw(csv_lines))
+    return "\n".join(lines)
+
+
+@settings(max_examples=100, **FAST)
+@given(text=csv_texts(), header=st.booleans())
+def test_fuzz_waypoint_csv(text, header, capsys, recorder):
+    _csv_case(text, header, capsys, recorder)
+
+
+@pytest.mark.slow
+@settings(max_examples=2000, **dict(FAST, derandomize=False, deadline=10000))
+@given(text=csv_texts(), header=st.booleans())
+def test_fuzz_waypoint_csv_long(text, header, capsys, recorder):
+    _csv_case(text, header, capsys, recorder)
+
+
+def _csv_case(text, header, capsys, recorder):
+    """A waypoint CSV of random lines (``scenario.read_waypoint_csv``): exit 0 or 2, one line, nothing
+    written on 2; an accepted file gives a reference of finite, strictly increasing times."""
+    COUNTS["csv"] = COUNTS.get("csv", 0) + 1
+    tmp = Path(tempfile.mkdtemp(prefix="fuzz-"))
+    try:
+        head = ("t,x,y,z,yaw\n" if text.count(",", 0, text.find("\n")) == 4 else "t,x,y,z\n") if header else ""
+        (tmp / "wp.csv").write_text(head + text, encoding="utf-8", errors="surrogatepass")
+        doc = {**BASES[0], "reference": {"type": "WaypointReference", "file": "wp.csv"}}
+        (tmp / "doc.yaml").write_text(yaml.safe_dump(doc))
+        ok = COUNTS["accepted"]
+        _check(["run", str(tmp / "doc.yaml"), "--quiet"], tmp, capsys, recorder)
+        if COUNTS["accepted"] > ok:
+            t = load_scenario_file(tmp / "doc.yaml").reference.times
+            assert all(math.isfinite(v) for v in t) and min(b - a for a, b in zip(t, t[1:])) > 0.9e-3, t
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 SLOW = dict(FAST, derandomize=False, deadline=10000)
 
 
