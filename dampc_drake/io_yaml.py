@@ -5,6 +5,8 @@ None) or raises ``ValueError`` with one line ``<file>: <what is wrong>``. Compar
 ``yaml.safe_load`` it also rejects:
 
 * files over ``MAX_BYTES`` (1 MB; the largest scenario or spec in this repository is 2 kB);
+* anything but a regular file (a FIFO would block the reader, a device never end; ``read_text``,
+  which also reads the waypoint CSV files of ``scenario.py``);
 * bytes that are not UTF-8 text (binary files, NUL bytes);
 * YAML anchors and aliases (``&a`` / ``*a``): a 681-byte "billion laughs" document expands
   to gigabytes, and no scenario needs to repeat a node;
