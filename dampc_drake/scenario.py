@@ -22,7 +22,7 @@ NDOB gain gamma^2 of eq. 45. It round-trips through a plain dict (``to_dict`` /
 Users' own references and disturbances: ``reference: {type: WaypointReference, file: wp.csv}``
 (columns t,x,y,z[,yaw]; relative to the scenario file; read by ``read_waypoint_csv`` and kept as
 inline ``times`` / ``positions`` / ``yaw``), ``disturbance: {sum: [{...}, {...}]}`` (a
-``SumWrench`` of any other profiles) and ``{type: DrydenGust, ...}`` (``core/profiles.py``).
+``SumWrench`` of any other profiles) and ``{type: DrydenGust, ...}`` (``core/profiles/``).
 
 ``vehicle`` (optional) is the controllers' nominal vehicle, fields of ``core.model.params.QuadrotorParams``
 (``vehicle: {mass: 2.4}``; fields not given keep their defaults there). ``controllers`` is a list of

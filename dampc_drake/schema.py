@@ -6,7 +6,7 @@ but pydantic also gives strict scalar types (a string is never a bool, a bool is
 ``type`` and a structured error (location, kind, input) from which one line is built; and it does
 not pull Drake into input checking. The models here only *validate plain data*; the runtime
 objects stay the frozen dataclasses of ``scenario.py``, ``mismatch.py`` and
-``core/profiles.py``, whose ``__post_init__`` sends their own plain form (``to_dict()``) through
+``core/profiles/``, whose ``__post_init__`` sends their own plain form (``to_dict()``) through
 these models. So a file, ``Scenario.from_dict`` and a direct ``Scenario(...)`` / ``replace`` obey
 the same rules, and the numeric core keeps no pydantic dependency.
 

@@ -85,9 +85,9 @@ def test_no_hidden_vehicle_default():
 def test_core_is_grouped_by_concern():
     """``core/`` holds subpackages named for what they hold, and no flat solver/model modules."""
     subs = {m.name for m in pkgutil.iter_modules(dampc_drake.core.__path__) if m.ispkg}
-    assert {"model", "solver", "estimation", "control"} <= subs, subs
+    assert {"model", "solver", "estimation", "control", "profiles"} <= subs, subs
     flat = {m.name for m in pkgutil.iter_modules(dampc_drake.core.__path__) if not m.ispkg}
-    assert flat <= {"bounds", "profiles", "validation"}, flat
+    assert flat <= {"bounds", "validation"}, flat
 
 
 def test_sources_cite_no_file_outside_the_repository():

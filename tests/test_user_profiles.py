@@ -1,4 +1,4 @@
-"""References and disturbances from users' own data (``core/profiles.py``: WaypointReference,
+"""References and disturbances from users' own data (``core/profiles/``: WaypointReference,
 SumWrench, DrydenGust; files and schema: ``scenario.py``, ``schema.py``)."""
 import json
 import math
@@ -330,9 +330,11 @@ def test_a_sum_of_many_dryden_terms_computes_each_grid_once(monkeypatch):
     from dampc_drake import schema
 
     calls = []
-    real = P._exact_discretization
-    monkeypatch.setattr(P, "_exact_discretization", lambda *a: calls.append(1) or real(*a))
-    monkeypatch.setattr(P, "_GUST_CACHE", {})
+    from dampc_drake.core.profiles import dryden
+
+    real = dryden._exact_discretization
+    monkeypatch.setattr(dryden, "_exact_discretization", lambda *a: calls.append(1) or real(*a))
+    monkeypatch.setattr(dryden, "_GUST_CACHE", {})
     terms = tuple(P.DrydenGust(seed=100 + i) for i in range(schema.MAX_SUM_TERMS))
     total = P.SumWrench(sum=terms)
     first = total.values(np.array([0.0, 1.0]))
