@@ -259,6 +259,25 @@ def test_campaign_spec_reads_waypoints_beside_it(tmp_path, monkeypatch):
     assert spec.base.reference.yaw == (0.0, 0.5)
 
 
+
+def test_campaign_samples_fly_their_own_dryden_gusts(tmp_path):
+    """A campaign over a base with Dryden turbulence (here a sum of constant wind and Dryden) draws
+    a gust seed per sample: two samples fly different gusts, one sample drawn twice the same."""
+    from dampc_drake.campaign.sampling import sample_params, sample_scenario
+    from dampc_drake.campaign.spec import CampaignSpec
+
+    scen = {**bs.SCENARIO1.fast().to_dict(),
+            "disturbance": {"sum": [{"type": "PiecewiseConstantWrench", "times": [0.0],
+                                     "wrenches": [[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]]}, DRY]}}
+    spec = CampaignSpec.from_dict({"scenario": scen, "n_samples": 2, "seed": 4})
+    a, b, a2 = sample_scenario(spec, 0), sample_scenario(spec, 1), sample_scenario(spec, 0)
+    seeds = [next(p.seed for p in s.disturbance.sum if isinstance(p, P.DrydenGust)) for s in (a, b, a2)]
+    assert seeds[0] != seeds[1] and seeds[0] == seeds[2], seeds
+    assert sample_params(spec, 0)["gust_seed"] + 1 == seeds[0]  # the Dryden term is the sum's second
+    ts = np.linspace(0.0, 1.0, 50)
+    assert np.max(np.abs(a.disturbance.values(ts) - b.disturbance.values(ts))) > 1e-3
+    np.testing.assert_array_equal(a.disturbance.values(ts), a2.disturbance.values(ts))
+
 # ------------------------------------------------------------------ adversarial inputs (regressions)
 GAPS = [
     ({"reference": {**WP, "times": [0.0, 1e-300, 2.0]}}, None, "scenario.reference", "at least 0.001 s apart"),

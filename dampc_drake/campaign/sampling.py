@@ -64,7 +64,30 @@ def sample_params(spec, i: int) -> dict:
     if spec.noise_levels:
         out["noise_scale"] = spec.noise_levels[int(i) % len(spec.noise_levels)]
         out["sensor_seed"] = int(rng.integers(0, 2 ** 31 - 1))
+    if not d and _gusts(spec.base.disturbance):  # drawn last: other campaigns keep their samples
+        out["gust_seed"] = int(rng.integers(0, 2 ** 31 - 1))
     return {k: float(v) for k, v in out.items()}
+
+
+def _gusts(profile) -> bool:
+    """Whether the base disturbance has Dryden turbulence (directly or as a term of a sum)."""
+    from dampc_drake.core import profiles
+
+    return isinstance(profile, profiles.DrydenGust) or (
+        isinstance(profile, profiles.SumWrench) and any(isinstance(p, profiles.DrydenGust) for p in profile.sum))
+
+
+def _reseeded(profile, seed: int):
+    """The base disturbance with each Dryden term's seed replaced by ``seed`` + its index in the
+    sum, so that every sample of a campaign flies its own turbulence."""
+    from dataclasses import replace
+
+    from dampc_drake.core import profiles
+
+    if isinstance(profile, profiles.DrydenGust):
+        return replace(profile, seed=seed)
+    return profiles.SumWrench(sum=tuple(replace(p, seed=seed + k) if isinstance(p, profiles.DrydenGust) else p
+                                        for k, p in enumerate(profile.sum)))
 
 def _field_params(spec, f: dict, rng) -> dict:
     """Obstacle columns ``obs{k}_kind`` (1 sphere, 2 pillar, 0 none), ``obs{k}_x/_y/_z/_r``, for
@@ -122,6 +145,8 @@ def sample_scenario(spec, i: int) -> Scenario:
     if spec.noise_levels:
         changes["realism"] = spec.base.realism.model_copy(
             update={"noise_scale": p["noise_scale"], "seed": int(p["sensor_seed"])})
+    if "gust_seed" in p:
+        changes["disturbance"] = _reseeded(spec.base.disturbance, int(p["gust_seed"]))
     if spec.disturbance:
         ax = ("fx", "fy", "fz", "tx", "ty", "tz")
         changes["disturbance"] = profiles.SinusoidalWrench(

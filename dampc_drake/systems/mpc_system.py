@@ -32,10 +32,10 @@ import logging
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from ..core.control.mpc import STATUS_CODES, MpcController
-from ..core.model.params import ND, NX, hover_state
+from ..core.model.params import ND, NX
 
 LOG = logging.getLogger("dampc_drake.mpc")
 

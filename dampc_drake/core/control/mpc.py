@@ -67,14 +67,14 @@ Each tick reports whether the fallback was applied and whether a cold restart wa
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .fallback import HoverLqr
 from ..solver.ipddp import IpddpOptions, IpddpSolver, WarmStart
 from ..model.lie import quat_to_rot
-from ..solver.ocp import (BENCHMARK_WEIGHTS, INTERSAMPLE_METHOD, RECOVERY_DEAD_TIME, RECOVERY_EPS, ObstacleConstraint, OcpResult,
+from ..solver.ocp import (INTERSAMPLE_METHOD, RECOVERY_DEAD_TIME, RECOVERY_EPS, ObstacleConstraint, OcpResult,
                   QuadrotorCostWeights, QuadrotorOcp, relaxation_from_profile, relaxation_profile)
 from ..model.params import QuadrotorParams
 from ..model.quadrotor import QuadrotorModel
