@@ -167,6 +167,18 @@ class CrocoddylModel(PeerBase):
     def make_solver(self, problem):
         raise NotImplementedError
 
+    def _timed_cold(self, U0, *solve_args) -> Solve:
+        """A cold solve from the rollout of ``U0`` (the rollout counted in the time), with the
+        solver's own arguments ``solve_args`` after (xs, us)."""
+        pb, s = self.pb, self.solver
+        pb.x0 = to_pin(self.problem.x0)
+        us = [u.copy() for u in U0]
+        t = time.perf_counter()
+        xs = pb.rollout(us)
+        conv = s.solve(xs, us, *solve_args)
+        dt = time.perf_counter() - t
+        return Solve(np.array(s.us), int(s.iter), "converged" if conv else "not_converged", dt)
+
     def setup(self, problem) -> None:
         self.problem = problem
         if problem.name not in self._solvers:
@@ -192,14 +204,7 @@ class Crocoddyl(CrocoddylModel):
         return self.solver.th_stop
 
     def solve_cold(self, U0) -> Solve:
-        pb, s = self.pb, self.solver
-        pb.x0 = to_pin(self.problem.x0)
-        us = [u.copy() for u in U0]
-        t = time.perf_counter()
-        xs = pb.rollout(us)
-        conv = s.solve(xs, us, 200, True, 1e-9)
-        dt = time.perf_counter() - t
-        return Solve(np.array(s.us), int(s.iter), "converged" if conv else "not_converged", dt)
+        return self._timed_cold(U0, 200, True, 1e-9)
 
     def solve_cold_tight(self, U0) -> Solve:
         """``solve_cold`` with ``th_stop = tight_th_stop`` instead of Crocoddyl's default."""

@@ -3,7 +3,6 @@ as a control-residual constraint and the sphere as a (Python) residual ``||p - c
 knots 1..N. Obstacle problems at the knots only (no ``intersample``)."""
 from __future__ import annotations
 
-import time
 
 import numpy as np
 
@@ -72,14 +71,7 @@ class Csqp(CrocoddylModel):
         return s
 
     def solve_cold(self, U0) -> Solve:
-        pb, s = self.pb, self.solver
-        pb.x0 = to_pin(self.problem.x0)
-        us = [u.copy() for u in U0]
-        t = time.perf_counter()
-        xs = pb.rollout(us)
-        conv = s.solve(xs, us, 100)
-        dt = time.perf_counter() - t
-        return Solve(np.array(s.us), int(s.iter), "converged" if conv else "not_converged", dt)
+        return self._timed_cold(U0, 100)
 
     def start_mpc(self) -> None:
         pb, s = self.pb, self.solver
