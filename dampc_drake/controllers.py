@@ -31,7 +31,8 @@ class ControllerConfig:
     Each mapping holds fields of one core dataclass and replaces them on its defaults, so the
     defaults stay written once: ``mpc`` -> ``core.control.mpc.MpcSettings`` (``weights``: fields of
     ``core.solver.ocp.QuadrotorCostWeights`` replaced on ``core.control.mpc.MPC_WEIGHTS``; ``tol``,
-    ``max_iter``, ``cold_max_iter``, ``mu_floor``, ``time_budget_s``), ``ndob`` ->
+    ``max_iter``, ``cold_max_iter``, ``mu_floor``, ``time_budget_s``, and the opt-in recovery
+    options ``warm_start`` and ``fallback_filter``), ``ndob`` ->
     ``core.estimation.ndob.NdobParams`` (``K``, ``kp``; gamma^2 stays the scenario's ``ndob_gamma2``),
     ``l1`` -> ``core.control.l1.L1Params``. Validated by ``schema.ControllerConfigDoc``."""
 

@@ -358,6 +358,8 @@ class MpcConfigDoc(BaseModel):
     cold_max_iter: Annotated[int, Field(ge=1, le=MAX_ITER)] | None = None
     mu_floor: _num(0.0, 1.0, gt=True) | None = None
     time_budget_s: _num(0.0, MAX_RATE_DT_S, gt=True) | None = None
+    warm_start: Literal["shift", "feedback"] | None = None  # "feedback": closed-loop warm start (opt-in)
+    fallback_filter: bool | None = None  # obstacle safety filter on the LQR fallback (opt-in)
 
 
 class NdobConfigDoc(BaseModel):

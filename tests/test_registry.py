@@ -45,10 +45,21 @@ def test_long_form_sets_weights_solver_and_observer_gains():
     assert Scenario.from_dict(s.to_dict()) == s, "long form round-trips"
 
 
+def test_long_form_sets_the_opt_in_recovery_options():
+    """``warm_start`` and ``fallback_filter`` (``core.control.mpc``, opt-in) from scenario data."""
+    s = Scenario.from_dict(_long_form(**{"vanilla-mpc": {"mpc": {"warm_start": "feedback", "fallback_filter": True}},
+                                         "da-mpc": None}))
+    va, da = mpc_settings_for(s, "vanilla-mpc", s.vehicle), mpc_settings_for(s, "da-mpc", s.vehicle)
+    assert (va.warm_start, va.fallback_filter) == ("feedback", True)
+    assert (da.warm_start, da.fallback_filter) == ("shift", False)
+    assert Scenario.from_dict(s.to_dict()) == s
+
+
 @pytest.mark.parametrize("settings, message", [
     ({"da-mpc": {"mpc": {"tol": "x"}}}, "scenario.controller_settings.da-mpc.mpc.tol: must be a number"),
     ({"da-mpc": {"ndob": {"K": [1, 2]}}}, "ndob.K"),
     ({"da-mpc": {"gains": {}}}, "unknown field 'gains'"),
+    ({"da-mpc": {"mpc": {"warm_start": "rollout"}}}, "scenario.controller_settings.da-mpc.mpc.warm_start"),
     ({"l1-nmpc": {"l1": {"cutoff_thrust": 5000.0}}}, "Nyquist"),
     ({"pid": {}}, "must be one of"),
 ])
