@@ -81,7 +81,12 @@ def run(N: int, obstacles: tuple, steps: int) -> tuple:
     mdl = QuadrotorModel(P)
     make = lambda x: QuadrotorOcp(x0=x, p_ref=np.array(P_REF), N=N, dt=DT, params=P, weights=MPC_WEIGHTS,
                                   obstacles=obstacles, intersample=bool(obstacles))
-    x = hover_state(X0)
+    return _receding(make, hover_state(X0), lambda x, u: mdl.step(x, np.clip(u, P.u_min, P.u_max), MPC_DT), steps)
+
+
+def _receding(make, x, advance, steps: int) -> tuple:
+    """(step times [s], iterations) of ``steps`` warm IP-DDP steps after a cold solve: ``make(x)``
+    builds the problem at state x, ``advance(x, u0)`` moves the plant one MPC period."""
     res = IpddpSolver(COLD).solve(make(x))
     warm = IpddpSolver(WARM)
     times, its = [], []
@@ -91,7 +96,7 @@ def run(N: int, obstacles: tuple, steps: int) -> tuple:
         res = warm.solve(make(x), warm=ws)
         times.append(time.perf_counter() - t0)
         its.append(res.iterations)
-        x = mdl.step(x, np.clip(res.U[0], P.u_min, P.u_max), MPC_DT)
+        x = advance(x, res.U[0])
     return np.array(times), np.array(its)
 
 
@@ -111,20 +116,14 @@ def run_robot(name: str, steps: int) -> tuple:
         qo = QuadrotorOcp(x0=hover_state(X0), p_ref=np.array(P_REF), N=N, dt=DT, params=P, weights=MPC_WEIGHTS)
         cost = QuadrotorTrackingCost(qo.p_ref, qo.v_ref, qo.u_ref, qo.weights, N, DT)
         make = lambda x: ManifoldOcp(m, x, N, DT, cost, u_guess=qo.hover_guess())
-        x = qo.x0.copy()
-        res = IpddpSolver(COLD).solve(make(x))
-        warm = IpddpSolver(WARM)
-        times, its = [], []
-        for _ in range(steps):
-            t0 = time.perf_counter()
-            ws = shifted_warm_start(res, MPC_DT, DT, mu_floor=1e-4)
-            res = warm.solve(make(x), warm=ws)
-            times.append(time.perf_counter() - t0)
-            its.append(res.iterations)
-            u = np.clip(res.U[0], P.u_min, P.u_max)
+        def advance(x, u):
+            u = np.clip(u, P.u_min, P.u_max)
             for _ in range(10):
                 x = m.step(x, u, MPC_DT / 10)
-        return np.array(times), np.array(its), m.ndx, m.nu
+            return x
+
+        times, its = _receding(make, qo.x0.copy(), advance, steps)
+        return times, its, m.ndx, m.nu
     from dampc_drake import builtin_scenarios
     from dampc_drake.core.control.robot_mpc import RobotMpc, RobotMpcSettings
     from dampc_drake.robots.robot_spec import resolve
