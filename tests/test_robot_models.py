@@ -131,8 +131,8 @@ def test_analytic_jacobians_equal_complex_step(robot, request):
 
 
 def test_array_elimination_path_is_bit_identical_to_unrolled(acrobot):
-    """Above ``UNROLL_MAX_NV`` velocities the generated code solves with arrays (``_solve_spd``,
-    ``_solve_spd_columns``) instead of scalar locals: the same operations in the same order, so the
+    """Above ``UNROLL_MAX_NV`` velocities the generated code solves with arrays (``_factor_spd``,
+    ``_solve_factored``) instead of scalar locals: the same operations in the same order, so the
     acrobot's f and Jacobians from the array path equal the model's bit for bit."""
     from dampc_drake.models.mbp_model import compile_source, euclidean_jacobian_source, euclidean_source
 

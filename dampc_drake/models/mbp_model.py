@@ -39,7 +39,7 @@ from ..core.model.generic_model import ContinuousModel, cached_kernels
 
 # names the generated Euclidean f uses (``euclidean_source``, Drake's printing of Expressions)
 _EUCLIDEAN_PRELUDE = ("from numpy import sin, cos, sqrt, exp\n"
-                      "from dampc_drake.models.mbp_model import _pow as pow, _solve_spd, _solve_spd_columns\n")
+                      "from dampc_drake.models.mbp_model import _pow as pow, _factor_spd, _solve_factored, _solve_spd\n")
 
 
 def load_plant(path, time_step: float = 0.0, scene_graph: bool = False):
@@ -155,7 +155,7 @@ def _symbolic_terms(plant):
 
 
 #: up to this many velocities the generated code eliminates M with scalar locals (no arrays, no
-#: allocation but the result); above, with arrays and ``_solve_spd`` / ``_solve_spd_columns``
+#: allocation but the result); above, with arrays and ``_factor_spd`` / ``_solve_factored``
 #: (same operations in the same order: the two give bit-identical results)
 UNROLL_MAX_NV = 6
 
@@ -175,7 +175,7 @@ def _mass_and_forces(nq, nv, M, bias, B, damp) -> list:
 
 
 def _factor_lines(n) -> list:
-    """Forward elimination of the scalars M{i}_{j} (the loop of ``_solve_spd``, unrolled):
+    """Forward elimination of the scalars M{i}_{j} (the loop of ``_factor_spd``, unrolled):
     multipliers r{i}_{k}, upper triangle left in M{i}_{j} (j >= i)."""
     lines = []
     for k in range(n):
@@ -187,7 +187,7 @@ def _factor_lines(n) -> list:
 
 def _substitute_lines(n, col) -> list:
     """Solve for one right-hand side held in the scalars ``col[i]`` (overwritten with the solution),
-    after ``_factor_lines``: the substitutions of ``_solve_spd``, unrolled."""
+    after ``_factor_lines``: the substitutions of ``_solve_factored``, unrolled."""
     lines = []
     for k in range(n):
         lines += [f"    {col[i]} = {col[i]} - r{i}_{k} * {col[k]}" for i in range(k + 1, n)]
@@ -277,9 +277,11 @@ def euclidean_jacobian_source(plant, B: np.ndarray, name: str = "fjac", terms=No
         g = lambda i, c: f"g{i}_{c}"  # noqa: E731
         acc = [f"a{i}" for i in range(nv)]
     else:
-        lines += _as_arrays(nv) + ["    a = _solve_spd(M, h)", f"    R = np.empty(({nv}, {ncol}))"]
+        lines += _as_arrays(nv) + ["    U, L = _factor_spd(M)",  # one elimination for a and for G
+                                   f"    a = _solve_factored(U, L, h.reshape(({nv}, 1)))[:, 0]",
+                                   f"    R = np.empty(({nv}, {ncol}))"]
         lines += [f"    R[{i}, {c}] = {rhs[i][c]}" for i in range(nv) for c in range(ncol)]
-        lines.append("    G = _solve_spd_columns(M, R)")
+        lines.append("    G = _solve_factored(U, L, R)")
         g = lambda i, c: f"G[{i}, {c}]"  # noqa: E731
         acc = [f"a[{i}]" for i in range(nv)]
     lines += [f"    xd = np.empty({nx})", f"    Fx = np.zeros(({nx}, {nx}))", f"    Fu = np.empty(({nx}, {nu}))",
@@ -302,46 +304,47 @@ def _pow(a, b):
 
 
 @njit(cache=True)
-def _solve_spd(M, h):
-    """M^-1 h by Gaussian elimination without pivoting (M symmetric positive definite; analytic,
-    so the complex step goes through it; no LAPACK call for these small systems)."""
-    n = h.shape[0]
-    A = M.copy()
-    b = h.copy()
+def _factor_spd(M):
+    """Gaussian elimination of M without pivoting (M symmetric positive definite; analytic, so the
+    complex step goes through it; no LAPACK call for these small systems): (U, L), U the eliminated
+    upper triangle, L[i, k] the multiple of row k subtracted from row i (i > k)."""
+    n = M.shape[0]
+    U = M.copy()
+    L = np.zeros_like(M)
     for k in range(n):
         for i in range(k + 1, n):
-            r = A[i, k] / A[k, k]
+            r = U[i, k] / U[k, k]
+            L[i, k] = r
             for j in range(k, n):
-                A[i, j] -= r * A[k, j]
-            b[i] -= r * b[k]
-    for i in range(n - 1, -1, -1):
-        acc = b[i]
-        for j in range(i + 1, n):
-            acc -= A[i, j] * b[j]
-        b[i] = acc / A[i, i]
-    return b
+                U[i, j] -= r * U[k, j]
+    return U, L
 
 
 @njit(cache=True)
-def _solve_spd_columns(M, R):
-    """M^-1 R (n, m) by the elimination of ``_solve_spd`` applied to every column at once."""
+def _solve_factored(U, L, R):
+    """M^-1 R (n, m) from ``_factor_spd(M)``: the row operations of the elimination applied to
+    every column of R, then back substitution."""
     n, m = R.shape
-    A = M.copy()
     G = R.copy()
     for k in range(n):
         for i in range(k + 1, n):
-            r = A[i, k] / A[k, k]
-            for j in range(k, n):
-                A[i, j] -= r * A[k, j]
+            r = L[i, k]
             for c in range(m):
                 G[i, c] -= r * G[k, c]
     for i in range(n - 1, -1, -1):
         for c in range(m):
             acc = G[i, c]
             for j in range(i + 1, n):
-                acc -= A[i, j] * G[j, c]
-            G[i, c] = acc / A[i, i]
+                acc -= U[i, j] * G[j, c]
+            G[i, c] = acc / U[i, i]
     return G
+
+
+@njit(cache=True)
+def _solve_spd(M, h):
+    """M^-1 h (n,) (``_factor_spd``, ``_solve_factored``)."""
+    U, L = _factor_spd(M)
+    return _solve_factored(U, L, h.reshape((h.shape[0], 1)))[:, 0]
 
 
 _COMPILED: dict = {}
@@ -359,7 +362,7 @@ def compile_source(src: str, name: str = "f"):
 
 def _compile_source(src: str, name: str):
     ns = {"np": np, "sin": np.sin, "cos": np.cos, "sqrt": np.sqrt, "exp": np.exp, "pow": _pow, "_solve_spd": _solve_spd,
-          "_solve_spd_columns": _solve_spd_columns}
+          "_factor_spd": _factor_spd, "_solve_factored": _solve_factored}
     exec(compile(src, f"<generated {name}>", "exec"), ns)  # noqa: S102 - our own generated code
     return njit(ns[name])
 
