@@ -57,7 +57,7 @@ from pydrake.systems.primitives import DiscreteTimeDelay, LogVectorOutput
 from functools import lru_cache
 
 from . import controllers as registry
-from .core import bounds, profiles
+from .core import bounds
 from .core.estimation import state_estimator as est_core
 from .core.control.mpc import MPC_WEIGHTS, MpcController, MpcSettings
 from .core.estimation.ndob import NdobParams, body_to_world_unchecked, design_gains
@@ -154,9 +154,9 @@ def disturbance_bound_terms(scenario):
 @lru_cache(maxsize=64)
 def _disturbance_bound_terms(disturbance, duration: float, dt: float):
     # one evaluation per (profile, duration, Delta t): a build asks for it up to four times, and a
-    # campaign's controllers share it; ``profiles.evaluator`` gives profile.value bit for bit
+    # campaign's controllers share it (``value`` takes the profiles' scalar path, core/profiles/base.py)
     ts = np.arange(0.0, duration + 1e-12, 1e-3)
-    return bounds.disturbance_bounds(profiles.evaluator(disturbance), ts, dt=dt)
+    return bounds.disturbance_bounds(disturbance.value, ts, dt=dt)
 
 
 def bound_period(scenario) -> float:

@@ -103,9 +103,10 @@ def test_mpc_outputs_predicted_trajectory():
     np.testing.assert_allclose(np.linalg.norm(X[:, 3:7], axis=1), 1.0, atol=1e-12)
 
 
-def test_profile_evaluator_is_value_bit_for_bit():
-    """The loop's scalar path (core.profiles.evaluator: the disturbance source, the eq. 45 grid, the
-    MPC's held set point) must give exactly profile.value(t), including at piece boundaries."""
+def test_profile_scalar_value_is_the_vectorised_one_bit_for_bit():
+    """The loop's scalar path (``value`` of a finite float, core/profiles/base.py: the disturbance
+    source, the eq. 45 grid, the MPC's held set point) must give exactly ``values``, including at
+    piece boundaries."""
     from dampc_drake import builtin_scenarios
     from dampc_drake.core import profiles
 
@@ -115,11 +116,11 @@ def test_profile_evaluator_is_value_bit_for_bit():
                                        phase=(0.1,) * 6))
     profs = [p for s in builtin_scenarios.BUILTIN.values() for p in (s.disturbance, s.reference)] + list(extra)
     for prof in profs:
-        f = profiles.evaluator(prof)
+        f = prof.value
         bounds_ = [float(t) for t in getattr(prof, "times", ())]
         ts = np.r_[rng.uniform(-2.0, 25.0, 400), bounds_, np.nextafter(bounds_, -np.inf), 0.0]
         for t in ts:
-            a, b = f(float(t)), prof.value(float(t))
+            a, b = f(float(t)), prof.values(np.array([t]))[0]
             assert a.shape == b.shape and np.array_equal(a, b), (type(prof).__name__, t, a, b)
         assert f(1.0) is not f(1.0), "each call returns its own array"
 

@@ -21,7 +21,6 @@ class DisturbanceSource(LeafSystem):
             raise ValueError(f"profile must be a 6-D wrench profile (e.g. {_WRENCH_TYPES[0].__name__}), "
                              f"got {profile!r}")
         self._profile = profile  # frozen dataclass: immutable
-        self._value = _profiles.evaluator(profile)  # profile.value bit for bit, once per plant step
         self.DeclareVectorOutputPort("disturbance_wrench", 6, self._calc,
                                      prerequisites_of_calc={self.time_ticket()})
 
@@ -30,7 +29,7 @@ class DisturbanceSource(LeafSystem):
         return self._profile
 
     def _calc(self, context, output: BasicVector):
-        output.SetFromVector(self._value(context.get_time()))
+        output.SetFromVector(self._profile.value(context.get_time()))
 
 
 class ReferenceSource(LeafSystem):

@@ -78,7 +78,7 @@ from ..solver.ocp import (INTERSAMPLE_METHOD, RECOVERY_DEAD_TIME, RECOVERY_EPS, 
                   QuadrotorCostWeights, QuadrotorOcp, relaxation_from_profile, relaxation_profile)
 from ..model.params import QuadrotorParams
 from ..model.quadrotor import QuadrotorModel
-from ..profiles import PiecewiseConstantReference, evaluator
+from ..profiles import PiecewiseConstantReference
 from ..solver.warmstart import FeedbackWarmStart, feedback_rollout, feedback_warm_start, shifted_warm_start
 
 MODES = ("vanilla", "da")
@@ -200,8 +200,8 @@ class MpcController:
         # unless a caller deliberately gives it one (benchmarks/ablation_tightening.py)
         self.obstacles = settings.tightened_obstacles()
         self.hover = np.full(4, self.params.hover_thrust)
-        # a set point's reference.value(t), bit for bit (core.profiles.evaluator)
-        self._ref_value = evaluator(reference) if type(reference) is PiecewiseConstantReference else None
+        # a set point's reference.value (its scalar path, core/profiles/base.py)
+        self._ref_value = reference.value if type(reference) is PiecewiseConstantReference else None
         # recovery_profile returned None: no constraint is violated at the start, so the
         # relaxation ``core.solver.ocp.start_relaxation`` would compute is all zeros (a constant, never
         # written: QuadrotorOcp only reads it)

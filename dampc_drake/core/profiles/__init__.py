@@ -11,10 +11,9 @@ Scenario profiles of the paper (Sec. V): :func:`scenario1_disturbance`, :func:`s
 :func:`scenario3_disturbance` and the matching references.
 
 Modules: ``base`` (base classes, validation), ``wrenches``, ``references``, ``dryden``,
-``scenarios`` (the paper's), ``evaluate`` (scalar evaluation in the loop)."""
+``scenarios`` (the paper's)."""
 from .base import _Profile, _Reference
 from .dryden import GUST_DT, GUST_HORIZON_S, DrydenGust, dryden_low_altitude
-from .evaluate import evaluator
 from .references import CircleReference, LinearReference, PiecewiseConstantReference, WaypointReference
 from .scenarios import (scenario1_disturbance, scenario1_reference, scenario2_disturbance, scenario2_reference,
                         scenario3_disturbance, scenario3_reference)
@@ -22,6 +21,6 @@ from .wrenches import PiecewiseConstantWrench, SinusoidalWrench, SumWrench
 
 __all__ = ["CircleReference", "DrydenGust", "GUST_DT", "GUST_HORIZON_S", "LinearReference",
            "PiecewiseConstantReference", "PiecewiseConstantWrench", "SinusoidalWrench", "SumWrench",
-           "WaypointReference", "dryden_low_altitude", "evaluator", "scenario1_disturbance",
+           "WaypointReference", "dryden_low_altitude", "scenario1_disturbance",
            "scenario1_reference", "scenario2_disturbance", "scenario2_reference", "scenario3_disturbance",
            "scenario3_reference"]

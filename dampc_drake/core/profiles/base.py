@@ -2,6 +2,8 @@
 time with ``value(t)`` and the vectorised ``values(ts)`` -> (len(ts), n)."""
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,7 +41,16 @@ class _Profile:
         return self._values(ts)
 
     def value(self, t: float) -> np.ndarray:
+        """``values`` at one time, the same numbers bit for bit. A finite float goes to ``_value``,
+        which subclasses with a cheap scalar form override (the closed loop calls it at every plant
+        step, and the eq. 45 bound on its whole time grid); anything else takes the checked
+        vectorised path."""
+        if isinstance(t, float) and math.isfinite(t):
+            return self._value(t)
         return self.values(np.array([t]))[0]
+
+    def _value(self, t: float) -> np.ndarray:
+        return self._values(np.array([t]))[0]
 
 
 class _Reference(_Profile):
@@ -58,6 +69,11 @@ class _Reference(_Profile):
 def _piece_index(times: np.ndarray, ts: np.ndarray) -> np.ndarray:
     """Index i with times[i] <= t < times[i+1]; t < times[0] -> 0, t >= times[-1] -> last."""
     return np.clip(np.searchsorted(times, ts, side="right") - 1, 0, len(times) - 1)
+
+
+def _piece_at(times: tuple, t: float) -> int:
+    """``_piece_index`` for one time: the same piece, found with ``bisect`` on the times tuple."""
+    return min(max(bisect.bisect_right(times, t) - 1, 0), len(times) - 1)
 
 
 def _check_times(times: np.ndarray, name="times"):

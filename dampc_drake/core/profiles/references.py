@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import _Profile, _Reference, _arr, _check_times, _piece_index, _pos_finite, _tup
+from .base import _Profile, _Reference, _arr, _check_times, _piece_at, _piece_index, _pos_finite, _tup
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,9 @@ class PiecewiseConstantReference(_Reference):
 
     def _values(self, ts):
         return np.array(self.positions)[_piece_index(np.array(self.times), ts)]
+
+    def _value(self, t):
+        return np.array(self.positions[_piece_at(self.times, t)])
 
     def _velocities(self, ts):
         return np.zeros((ts.size, 3))

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import _Profile, _Reference, _arr, _check_times, _piece_index, _pos_finite, _tup
+from .base import _Profile, _Reference, _arr, _check_times, _piece_at, _piece_index, _pos_finite, _tup
 
 
 @dataclass(frozen=True)
@@ -28,6 +28,9 @@ class PiecewiseConstantWrench(_Profile):
     def _values(self, ts):
         return np.array(self.wrenches)[_piece_index(np.array(self.times), ts)]
 
+    def _value(self, t):
+        return np.array(self.wrenches[_piece_at(self.times, t)])
+
 
 @dataclass(frozen=True)
 class SinusoidalWrench(_Profile):
@@ -42,10 +45,16 @@ class SinusoidalWrench(_Profile):
     def __post_init__(self):
         for name in ("offset", "amplitude", "omega", "phase"):
             object.__setattr__(self, name, _tup(_arr(name, getattr(self, name), shape=(6,))))
+        # the four 6-vectors as arrays, built once (not fields: equality, repr and to_dict ignore them)
+        object.__setattr__(self, "_arrays", tuple(np.array(getattr(self, n)) for n in ("offset", "amplitude", "omega", "phase")))
 
     def _values(self, ts):
-        a = np.array(self.amplitude)
-        return np.array(self.offset) + a * np.sin(np.outer(ts, self.omega) + np.array(self.phase))
+        off, amp, om, ph = self._arrays
+        return off + amp * np.sin(np.outer(ts, om) + ph)
+
+    def _value(self, t):
+        off, amp, om, ph = self._arrays
+        return off + amp * np.sin(t * om + ph)
 
 
 @dataclass(frozen=True)
