@@ -60,6 +60,7 @@ Stopping (all documented, each tested):
 """
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -128,11 +129,14 @@ class WarmStart:
     recovery_t0: float = float("nan")  # s, time at which ``recovery`` was anchored
 
     def __deepcopy__(self, memo):
-        # Drake deep-copies abstract state on every clone / update; the generic dataclass path is slow
-        return WarmStart(U=self.U.copy(), s=None if self.s is None else self.s.copy(),
-                         y=None if self.y is None else self.y.copy(), mu=self.mu,
-                         plan_X=self.plan_X, plan_t0=self.plan_t0, recovery=self.recovery,
-                         recovery_t0=self.recovery_t0)
+        # Drake deep-copies abstract state on every clone / update; the generic dataclass path is
+        # slow. A shallow copy of the same class (subclasses keep their fields) with the iterate
+        # arrays copied; the plan and recovery arrays are never mutated, so they are shared.
+        new = copy.copy(self)
+        new.U = self.U.copy()
+        new.s = None if self.s is None else self.s.copy()
+        new.y = None if self.y is None else self.y.copy()
+        return new
 
 
 

@@ -16,6 +16,8 @@ tightened margin.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .ipddp import WarmStart
@@ -53,21 +55,14 @@ def shifted_warm_start(result: OcpResult, elapsed_s: float, knot_dt: float, mu_f
     return WarmStart(U=U, s=s, y=y, mu=mu)
 
 
+@dataclass
 class FeedbackWarmStart(WarmStart):
     """A ``WarmStart`` that also carries the previous plan's states and feedback gains, shifted like
     its inputs, for the closed-loop warm start (``feedback_rollout``). The solver reads only the
     ``WarmStart`` fields."""
 
-    def __init__(self, *args, X_nom: np.ndarray | None = None, K: np.ndarray | None = None, **kwargs):
-        super().__init__(*args, **kwargs)
-        self.X_nom = X_nom  # (N+1, nx) previous plan's states at the new knots
-        self.K = K  # (N, nu, ndx) previous plan's feedback gains at the new knots
-
-    def __deepcopy__(self, memo):
-        base = WarmStart.__deepcopy__(self, memo)
-        return FeedbackWarmStart(U=base.U, s=base.s, y=base.y, mu=base.mu, plan_X=base.plan_X,
-                                 plan_t0=base.plan_t0, recovery=base.recovery, recovery_t0=base.recovery_t0,
-                                 X_nom=self.X_nom, K=self.K)
+    X_nom: np.ndarray | None = None  # (N+1, nx) previous plan's states at the new knots
+    K: np.ndarray | None = None  # (N, nu, ndx) previous plan's feedback gains at the new knots
 
 
 def _normalise_quaternions(X: np.ndarray) -> np.ndarray:
