@@ -104,13 +104,12 @@ class HoverLqr:
 
     def input(self, x, p_ref, v_ref=None) -> np.ndarray:
         x = np.asarray(x, float)
+        q = x[3:7] / np.linalg.norm(x[3:7])
         if self.obstacles:
-            R = quat_to_rot(x[3:7] / np.linalg.norm(x[3:7]))
-            p_ref, v_ref = cbf_reference(x[:3], R @ x[7:10], p_ref, v_ref, self.obstacles)
+            p_ref, v_ref = cbf_reference(x[:3], quat_to_rot(q) @ x[7:10], p_ref, v_ref, self.obstacles)
         x_ref = hover_state(np.asarray(p_ref, float))
         if v_ref is not None:
             x_ref[7:10] = v_ref  # level attitude: body velocity = world velocity
-        q = x[3:7] / np.linalg.norm(x[3:7])
         xx = x.copy()
         xx[3:7] = q
         e = state_difference(x_ref, xx)
