@@ -254,9 +254,10 @@ def _ms(r, key="median") -> str:
 
 
 def benchmarks_table(root: Path = BENCH) -> str:
-    """Markdown from ``benchmarks/results/{solver,closed_loop,ndob}.json``: solver instances with
-    the peers run in the same process (and ours / peer time ratios), the closed loop's wall time
-    per simulated second with its split, the NDOB per update, and where each file comes from."""
+    """Markdown from ``benchmarks/results/{solver,closed_loop,campaign,first_run,ndob,scaling,tolerance}.json``:
+    solver instances with the peers run in the same process (and ours / peer time ratios), the
+    closed loop's wall time per simulated second with its split, the campaign throughput, the first
+    run's compile time, the NDOB per update, scaling, tolerance, and where each file comes from."""
     lines = []
     sol = _bench("solver", root)
     if sol:
@@ -288,6 +289,22 @@ def benchmarks_table(root: Path = BENCH) -> str:
                          f"| {sp['l1']:.3f} | {sp['framework']:.3f} | {r['solve_time_ms']['median']:.2f} / "
                          f"{r['solve_time_ms']['p95']:.2f} |")
         lines.append("")
+    cp = _bench("campaign", root)
+    if cp:
+        lines += [f"Campaign throughput (`benchmarks/campaign.py`, `{cp['spec']}`): {cp['tasks']} runs of "
+                  f"{cp['simulated_s_per_run']:g} simulated s on {cp['workers']} Dask workers in {cp['wall_s']:.1f} s, "
+                  f"**{cp['runs_per_hour']:.0f} runs per hour** ({cp['overhead_s']:.1f} s of it not simulation: "
+                  "start-up, scheduling, metrics, the table).", "",
+                  "| controller | run wall s, median | wall / sim, median | failed |", "|---|---|---|---|"]
+        lines += [f"| {c} | {r['run_wall_s_median']:.2f} | {r['wall_per_sim_median']:.3f} | {r['failed']} |"
+                  for c, r in cp["controllers"].items()]
+        lines.append("")
+    fr = _bench("first_run", root)
+    if fr:
+        cold, warm = fr["runs"][0]["cold"], fr["runs"][0]["warm"]
+        lines += [f"First run (`benchmarks/first_run.py`): `{fr['command']}` with an empty numba cache "
+                  f"**{fr['cold_wall_s_median']:.1f} s** wall ({cold['cpu_s']:.1f} s CPU over all processes), "
+                  f"with the cache it left {fr['warm_wall_s_median']:.1f} s ({warm['cpu_s']:.1f} s CPU).", ""]
     nd = _bench("ndob", root)
     if nd:
         lines += ["| NDOB | us per update, median (min) |", "|---|---|"]
@@ -323,8 +340,9 @@ def benchmarks_table(root: Path = BENCH) -> str:
                          f"| {'-' if z is None else f'{100 * z:.1f} %'} | {st.get('iterations_median', float('nan')):.1f} "
                          f"| {r['iteration_cap']} | {r['failed']} |")
         lines.append("")
-    lines += [f"- {_run_line(n, d)}" for n, d in (("solver", sol), ("closed_loop", cl), ("ndob", nd),
-                                                  ("scaling", sc), ("tolerance", tl)) if d]
+    lines += [f"- {_run_line(n, d)}" for n, d in (("solver", sol), ("closed_loop", cl), ("campaign", cp),
+                                                  ("first_run", fr), ("ndob", nd), ("scaling", sc),
+                                                  ("tolerance", tl)) if d]
     return "\n".join(lines)
 
 
