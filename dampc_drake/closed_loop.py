@@ -66,7 +66,7 @@ from .core.profiles import PiecewiseConstantReference
 from .systems.mpc_system import MpcSystem
 from .systems.plants import make_plant, set_plant_state
 from .systems.realism_systems import ImuSensor, LatencyBuffer, MocapSensor, RotorLag, StateEstimatorSystem
-from .systems.sources import DisturbanceSource
+from .systems.sources import disturbance_source
 
 CONTROLLERS = registry.NAMES
 
@@ -294,7 +294,7 @@ def build_diagram(scenario, controller: str, tightening: float | None = None, fa
         logs["thrust_applied"] = LogVectorOutput(lag.GetOutputPort("thrust"), b, dtp)
         plant_u = lag.GetInputPort("u_cmd")
         thrust_port = lag.GetOutputPort("thrust")
-    dist = b.AddNamedSystem("disturbance", DisturbanceSource(scenario.disturbance))
+    dist = b.AddNamedSystem("disturbance", disturbance_source(scenario.disturbance))
     b.Connect(dist.get_output_port(0), plant.GetInputPort("disturbance_wrench"))
     # Realistic loop, sensor side: every controller reads the same state estimate.
     measured = plant.GetOutputPort("state")

@@ -9,8 +9,11 @@ Ports::
 
 * One periodic discrete update every ``l1.Ts`` seconds (offset ``offset``, default 0) runs
   ``L1Augmentation.update`` on the inputs and stores the whole L1 state (21 numbers) in the
-  Context's discrete state. Outputs read only that state: zero-order hold, no direct
-  feedthrough, no algebraic loop with the plant or the MPC.
+  Context's discrete group 0, and its output rotor thrusts (``IDX_U``) again in group 1, which
+  the ``rotor_thrust`` port outputs as it is (a state output port: the plant reads it at every
+  step without a Python call). Outputs read only that state: zero-order hold, no direct
+  feedthrough, no algebraic loop with the plant or the MPC. Group 1 is a copy of part of
+  group 0: set the state through :meth:`set_initial_state`.
 * Events at one tick read the pre-tick Context: the update sees the MPC input the MPC output
   before the tick, and whatever ``plant_state`` the plant outputs before its own update at that
   tick. The predictor assumes the rotor thrusts it output at its previous update were applied
@@ -48,9 +51,10 @@ class L1AugmentationSystem(LeafSystem):
         self._x_in = self.DeclareVectorInputPort("plant_state", NX)
         self._u_in = self.DeclareVectorInputPort("mpc_input", NU)
         self._index = self.DeclareDiscreteState(BasicVector(self._s0))
+        self._u_index = self.DeclareDiscreteState(BasicVector(self._s0[IDX_U]))  # group 1: s[IDX_U]
         self.DeclarePeriodicDiscreteUpdateEvent(self.l1.Ts, float(offset), self._update)
         deps = {self.discrete_state_ticket(self._index)}
-        self.DeclareVectorOutputPort("rotor_thrust", NU, self._out(IDX_U), prerequisites_of_calc=deps)
+        self.DeclareStateOutputPort("rotor_thrust", self._u_index)
         self.DeclareVectorOutputPort("matched_estimate", 4, self._out(IDX_FILT), prerequisites_of_calc=deps)
         self.DeclareVectorOutputPort("sigma_hat", 6, self._out(IDX_SIGMA), prerequisites_of_calc=deps)
         self.DeclareVectorOutputPort("skipped_updates", 1, self._out(slice(IDX_SKIPPED, IDX_SKIPPED + 1)),
@@ -66,12 +70,16 @@ class L1AugmentationSystem(LeafSystem):
         xp, up = self._x_in, self._u_in
         if not xp.HasValue(context) or not up.HasValue(context):
             raise RuntimeError("L1AugmentationSystem: input ports 'plant_state' and 'mpc_input' must be connected")
-        s_next, _ = self.aug.update(s, xp.Eval(context), up.Eval(context))
+        s_next, u = self.aug.update(s, xp.Eval(context), up.Eval(context))
         discrete_state.get_mutable_vector(self._index).SetFromVector(s_next)
+        discrete_state.get_mutable_vector(self._u_index).SetFromVector(u)
 
     def set_initial_state(self, context, x, u0=None) -> None:
         """Reset the L1 state (this system's context or a root context containing it) to rest on x (13)."""
-        self._own(context, mutable=True).SetDiscreteState(self._index, self.aug.initial(x, u0))
+        context = self._own(context, mutable=True)
+        s = self.aug.initial(x, u0)
+        context.SetDiscreteState(self._index, s)
+        context.SetDiscreteState(self._u_index, s[IDX_U])
 
     def get_l1_state(self, context) -> np.ndarray:
         """The L1 state vector (21,) in this system's context (or a root context containing it)."""

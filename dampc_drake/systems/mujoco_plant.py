@@ -19,11 +19,16 @@ computations are exactly those of the nominal plant.
 
 State
 -----
-The discrete state is MuJoCo's full integration state ``mj_getState(..., mjSTATE_INTEGRATION)``
+Discrete group 0 is MuJoCo's full integration state ``mj_getState(..., mjSTATE_INTEGRATION)``
 (time, qpos, qvel, act, warm start, ctrl, applied forces), updated by one periodic discrete event
 every ``time_step``: copy the Context state into a scratch ``MjData`` (``mj_setState``), set ``ctrl``
 and ``xfrc_applied`` from the inputs, ``mj_step``, copy back (``mj_getState``). The scratch MjData
 holds nothing between steps, so contexts clone, reset and re-simulate identically.
+Discrete group 1 is the 13-vector x of that MuJoCo state (:meth:`x_from_mj_state`), written by
+the same update and by :meth:`set_initial_state`; the ``state`` output is that group itself (a
+state output port: reading it runs no Python, which the closed loop does at every plant step
+for the loggers, the NDOB, the MPC and L1). Group 1 is a function of group 0: set the state
+through :meth:`set_initial_state`, not by writing group 0 alone.
 
 Errors: a wrong-size or non-finite input raises ``ValueError`` naming the port and value; any MuJoCo
 warning during a step (bad qacc, ...) raises ``RuntimeError`` instead of continuing silently.
@@ -34,11 +39,11 @@ import math
 
 import mujoco
 import numpy as np
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
 from ..core.model.lie import quat_to_rot
 from ..core.model.mjcf import load_model
-from ..core.model.state_maps import com_from_origin, origin_from_com
+from ..core.model.state_maps import com_from_origin, free_joint_state_into, origin_from_com
 from ..core.validation import check_input
 from ..core.model.params import ND, NU, NX, QuadrotorParams, check_state, hover_state
 from ._context import own_context
@@ -66,11 +71,12 @@ class MujocoQuadrotor(LeafSystem):
         assert self.model.nq == 7 and self.model.nv == 6 and self.model.nu == NU
         x0 = hover_state() if initial_state is None else initial_state
         self._x0 = check_state(x0, "initial_state")
-        self._state_index = self.DeclareDiscreteState(self.mj_state_from_x(x0))
+        s0 = self.mj_state_from_x(x0)
+        self._state_index = self.DeclareDiscreteState(s0)
+        self._x_index = self.DeclareDiscreteState(self.x_from_mj_state(s0))  # group 1: x of group 0
         self._u_in = self.DeclareVectorInputPort("rotor_thrust", NU)
         self._d_in = self.DeclareVectorInputPort("disturbance_wrench", ND)
-        self.DeclareVectorOutputPort("state", NX, self._calc_state,
-                                     prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareStateOutputPort("state", self._x_index)
         self.DeclarePeriodicDiscreteUpdateEvent(self.time_step, 0.0, self._update)
 
     # --- state conversion -------------------------------------------------------------------
@@ -93,20 +99,19 @@ class MujocoQuadrotor(LeafSystem):
 
     def x_from_mj_state(self, s) -> np.ndarray:
         """13-vector state from a MuJoCo integration-state vector."""
-        s = np.asarray(s)
+        s = np.ascontiguousarray(s, dtype=float)
         qpos = s[self._iq:self._iq + 7]
         qvel = s[self._iv:self._iv + 6]
         x = np.empty(NX)
-        R = quat_to_rot(np.ascontiguousarray(qpos[3:7]))
-        x[3:7] = qpos[3:7]
-        x[10:13] = qvel[3:6]
-        if self._com is None:  # origin = CoM: com_from_origin is the identity (no arithmetic)
-            x[:3] = qpos[:3]
-            x[7:10] = R.T @ qvel[:3]
-            return x
-        # report the CoM frame (module docstring; core/model/state_maps.py)
-        x[:3], x[7:10] = com_from_origin(qpos[:3], R, R.T @ qvel[:3], x[10:13], self._com)
+        self._x_into(qpos, qvel, x)
         return x
+
+    def _x_into(self, qpos, qvel, x) -> None:
+        """x (13) into ``x`` from MuJoCo's qpos (7) and qvel (6) (module docstring)."""
+        free_joint_state_into(qpos, qvel, x)  # origin = CoM: com_from_origin would be the identity
+        if self._com is not None:  # report the CoM frame (module docstring; core/model/state_maps.py)
+            R = quat_to_rot(np.ascontiguousarray(qpos[3:7]))
+            x[:3], x[7:10] = com_from_origin(qpos[:3], R, R.T @ qvel[:3], x[10:13], self._com)
 
     @property
     def initial_state(self) -> np.ndarray:
@@ -116,20 +121,20 @@ class MujocoQuadrotor(LeafSystem):
     def set_initial_state(self, context, x) -> None:
         """Set the plant state to the 13-vector x in this system's context or a root context containing it."""
         context = self._own(context, mutable=True)
-        context.SetDiscreteState(self._state_index, self.mj_state_from_x(x))
+        s = self.mj_state_from_x(x)
+        context.SetDiscreteState(self._state_index, s)
+        context.SetDiscreteState(self._x_index, self.x_from_mj_state(s))
 
     def get_state(self, context) -> np.ndarray:
-        """The 13-vector state in this system's context (or a root context containing it)."""
+        """The 13-vector state in this system's context (or a root context containing it): the
+        ``state`` output."""
         context = self._own(context)
-        return self.x_from_mj_state(context.get_discrete_state(self._state_index).value())
+        return context.get_discrete_state(self._x_index).value().copy()
 
     def _own(self, context, mutable=False):
         return own_context(self, context, mutable)
 
     # --- Drake callbacks --------------------------------------------------------------------
-    def _calc_state(self, context, output: BasicVector):
-        output.SetFromVector(self.x_from_mj_state(context.get_discrete_state(self._state_index).value()))
-
     def _update(self, context, discrete_state):
         u_port = self._u_in
         if not u_port.HasValue(context):
@@ -156,6 +161,7 @@ class MujocoQuadrotor(LeafSystem):
             warn = [(mujoco.mjtWarning(i).name, int(n)) for i, n in enumerate(self._warn) if n]
             raise RuntimeError(f"MuJoCo warning(s) {warn} at t={context.get_time():.6g} with "
                                f"rotor_thrust={u}, disturbance_wrench={d_W}")
-        # straight into the update's output vector (a writable view of Drake's storage)
+        # straight into the update's output vectors (writable views of Drake's storage)
         mujoco.mj_getState(m, d, discrete_state.get_mutable_vector(self._state_index).get_mutable_value(), _SIG)
+        self._x_into(d.qpos, d.qvel, discrete_state.get_mutable_vector(self._x_index).get_mutable_value())
         return EventStatus.Succeeded()

@@ -1,9 +1,18 @@
-"""Disturbance and reference sources: stateless Drake LeafSystems whose outputs are pure functions
+"""Disturbance and reference sources: stateless Drake systems whose outputs are pure functions
 of the context time, evaluating a profile of ``dampc_drake.core.profiles``.
+
+:func:`disturbance_source` is what the closed loop (``dampc_drake/closed_loop.py``) uses: a
+piecewise-constant wrench (the paper's scenario 1) becomes a Drake ``TrajectorySource`` of a
+zero-order-hold ``PiecewisePolynomial`` with the same pieces, evaluated in C++ (no Python call at
+every plant step); any other profile a :class:`DisturbanceSource`. Both give the same d(t) bit
+for bit (``tests/test_plants.py``).
 """
 from __future__ import annotations
 
+import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.primitives import TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
 
 from ..core import profiles as _profiles
 
@@ -30,6 +39,26 @@ class DisturbanceSource(LeafSystem):
 
     def _calc(self, context, output: BasicVector):
         output.SetFromVector(self._profile.value(context.get_time()))
+
+
+def disturbance_source(profile):
+    """A system with one output (6), the world wrench d(t) of ``profile``: a ``TrajectorySource``
+    for a :class:`~dampc_drake.core.profiles.PiecewiseConstantWrench` (module docstring), else a
+    :class:`DisturbanceSource`.
+
+    The zero-order hold's segment i is ``wrenches[i]`` on [times[i], times[i+1]), as the profile;
+    t < times[0] evaluates the first segment and t beyond the last break the last one (Drake
+    clamps t to the breaks), which an extra break after ``times[-1]`` makes ``wrenches[-1]``.
+    A constant polynomial evaluates to its coefficient plus 0.0, which turns a -0.0 into +0.0:
+    a profile with a negative zero keeps the Python source."""
+    if type(profile) is not _profiles.PiecewiseConstantWrench:
+        return DisturbanceSource(profile)
+    W = np.array(profile.wrenches, float)
+    if np.any((W == 0) & np.signbit(W)):
+        return DisturbanceSource(profile)
+    t = np.array(profile.times, float)
+    breaks = np.r_[t, t[-1] + max(1.0, abs(t[-1]))]
+    return TrajectorySource(PiecewisePolynomial.ZeroOrderHold(breaks, np.c_[W.T, W[-1]]))
 
 
 class ReferenceSource(LeafSystem):
