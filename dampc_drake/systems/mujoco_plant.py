@@ -35,13 +35,13 @@ warning during a step (bad qacc, ...) raises ``RuntimeError`` instead of continu
 """
 from __future__ import annotations
 
-import math
 
 import mujoco
 import numpy as np
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from ..core.model.lie import quat_to_rot
+from ..core.model.plant_io import load_step_inputs, store_step_state
 from ..core.model.mjcf import load_model
 from ..core.model.state_maps import com_from_origin, free_joint_state_into, origin_from_com
 from ..core.validation import check_input
@@ -64,6 +64,10 @@ class MujocoQuadrotor(LeafSystem):
             else np.asarray(com_offset, float).copy()
         self._data = mujoco.MjData(self.model)  # scratch only: overwritten from the Context each step
         self._warn = self._data.warning.number  # view of the scratch warning counters
+        # views of the scratch arrays the step reads and writes (they live as long as _data)
+        self._qpos, self._qvel = self._data.qpos, self._data.qvel
+        self._ctrl, self._xfrc = self._data.ctrl, self._data.xfrc_applied
+        self._zero_wrench = np.zeros(ND)
         self._body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "quadrotor")
         self._nstate = mujoco.mj_stateSize(self.model, _SIG)
         self._iq = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
@@ -136,32 +140,32 @@ class MujocoQuadrotor(LeafSystem):
 
     # --- Drake callbacks --------------------------------------------------------------------
     def _update(self, context, discrete_state):
-        u_port = self._u_in
-        if not u_port.HasValue(context):
-            raise RuntimeError("MujocoQuadrotor: input port 'rotor_thrust' is not connected")
-        # The ports fix the sizes; u.u is finite iff u is (or it overflowed: the full check then passes)
-        u = u_port.Eval(context)
-        if not math.isfinite(u.dot(u)):
-            u = check_input("rotor_thrust", u, NU)
-        d_port = self._d_in
-        if d_port.HasValue(context):
-            d_W = d_port.Eval(context)
-            if not math.isfinite(d_W.dot(d_W)):
-                d_W = check_input("disturbance_wrench", d_W, ND)
-        else:
-            d_W = np.zeros(ND)
+        # The ports fix the sizes; the compiled helpers (core/model/plant_io.py) check finiteness,
+        # write ctrl / xfrc_applied / the warning counters and read x back, in one call each.
+        try:
+            u = self._u_in.Eval(context)
+        except RuntimeError:
+            if not self._u_in.HasValue(context):
+                raise RuntimeError("MujocoQuadrotor: input port 'rotor_thrust' is not connected") from None
+            raise
+        try:
+            d_W = self._d_in.Eval(context)
+        except RuntimeError:  # unconnected: zero wrench
+            if self._d_in.HasValue(context):
+                raise
+            d_W = self._zero_wrench
         m, d = self.model, self._data
         mujoco.mj_setState(m, d, context.get_discrete_state(self._state_index).value(), _SIG)
-        self._warn[:] = 0
-        d.ctrl[:] = u
-        d.xfrc_applied[:] = 0.0
-        d.xfrc_applied[self._body] = d_W
+        bad = load_step_inputs(u, d_W, self._ctrl, self._xfrc, self._body, self._warn)
+        if bad:  # raises (ValueError naming the port and value)
+            check_input("rotor_thrust", u, NU) if bad == 1 else check_input("disturbance_wrench", d_W, ND)
         mujoco.mj_step(m, d)
-        if self._warn.any():
+        # straight into the update's output vectors (writable views of Drake's storage)
+        x = discrete_state.get_mutable_vector(self._x_index).get_mutable_value()
+        if store_step_state(self._qpos, self._qvel, x, self._warn):
             warn = [(mujoco.mjtWarning(i).name, int(n)) for i, n in enumerate(self._warn) if n]
             raise RuntimeError(f"MuJoCo warning(s) {warn} at t={context.get_time():.6g} with "
                                f"rotor_thrust={u}, disturbance_wrench={d_W}")
-        # straight into the update's output vectors (writable views of Drake's storage)
+        if self._com is not None:
+            self._x_into(self._qpos, self._qvel, x)
         mujoco.mj_getState(m, d, discrete_state.get_mutable_vector(self._state_index).get_mutable_value(), _SIG)
-        self._x_into(d.qpos, d.qvel, discrete_state.get_mutable_vector(self._x_index).get_mutable_value())
-        return EventStatus.Succeeded()
