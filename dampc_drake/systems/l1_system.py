@@ -66,13 +66,17 @@ class L1AugmentationSystem(LeafSystem):
         return calc
 
     def _update(self, context, discrete_state):
-        s = context.get_discrete_state(self._index).get_value()
         xp, up = self._x_in, self._u_in
-        if not xp.HasValue(context) or not up.HasValue(context):
-            raise RuntimeError("L1AugmentationSystem: input ports 'plant_state' and 'mpc_input' must be connected")
-        s_next, u = self.aug.update(s, xp.Eval(context), up.Eval(context))
-        discrete_state.get_mutable_vector(self._index).SetFromVector(s_next)
-        discrete_state.get_mutable_vector(self._u_index).SetFromVector(u)
+        try:  # the ports fix the sizes (float64): the core update without its checks
+            s_next = self.aug.update_unchecked(context.get_discrete_state(self._index).get_value(),
+                                               xp.Eval(context), up.Eval(context))
+        except RuntimeError:
+            if not xp.HasValue(context) or not up.HasValue(context):
+                raise RuntimeError("L1AugmentationSystem: input ports 'plant_state' and 'mpc_input' must be "
+                                   "connected") from None
+            raise
+        discrete_state.set_value(self._index, s_next)
+        discrete_state.set_value(self._u_index, s_next[IDX_U])
 
     def set_initial_state(self, context, x, u0=None) -> None:
         """Reset the L1 state (this system's context or a root context containing it) to rest on x (13)."""

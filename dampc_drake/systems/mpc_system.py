@@ -81,7 +81,8 @@ class MpcSystem(LeafSystem):
         self._is = self.DeclareDiscreteState(np.array([-1.0, 0.0, 0.0, np.nan, 0.0, 0.0]))
         self._iw = self.DeclareAbstractState(AbstractValue.Make(_Held(controller.initial_warm_start())))
         self._ntraj = (S.N + 1) * NX
-        self._it = self.DeclareDiscreteState(np.full(self._ntraj, np.nan))
+        self._no_traj = np.full(self._ntraj, np.nan)  # the trajectory after a failed solve (copied by set_value)
+        self._it = self.DeclareDiscreteState(self._no_traj)
         self.DeclareStateOutputPort("rotor_thrust", self._iu)
         self.DeclareStateOutputPort("predicted_state", self._ix)
         self.DeclareStateOutputPort("solver_stats", self._is)
@@ -101,6 +102,8 @@ class MpcSystem(LeafSystem):
         state.get_mutable_abstract_state(self._iw).set_value(_Held(step.warm))
 
     def _update(self, context, state):
+        # one DiscreteValues handle each way (this runs at the MPC rate; every pydrake call from
+        # here costs microseconds)
         t = context.get_time() + self.state_time_shift
         x_meas = self._plant_state.Eval(context)
         d_hat = None
@@ -110,8 +113,9 @@ class MpcSystem(LeafSystem):
         else:
             x_start = x_meas
         warm = context.get_abstract_state(self._iw).get_value().warm
-        last_u = context.get_discrete_state(self._iu).get_value()
-        prev = context.get_discrete_state(self._is).get_value()
+        xd = context.get_discrete_state()
+        last_u = xd.get_value(self._iu)
+        prev = xd.get_value(self._is)
         step = self.controller.step(x_start, t, warm, last_u=last_u, d_hat_B=d_hat, x_meas=x_meas)
         code = STATUS_CODES[step.status]
         if (code >= 3 and prev[0] != code) or (step.fallback and not prev[4]):
@@ -120,11 +124,10 @@ class MpcSystem(LeafSystem):
             LOG.warning("MPC at t=%.4f s: %s; %s", t, step.status, what)
         elif prev[4] and not step.fallback:
             LOG.warning("MPC at t=%.4f s: valid plan again (%s); fallback off", t, step.status)
-        state.get_mutable_discrete_state(self._iu).set_value(step.u)
-        state.get_mutable_discrete_state(self._ix).set_value(step.x_pred)
-        state.get_mutable_discrete_state(self._is).set_value(
-            np.array([code, step.iterations, step.solve_time_s, step.cost, float(step.fallback),
-                      float(step.cold_restart)]))
+        out = state.get_mutable_discrete_state()
+        out.set_value(self._iu, step.u)
+        out.set_value(self._ix, step.x_pred)
+        out.set_value(self._is, np.array([code, step.iterations, step.solve_time_s, step.cost, float(step.fallback),
+                                          float(step.cold_restart)]))
+        out.set_value(self._it, self._no_traj if step.X is None else np.asarray(step.X, float).ravel())
         state.get_mutable_abstract_state(self._iw).set_value(_Held(step.warm))
-        traj = np.full(self._ntraj, np.nan) if step.X is None else np.asarray(step.X, float).ravel()
-        state.get_mutable_discrete_state(self._it).set_value(traj)

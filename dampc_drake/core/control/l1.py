@@ -272,6 +272,12 @@ class L1Augmentation:
         sn = _l1_update(s, x, u, *self._args)
         return sn, sn[IDX_U].copy()
 
+    def update_unchecked(self, l1_state, x_r, u_mpc_rotors) -> np.ndarray:
+        """:meth:`update` without its shape and dtype checks, for float64 arrays of the right
+        sizes (the Drake system's ports fix them; ``systems/l1_system.py``): the new state (21,),
+        the same numbers."""
+        return _l1_update(l1_state, x_r, u_mpc_rotors, *self._args)
+
     @staticmethod
     def output(l1_state) -> np.ndarray:
         """Rotor thrusts held since the last update [N] (4,)."""
