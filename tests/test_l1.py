@@ -208,6 +208,24 @@ def test_drake_system_matches_pure_function_and_clone_resimulates():
     assert l1.GetOutputPort("skipped_updates").Eval(c)[0] >= 9
 
 
+def test_rotor_thrust_port_is_the_states_output_thrusts():
+    """rotor_thrust reads a second discrete group (a state port, no Python): the update and
+    set_initial_state must keep it equal to the L1 state's IDX_U entries, bit for bit."""
+    from dampc_drake.core.control.l1 import IDX_U
+    x0 = hover_state(P_REF)
+    diagram, plant, l1 = _diagram(x0, np.array([0.5, 0.0, -3.0, 0.05, -0.02, 0.01]))
+    sim = Simulator(diagram)
+    c = l1.GetMyMutableContextFromRoot(sim.get_mutable_context())
+    port = l1.GetOutputPort("rotor_thrust")
+    l1.set_initial_state(c, x0, u0=HOVER + np.array([0.1, -0.2, 0.3, 0.0]))
+    assert np.array_equal(port.Eval(c), l1.get_l1_state(c)[IDX_U])
+    assert np.array_equal(port.Eval(c), HOVER + np.array([0.1, -0.2, 0.3, 0.0]))
+    for T in (0.0006, 0.0105, 0.05):
+        sim.AdvanceTo(T)
+        assert np.array_equal(port.Eval(c), l1.get_l1_state(c)[IDX_U]), T
+    assert not np.array_equal(port.Eval(c), HOVER), "the augmentation acted"
+
+
 @pytest.mark.parametrize("kwargs, word", [
     (dict(As_v=0.5), "As_v"), (dict(As_w=(-1.0, 0.0, -1.0)), "As_w"), (dict(As_v=(-1.0, -2.0)), "As_v"),
     (dict(cutoff_thrust=0.0), "cutoff_thrust"), (dict(cutoff_torque=-5.0), "cutoff_torque"),

@@ -321,3 +321,77 @@ def test_sources_are_pure_functions_of_time():
         DisturbanceSource(P.scenario2_reference())
     with pytest.raises(ValueError, match="position reference"):
         ReferenceSource(P.scenario1_disturbance())
+
+
+# --- Python-free output paths (systems/mujoco_plant.py state group, systems/sources.py) ---------
+
+def test_free_joint_state_map_is_numpys_bit_for_bit():
+    """The compiled qpos/qvel -> x map sums R^T v in numpy's order: the same bits as R.T @ v."""
+    from dampc_drake.core.model.state_maps import free_joint_state_into
+    rng = np.random.default_rng(7)
+    x = np.empty(13)
+    for _ in range(2000):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        qpos = np.r_[rng.normal(size=3), q]
+        qvel = rng.normal(size=6) * 10.0 ** rng.uniform(-6, 2)
+        free_joint_state_into(qpos, qvel, x)
+        want = np.r_[qpos, quat_to_rot(q).T @ qvel[:3], qvel[3:]]
+        assert np.array_equal(x.view(np.int64), want.view(np.int64)), (qpos, qvel)
+
+
+@pytest.mark.parametrize("com", [None, (0.01, -0.02, 0.005)])
+def test_mujoco_state_port_is_the_x_of_the_mujoco_state(com):
+    """The state port reads discrete group 1, which each step (and set_initial_state) must keep
+    equal to the x of MuJoCo's integration state in group 0, bit for bit."""
+    diagram, plant, logger = _build("mujoco", U_OPEN, D_OPEN, com_offset=com)
+    sim = Simulator(diagram)
+    ctx = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
+    set_plant_state(plant, ctx, _x0())
+    port = plant.GetOutputPort("state")
+
+    def check():
+        x = port.Eval(ctx)
+        want = plant.x_from_mj_state(ctx.get_discrete_state(0).value())
+        assert np.array_equal(x, want) and np.array_equal(get_plant_state(plant, ctx), want)
+        return x
+
+    x0 = check()
+    np.testing.assert_allclose(x0, _x0(), atol=1e-15)
+    for T in (0.001, 0.0105, 0.2):
+        sim.AdvanceTo(T)
+        check()
+    assert not np.allclose(port.Eval(ctx)[7:10], x0[7:10]), "the plant moved"
+
+
+def _ulp_times(times):
+    out = [-1.0, 0.0, 1e-300, 1e3]
+    for b in times:
+        t = b
+        for _ in range(3):
+            t = np.nextafter(t, -np.inf)
+        for _ in range(7):
+            out.append(float(t))
+            t = np.nextafter(t, np.inf)
+    return out
+
+
+def test_piecewise_constant_disturbance_source_is_the_profile_bit_for_bit():
+    from pydrake.systems.primitives import TrajectorySource
+    from dampc_drake.systems.sources import disturbance_source
+    profiles = [P.scenario1_disturbance(), P.PiecewiseConstantWrench(times=(0.3,), wrenches=((1.0, 2, 3, 4, 5, 6),)),
+                P.PiecewiseConstantWrench(times=(-0.5, 0.1, 0.7, 2.3),
+                                          wrenches=((1e-3, 0, 0, 0, 0, 0), (0, -2.5, 0, 0, 1e-4, 0),
+                                                    (0.1, 0.2, 0.3, 0, 0, 0), (7.0, 0, 0, 0, 0, -1e-6)))]
+    for prof in profiles:
+        src = disturbance_source(prof)
+        assert isinstance(src, TrajectorySource), prof
+        ctx = src.CreateDefaultContext()
+        for t in _ulp_times(prof.times) + list(np.arange(0.0, 3.0, 1e-3)):
+            ctx.SetTime(t)
+            v = src.get_output_port(0).Eval(ctx)
+            assert np.array_equal(v.view(np.int64), prof.value(float(t)).view(np.int64)), (prof, t, v)
+    # a negative zero would come out as +0.0 from the polynomial, other profiles are Python
+    neg = P.PiecewiseConstantWrench(times=(0.0,), wrenches=((-0.0, 0, 0, 0, 0, 0),))
+    assert isinstance(disturbance_source(neg), DisturbanceSource)
+    assert isinstance(disturbance_source(P.scenario2_disturbance()), DisturbanceSource)

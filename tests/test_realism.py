@@ -156,6 +156,43 @@ def test_rotor_lag_saturates():
     np.testing.assert_allclose(T, 12.0, rtol=1e-9)
 
 
+def test_sensor_estimator_and_latency_ports_are_their_state():
+    """imu, state_estimate and the latency buffer's u are state ports of a second discrete group
+    (no Python at every plant step); the updates and set_initial must keep it the function of the
+    first group that the output documents, bit for bit."""
+    from dampc_drake.closed_loop import build_diagram, initialize_realism
+    from dampc_drake.realism import REALISTIC
+    from dampc_drake.builtin_scenarios import SCENARIO1
+    from dampc_drake.systems.plants import set_plant_state
+    sc = SCENARIO1.with_duration(0.03).replace(realism=REALISTIC)
+    loop = build_diagram(sc, "da-mpc")
+    d = loop.diagram
+    sim = Simulator(d)
+    root = sim.get_mutable_context()
+    x0 = hover_state(sc.p0)
+    set_plant_state(loop.plant, loop.plant.GetMyMutableContextFromRoot(root), x0)
+    initialize_realism(loop, root, x0)
+    imu, est, lat = (d.GetSubsystemByName(n) for n in ("imu", "estimator", "latency"))
+
+    def check():
+        ci, ce, cl = (s.GetMyContextFromRoot(root) for s in (imu, est, lat))
+        assert np.array_equal(imu.GetOutputPort("imu").Eval(ci), ci.get_discrete_state(0).get_value()[19:25])
+        assert np.array_equal(est.GetOutputPort("state_estimate").Eval(ce),
+                              est.estimator.estimate(est.get_estimator_state(ce)))
+        assert np.array_equal(lat.GetOutputPort("u").Eval(cl), cl.get_discrete_state(0).get_value()[0:4])
+        return est.GetOutputPort("state_estimate").Eval(ce)
+
+    e0 = check()
+    np.testing.assert_allclose(e0[:3], x0[:3], atol=0.01)
+    sim.Initialize()
+    for T in (0.0011, 0.0106, 0.03):
+        sim.AdvanceTo(T)
+        check()
+    assert not np.array_equal(check(), e0), "the estimate moved"
+    assert not np.array_equal(lat.GetOutputPort("u").Eval(lat.GetMyContextFromRoot(root)),
+                              np.full(4, P.hover_thrust)), "the latency buffer released an MPC input"
+
+
 class _FakeMpc(LeafSystem):
     """Outputs u = (j, 0, 0, 0) after its j-th tick (period nper dt, offset 0.5 dt) and a solve time."""
 

@@ -12,13 +12,17 @@ time read the pre-tick Context; see ``dampc_drake/closed_loop.py``)::
 
 Every random number is ``core.estimation.normals(seed, stream, sample index)``: a pure function of
 the Context's sample counters, so a cloned Context re-simulates identically.
+
+Outputs read at every plant step (the IMU sample, the state estimate, the latency buffer's input)
+are state output ports of a second discrete group that the system's update (and ``set_initial``)
+writes next to its state: reading them runs no Python. That group is a function of the first.
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from ..core.estimation import state_estimator as est
 from ..core.model.params import NU, NX, QuadrotorParams
@@ -70,11 +74,9 @@ class ImuSensor(LeafSystem):
         self.gbias0, self.abias0 = s["gyro_bias_std"], s["accel_bias_std"]
         self._x_in = self.DeclareVectorInputPort("plant_state", NX)
         self._i = self.DeclareDiscreteState(np.zeros(13 + 6 + 6 + 1))
-        self.DeclareVectorOutputPort("imu", 6, self._calc, prerequisites_of_calc={self.xd_ticket()})
+        self._io = self.DeclareDiscreteState(np.zeros(6))  # group 1: the last sample, state[19:25]
+        self.DeclareStateOutputPort("imu", self._io)
         self.DeclarePeriodicDiscreteUpdateEvent(self.dt, float(offset), self._update)
-
-    def _calc(self, context, output: BasicVector):
-        output.SetFromVector(context.get_discrete_state(self._i).get_value()[19:25])
 
     def _update(self, context, discrete_state):
         s = np.array(context.get_discrete_state(self._i).get_value())
@@ -84,7 +86,9 @@ class ImuSensor(LeafSystem):
         bg = s[13:16] + self.gwalk * n[6:9]
         ba = s[16:19] + self.awalk * n[9:12]
         gyro, acc = est.imu_measure(s[0:13], x, self.dt, self.g, bg, ba, self.gyro_std, self.accel_std, n[0:6])
-        discrete_state.get_mutable_vector(self._i).SetFromVector(np.concatenate([x, bg, ba, gyro, acc, [tick]]))
+        v = np.concatenate([x, bg, ba, gyro, acc, [tick]])
+        discrete_state.set_value(self._i, v)
+        discrete_state.set_value(self._io, v[19:25])
 
     def set_initial(self, context, x0) -> np.ndarray:
         """At rest on x0 with the turn-on biases; returns the first sample (6)."""
@@ -94,7 +98,9 @@ class ImuSensor(LeafSystem):
         gyro, acc = est.imu_measure(x0, x0, self.dt, self.g, bg, ba, self.gyro_std, self.accel_std,
                                     est.normals(self.seed, est.STREAM_IMU, 0, 12)[0:6])
         s = np.concatenate([x0, bg, ba, gyro, acc, [0.0]])
-        own_context(self, context, True).SetDiscreteState(self._i, s)
+        context = own_context(self, context, True)
+        context.SetDiscreteState(self._i, s)
+        context.SetDiscreteState(self._io, s[19:25])
         return s[19:25]
 
 
@@ -107,25 +113,27 @@ class StateEstimatorSystem(LeafSystem):
         self.estimator = estimator
         self._imu_in = self.DeclareVectorInputPort("imu", 6)
         self._pose_in = self.DeclareVectorInputPort("pose", 8)
-        self._i = self.DeclareDiscreteState(np.zeros(est.EST_SIZE))
-        self.DeclareVectorOutputPort("state_estimate", 13, self._calc, prerequisites_of_calc={self.xd_ticket()})
+        s0 = np.zeros(est.EST_SIZE)
+        self._i = self.DeclareDiscreteState(s0)
+        self._io = self.DeclareDiscreteState(estimator.estimate(s0))  # group 1: estimate(state)
+        self.DeclareStateOutputPort("state_estimate", self._io)
         self.DeclarePeriodicDiscreteUpdateEvent(estimator.dt, float(offset), self._update)
-
-    def _calc(self, context, output: BasicVector):
-        output.SetFromVector(self.estimator.estimate(context.get_discrete_state(self._i).get_value()))
 
     def _update(self, context, discrete_state):
         s = context.get_discrete_state(self._i).get_value()
         imu = self._imu_in.Eval(context)
         pose = self._pose_in.Eval(context)
         s1 = self.estimator.update(s, imu[0:3], imu[3:6], pose[0:3], pose[3:7], pose[7])
-        if np.all(np.isfinite(s1)):
-            discrete_state.get_mutable_vector(self._i).SetFromVector(s1)
+        if np.isfinite(s1).all():
+            discrete_state.set_value(self._i, s1)
+            discrete_state.set_value(self._io, self.estimator.estimate(s1))
 
     def set_initial(self, context, pose, imu) -> None:
         s = self.estimator.initial(pose[0:3], pose[3:7], imu[0:3])
         s[est.ISEQ] = pose[7]
-        own_context(self, context, True).SetDiscreteState(self._i, s)
+        context = own_context(self, context, True)
+        context.SetDiscreteState(self._i, s)
+        context.SetDiscreteState(self._io, self.estimator.estimate(s))
 
     def get_estimator_state(self, context) -> np.ndarray:
         return np.array(own_context(self, context).get_discrete_state(self._i).get_value())
@@ -151,11 +159,9 @@ class LatencyBuffer(LeafSystem):
         init = np.full(4 + 6 * self.cap, -1.0)
         init[0:4] = np.zeros(4) if u0 is None else np.asarray(u0, float)
         self._i = self.DeclareDiscreteState(init)
-        self.DeclareVectorOutputPort("u", 4, self._calc, prerequisites_of_calc={self.xd_ticket()})
+        self._io = self.DeclareDiscreteState(init[0:4])  # group 1: the output, state[0:4]
+        self.DeclareStateOutputPort("u", self._io)
         self.DeclarePeriodicDiscreteUpdateEvent(self.dt, float(offset), self._update)
-
-    def _calc(self, context, output: BasicVector):
-        output.SetFromVector(context.get_discrete_state(self._i).get_value()[0:4])
 
     def delay_steps(self, solve_time_s: float) -> int:
         if not self.measured:
@@ -178,6 +184,7 @@ class LatencyBuffer(LeafSystem):
             j = int(due[np.argmax(slots[due, 0])])
             s[0:4] = slots[j, 2:6]
             slots[slots[:, 0] <= slots[j, 0]] = -1.0
+            discrete_state.set_value(self._io, s[0:4])
 
 
 class RotorLag(LeafSystem):
