@@ -93,7 +93,7 @@ def _wire_vanilla(w: Wiring):
 
 
 def _wire_da(w: Wiring):
-    from pydrake.systems.primitives import LogVectorOutput
+    from pydrake.systems.primitives import Demultiplexer, LogVectorOutput
 
     from .closed_loop import ndob_params_for
     from .systems.ndob_system import NdobSystem
@@ -106,8 +106,12 @@ def _wire_da(w: Wiring):
     # rotor lag the rotors' thrust, as a vehicle measures it from its ESCs' rotor-speed telemetry
     # (thrust = c_f omega^2). The MPC still plans with instantaneous thrust.
     b.Connect(w.mpc_u if w.thrust is None else w.thrust, ndob.GetInputPort("applied_input"))
-    b.Connect(ndob.GetOutputPort("nominal_state"), w.mpc.GetInputPort("nominal_state"))
-    b.Connect(ndob.GetOutputPort("disturbance_estimate"), w.mpc.GetInputPort("disturbance_estimate"))
+    # x_n and d_hat from the observer's state port through a Drake Demultiplexer (C++): the same
+    # numbers as the NDOB's nominal_state / disturbance_estimate ports without a Python call per MPC tick
+    split = b.AddNamedSystem("ndob_split", Demultiplexer([13, 6]))
+    b.Connect(ndob.GetOutputPort("observer_state"), split.get_input_port(0))
+    b.Connect(split.get_output_port(0), w.mpc.GetInputPort("nominal_state"))
+    b.Connect(split.get_output_port(1), w.mpc.GetInputPort("disturbance_estimate"))
     b.Connect(w.mpc_u, w.plant_u)
     # one log of the observer's state [x_n, d_hat] (a state port, no Python at 1 kHz);
     # closed_loop.collect_logs splits it into x_nominal and d_hat_world

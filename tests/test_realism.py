@@ -193,6 +193,46 @@ def test_sensor_estimator_and_latency_ports_are_their_state():
                               np.full(4, P.hover_thrust)), "the latency buffer released an MPC input"
 
 
+def _latency_numpy(s, cap, k, push, n, u):
+    """The latency buffer's step as numpy code (the reference of core.model.actuation.latency_tick)."""
+    slots = s[4:].reshape(cap, 6)
+    if push:
+        free = np.flatnonzero(slots[:, 0] < 0)
+        j = int(free[0]) if free.size else int(np.argmin(slots[:, 0]))
+        slots[j, 0], slots[j, 1] = k, k + n
+        slots[j, 2:6] = u
+    due = np.flatnonzero((slots[:, 0] >= 0) & (slots[:, 1] <= k))
+    if due.size:
+        j = int(due[np.argmax(slots[due, 0])])
+        s[0:4] = slots[j, 2:6]
+        slots[slots[:, 0] <= slots[j, 0]] = -1.0
+        return True
+    return False
+
+
+def test_actuation_kernels_are_the_numpy_code_bit_for_bit():
+    from dampc_drake.core.model.actuation import latency_tick, rotor_lag_into
+    rng = np.random.default_rng(3)
+    for cap, nper in ((3, 2), (8, 1), (64, 5)):
+        a = np.full(4 + 6 * cap, -1.0)
+        a[0:4] = P.hover_thrust
+        b = a.copy()
+        for k in range(400):
+            push = k % nper == 0
+            n = int(rng.integers(0, 12))  # random delays: releases out of order, full buffers
+            u = rng.normal(size=4)
+            assert latency_tick(a, cap, k, push, n, u) == _latency_numpy(b, cap, k, push, n, u), k
+            assert np.array_equal(a, b), (cap, k)
+    out = np.empty(4)
+    for _ in range(2000):
+        T = rng.uniform(-1, 12, 4)
+        u = rng.choice([0.0, -0.0, 12.0, np.nan, np.inf, -np.inf, 3.3], 4) if rng.uniform() < 0.3 else rng.uniform(-5, 20, 4)
+        alpha, lo, hi = rng.uniform(0.01, 1.0), rng.choice([0.0, 0.5]), rng.choice([12.0, 8.0])
+        rotor_lag_into(T, u, alpha, lo, hi, out)
+        want = T + alpha * (np.clip(u, lo, hi) - T)
+        assert np.array_equal(out.view(np.int64), want.view(np.int64)), (T, u, alpha, lo, hi)
+
+
 class _FakeMpc(LeafSystem):
     """Outputs u = (j, 0, 0, 0) after its j-th tick (period nper dt, offset 0.5 dt) and a solve time."""
 

@@ -25,6 +25,7 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from ..core.estimation import state_estimator as est
+from ..core.model.actuation import latency_tick, rotor_lag_into
 from ..core.model.params import NU, NX, QuadrotorParams
 from ._context import own_context
 
@@ -160,6 +161,7 @@ class LatencyBuffer(LeafSystem):
         init[0:4] = np.zeros(4) if u0 is None else np.asarray(u0, float)
         self._i = self.DeclareDiscreteState(init)
         self._io = self.DeclareDiscreteState(init[0:4])  # group 1: the output, state[0:4]
+        self._no_u = np.zeros(NU)  # latency_tick's u argument on ticks that store nothing
         self.DeclareStateOutputPort("u", self._io)
         self.DeclarePeriodicDiscreteUpdateEvent(self.dt, float(offset), self._update)
 
@@ -169,21 +171,16 @@ class LatencyBuffer(LeafSystem):
         return max(0, int(math.ceil(float(solve_time_s) / self.dt - 1e-9)))
 
     def _update(self, context, discrete_state):
-        # in place in the update's output (Drake fills it with the current state first)
+        # in place in the update's output (Drake fills it with the current state first); the slot
+        # bookkeeping is one compiled call (core/model/actuation.py)
         s = discrete_state.get_mutable_vector(self._i).get_mutable_value()
         k = int(round(context.get_time() / self.dt - 0.5))  # plant step of this event (offset < dt)
-        slots = s[4:].reshape(self.cap, 6)
-        if k % self.nper == 0:
-            n = self.delay_steps(self._stats_in.Eval(context)[2])
-            free = np.flatnonzero(slots[:, 0] < 0)
-            j = int(free[0]) if free.size else int(np.argmin(slots[:, 0]))
-            slots[j, 0], slots[j, 1] = k, k + n
-            slots[j, 2:6] = self._u_in.Eval(context)
-        due = np.flatnonzero((slots[:, 0] >= 0) & (slots[:, 1] <= k))
-        if due.size:
-            j = int(due[np.argmax(slots[due, 0])])
-            s[0:4] = slots[j, 2:6]
-            slots[slots[:, 0] <= slots[j, 0]] = -1.0
+        if k % self.nper == 0:  # an MPC tick: store its input with its release step
+            released = latency_tick(s, self.cap, k, True, self.delay_steps(self._stats_in.Eval(context)[2]),
+                                    self._u_in.Eval(context))
+        else:
+            released = latency_tick(s, self.cap, k, False, 0, self._no_u)
+        if released:
             discrete_state.set_value(self._io, s[0:4])
 
 
@@ -206,9 +203,8 @@ class RotorLag(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(self.dt, float(offset), self._update)
 
     def _update(self, context, discrete_state):
-        T = context.get_discrete_state(self._i).get_value()
-        u = np.clip(self._u_in.Eval(context), self.u_min, self.u_max)
-        discrete_state.get_mutable_vector(self._i).SetFromVector(T + self.alpha * (u - T))
+        rotor_lag_into(context.get_discrete_state(self._i).get_value(), self._u_in.Eval(context), self.alpha,
+                       self.u_min, self.u_max, discrete_state.get_mutable_vector(self._i).get_mutable_value())
 
 
 def hover(params: QuadrotorParams) -> np.ndarray:
