@@ -31,6 +31,13 @@ physical instant, the NDOB reads the input the plant actually applied over its l
 reads the NDOB's nominal state of that instant, and the plant applies a new input at its next
 step (no extra delay beyond the zero-order hold).
 
+Per-tick cost: every port read at the plant rate is a state output port or a Drake primitive, so
+reading it runs no Python: the plant's ``state``, the MPC's outputs, L1's ``rotor_thrust``, the NDOB's
+``observer_state`` (DA-MPC takes x_n and d_hat from it through a ``Demultiplexer``), the realistic
+loop's IMU, estimate and latency outputs, and a piecewise-constant disturbance
+(``systems.sources.disturbance_source``: a ``TrajectorySource``, the same d(t) bit for bit). The
+Python left per tick is the systems' update events (``benchmarks/closed_loop.py`` splits the cost).
+
 Logs (VectorLogSink at ``plant_dt``; a publish at t sees the state of physical time t; DA-MPC's
 ``x_nominal`` and ``d_hat_world`` are split from one log of the NDOB's ``observer_state`` port, the
 world estimate computed per sample after the run exactly as the NDOB's world port would):
