@@ -114,8 +114,8 @@ class MpcSystem(LeafSystem):
             x_start = x_meas
         warm = context.get_abstract_state(self._iw).get_value().warm
         xd = context.get_discrete_state()
-        last_u = xd.get_value(self._iu)
-        prev = xd.get_value(self._is)
+        last_u = xd.value(self._iu)
+        prev = xd.value(self._is)
         step = self.controller.step(x_start, t, warm, last_u=last_u, d_hat_B=d_hat, x_meas=x_meas)
         code = STATUS_CODES[step.status]
         if (code >= 3 and prev[0] != code) or (step.fallback and not prev[4]):

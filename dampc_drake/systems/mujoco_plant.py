@@ -161,11 +161,11 @@ class MujocoQuadrotor(LeafSystem):
             check_input("rotor_thrust", u, NU) if bad == 1 else check_input("disturbance_wrench", d_W, ND)
         mujoco.mj_step(m, d)
         # straight into the update's output vectors (writable views of Drake's storage)
-        x = discrete_state.get_mutable_vector(self._x_index).get_mutable_value()
+        x = discrete_state.get_mutable_value(self._x_index)
         if store_step_state(self._qpos, self._qvel, x, self._warn):
             warn = [(mujoco.mjtWarning(i).name, int(n)) for i, n in enumerate(self._warn) if n]
             raise RuntimeError(f"MuJoCo warning(s) {warn} at t={context.get_time():.6g} with "
                                f"rotor_thrust={u}, disturbance_wrench={d_W}")
         if self._com is not None:
             self._x_into(self._qpos, self._qvel, x)
-        mujoco.mj_getState(m, d, discrete_state.get_mutable_vector(self._state_index).get_mutable_value(), _SIG)
+        mujoco.mj_getState(m, d, discrete_state.get_mutable_value(self._state_index), _SIG)

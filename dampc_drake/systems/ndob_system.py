@@ -150,7 +150,7 @@ class NdobSystem(_NdobSystemBase):
         # in place into the update's output (Drake fills it with the current state first, so a
         # rejected tick leaves x_n and d_hat as they were); the quaternion's norm is computed here
         # exactly as numpy.linalg.norm does.
-        s = discrete_state.get_mutable_vector(self._state_index).get_mutable_value()
+        s = discrete_state.get_mutable_value(self._state_index)
         x_r = self._x_port.Eval(context)
         q = x_r[3:7]
         if ndob_tick_kernel(s, x_r, self._u_port.Eval(context), math.sqrt(q.dot(q)), *self._kernel_args):

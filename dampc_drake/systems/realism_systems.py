@@ -173,7 +173,7 @@ class LatencyBuffer(LeafSystem):
     def _update(self, context, discrete_state):
         # in place in the update's output (Drake fills it with the current state first); the slot
         # bookkeeping is one compiled call (core/model/actuation.py)
-        s = discrete_state.get_mutable_vector(self._i).get_mutable_value()
+        s = discrete_state.get_mutable_value(self._i)
         k = int(round(context.get_time() / self.dt - 0.5))  # plant step of this event (offset < dt)
         if k % self.nper == 0:  # an MPC tick: store its input with its release step
             released = latency_tick(s, self.cap, k, True, self.delay_steps(self._stats_in.Eval(context)[2]),
@@ -204,7 +204,7 @@ class RotorLag(LeafSystem):
 
     def _update(self, context, discrete_state):
         rotor_lag_into(context.get_discrete_state(self._i).get_value(), self._u_in.Eval(context), self.alpha,
-                       self.u_min, self.u_max, discrete_state.get_mutable_vector(self._i).get_mutable_value())
+                       self.u_min, self.u_max, discrete_state.get_mutable_value(self._i))
 
 
 def hover(params: QuadrotorParams) -> np.ndarray:
