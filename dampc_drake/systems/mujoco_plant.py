@@ -35,14 +35,13 @@ warning during a step (bad qacc, ...) raises ``RuntimeError`` instead of continu
 """
 from __future__ import annotations
 
-
 import mujoco
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from ..core.model.lie import quat_to_rot
-from ..core.model.plant_io import load_step_inputs, store_step_state
 from ..core.model.mjcf import load_model
+from ..core.model.plant_io import load_step_inputs, store_step_state
 from ..core.model.state_maps import com_from_origin, free_joint_state_into, origin_from_com
 from ..core.validation import check_input
 from ..core.model.params import ND, NU, NX, QuadrotorParams, check_state, hover_state
