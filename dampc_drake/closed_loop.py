@@ -31,6 +31,13 @@ physical instant, the NDOB reads the input the plant actually applied over its l
 reads the NDOB's nominal state of that instant, and the plant applies a new input at its next
 step (no extra delay beyond the zero-order hold).
 
+Per-tick cost: every port read at the plant rate is a state output port or a Drake primitive, so
+reading it runs no Python: the plant's ``state``, the MPC's outputs, L1's ``rotor_thrust``, the NDOB's
+``observer_state`` (DA-MPC takes x_n and d_hat from it through a ``Demultiplexer``), the realistic
+loop's IMU, estimate and latency outputs, and a piecewise-constant disturbance
+(``systems.sources.disturbance_source``: a ``TrajectorySource``, the same d(t) bit for bit). The
+Python left per tick is the systems' update events (``benchmarks/closed_loop.py`` splits the cost).
+
 Logs (VectorLogSink at ``plant_dt``; a publish at t sees the state of physical time t; DA-MPC's
 ``x_nominal`` and ``d_hat_world`` are split from one log of the NDOB's ``observer_state`` port, the
 world estimate computed per sample after the run exactly as the NDOB's world port would):
@@ -66,7 +73,7 @@ from .core.profiles import PiecewiseConstantReference
 from .systems.mpc_system import MpcSystem
 from .systems.plants import make_plant, set_plant_state
 from .systems.realism_systems import ImuSensor, LatencyBuffer, MocapSensor, RotorLag, StateEstimatorSystem
-from .systems.sources import DisturbanceSource
+from .systems.sources import disturbance_source
 
 CONTROLLERS = registry.NAMES
 
@@ -294,7 +301,7 @@ def build_diagram(scenario, controller: str, tightening: float | None = None, fa
         logs["thrust_applied"] = LogVectorOutput(lag.GetOutputPort("thrust"), b, dtp)
         plant_u = lag.GetInputPort("u_cmd")
         thrust_port = lag.GetOutputPort("thrust")
-    dist = b.AddNamedSystem("disturbance", DisturbanceSource(scenario.disturbance))
+    dist = b.AddNamedSystem("disturbance", disturbance_source(scenario.disturbance))
     b.Connect(dist.get_output_port(0), plant.GetInputPort("disturbance_wrench"))
     # Realistic loop, sensor side: every controller reads the same state estimate.
     measured = plant.GetOutputPort("state")
