@@ -16,12 +16,13 @@ Two passes per instance and code version, interleaved in ``--rounds`` rounds:
   ``core.solver.ocp_model.OcpModel`` call and the solver's named steps timed (``_initial_iterate``,
   ``_backward``, ``_line_search``, ``_result``). Phases, in microseconds per step:
   ``shift`` (warm start), ``build`` (``QuadrotorOcp``), ``initial`` (guess rollout, cost,
-  constraints), ``linearise`` (``derivatives``), ``backward`` (backward pass incl. its buffers),
+  constraints), ``linearise`` (``derivatives``), ``kkt`` (``_kkt_error``, the optimality error E7, in codes
+that have it), ``backward`` (backward pass incl. its buffers),
   ``forward`` (closed-loop rollouts of the line search), ``ls_cost`` (the line search's cost
   evaluations), ``ls_other`` (the rest of the line search: fraction-to-boundary, merit, filter),
   ``result`` (``OcpResult``: constraints and cost at exit), ``overhead`` (the rest of ``solve``:
   convergence tests, barrier update, bookkeeping). ``convergence_check`` is the part of
-  ``linearise`` + ``backward`` spent in the final pass of a converged solve, the one that only
+  ``linearise`` + ``kkt`` + ``backward`` spent in the final pass of a converged solve, the one that only
   verifies optimality (a split of those two, not an extra phase). The proxy adds about a
   microsecond per call, so the instrumented sum is a little above the clean step.
 
@@ -60,7 +61,7 @@ N, DT, MPC_DT, SUBSTEPS = 20, 0.05, 0.01, 10
 X0, P_REF = (1.0, 0.0, 1.0), (0.0, 0.0, 0.5)
 SPHERE = ("sphere", (0.5, 0.0, 0.75), 0.2)
 MU_FLOOR = 1e-4
-PHASES = ("shift", "build", "initial", "linearise", "backward", "forward", "ls_cost", "ls_other", "result",
+PHASES = ("shift", "build", "initial", "linearise", "kkt", "backward", "forward", "ls_cost", "ls_other", "result",
           "overhead")
 
 
@@ -158,6 +159,18 @@ class TimedSolver:
             return out
 
         solver._backward = backward
+        if hasattr(solver, "_kkt_error"):  # the adjoint optimality error (E7 of core.solver.ipddp), if the code has it
+            ke = solver._kkt_error
+
+            def kkt_error(*a):
+                t = time.perf_counter()
+                out = ke(*a)
+                dt = time.perf_counter() - t
+                timer.add("kkt", dt)
+                timer.last_pass += dt
+                return out
+
+            solver._kkt_error = kkt_error
         ls = solver._line_search
 
         def line_search(model, it, gains):
@@ -243,7 +256,8 @@ def summary(times, its, timers, steps_instr) -> dict:
         calls = np.rint(ph[:, -3:]).sum(axis=0)  # stored as 1e-6 per call, so that the [us] scaling gives counts
         out["calls_per_step"] = {k: float(c / ph.shape[0]) for k, c in zip(("linearise", "backward", "forward"), calls)}
         out["us_per_call_mean"] = {k: float(ph[:, j].sum() / max(c, 1)) for k, j, c in
-                                   zip(("linearise", "backward", "forward"), (3, 4, 5), calls)}
+                                   zip(("linearise", "backward", "forward"), (PHASES.index(k) for k in ("linearise", "backward", "forward")),
+                                       calls)}
     return out
 
 

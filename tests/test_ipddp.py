@@ -6,7 +6,7 @@ from scipy.optimize import lsq_linear, minimize
 
 from dampc_drake.core.solver import ipddp_kernels as kern
 from dampc_drake.core.solver.ipddp import IpddpOptions, IpddpSolver, WarmStart
-from dampc_drake.core.solver.ipddp_reference import GenericOcp, backward_pass_reference
+from dampc_drake.core.solver.ipddp_reference import GenericOcp, backward_pass_reference, kkt_residual_reference
 from dampc_drake.core.model.lie import quat_exp, state_integrate
 from dampc_drake.core.solver.ocp import (BENCHMARK_WEIGHTS, ObstacleConstraint, OcpResult, QuadrotorCostWeights,
                                   QuadrotorOcp, obstacle_array)
@@ -247,6 +247,134 @@ def test_reference_solver_path_equals_compiled_on_b1():
     np.testing.assert_allclose(ref.U, fast.U, rtol=0, atol=1e-6, err_msg="B1: reference vs compiled inputs")
     np.testing.assert_allclose(ref.X, fast.X, rtol=0, atol=1e-6, err_msg="B1: reference vs compiled states")
     np.testing.assert_allclose(ref.cost, fast.cost, rtol=1e-9, err_msg="B1: reference vs compiled cost")
+
+
+# ---------------------------------------------------------------- optimality error (E7): adjoint kernel vs reference
+def _kkt_args(D):
+    return [D[n] for n in ("A", "B", "lx", "lu", "VxN", "c", "cx", "cu", "s", "y")]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_compiled_kkt_residual_equals_reference(seed):
+    rng = np.random.default_rng(20 + seed)
+    nc = (5, 0, 2)[seed]
+    D = _random_bp_data(rng, nc=nc)
+    D["cx"][:, :1] = 0.0  # rows without a state part (as the input box) and a zero dual
+    D["s"][0, :1] = 0.0
+    mu = 0.03 * (seed + 1)
+    K = rng.normal(size=(6, 3, 7))
+    for gains in (None, K):
+        err = np.zeros(3)
+        kern.kkt_residual(*_kkt_args(D), mu, np.empty((0, 0, 0)) if gains is None else gains, err)
+        err_r, _ = kkt_residual_reference(*_kkt_args(D), mu, gains)
+        np.testing.assert_allclose(err, err_r, rtol=1e-12, atol=1e-14,
+                                   err_msg=f"seed {seed}, nc={nc}, gains {'K' if gains is not None else 'none'}")
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_kkt_residual_with_the_backward_pass_gains_is_its_error(seed):
+    """E7 with the gains of a backward pass at rho = 0 on the same data is that pass's own error
+    (the convergence test before E7): the value-function gradient of E5 is Q̂x + K^T Q̂u."""
+    rng = np.random.default_rng(30 + seed)
+    nc = (5, 0, 2)[seed]
+    D = _random_bp_data(rng, nc=nc)
+    mu = 0.05 * (seed + 1)
+    ok, out = _compiled_bp(D, mu, 0.0)
+    assert ok
+    err = np.zeros(3)
+    kern.kkt_residual(*_kkt_args(D), mu, out["K"], err)
+    np.testing.assert_allclose(err, out["err"], rtol=1e-9, atol=1e-12, err_msg=f"seed {seed}, nc={nc}")
+    if nc:  # and not with other gains (the test has teeth)
+        kern.kkt_residual(*_kkt_args(D), mu, np.zeros_like(out["K"]), err)
+        assert abs(err[0] - out["err"][0]) > 1e-3 * out["err"][0]
+
+
+def _nonlinear_ocp(N=5):
+    """A small Euclidean OCP with nonlinear dynamics and linear state constraints (GenericOcp)."""
+    h = 0.1
+
+    def step(x, u):
+        return np.array([x[0] + h * x[1], x[1] + h * (np.sin(x[0]) + u[0] * x[2]), x[2] + h * (u[1] - x[2] ** 2)])
+
+    def jac(x, u):
+        A = np.array([[1.0, h, 0.0], [h * np.cos(x[0]), 1.0, h * u[0]], [0.0, 0.0, 1.0 - 2 * h * x[2]]])
+        B = np.array([[0.0, 0.0], [h * x[2], 0.0], [0.0, h]])
+        return A, B
+
+    rng = np.random.default_rng(7)
+    return GenericOcp(step=step, jac=jac, x0=np.array([0.3, -0.2, 0.5]), N=N, Q=np.diag([1.0, 0.5, 0.2]),
+                      R=np.diag([0.1, 0.3]), QN=np.diag([5.0, 2.0, 1.0]), x_ref=rng.normal(0, 0.3, (N + 1, 3)),
+                      u_ref=np.zeros((N, 2)), u_lo=np.full(2, -3.0), u_hi=np.full(2, 3.0),
+                      G=np.array([[1.0, 0.5, 0.0]]), h=np.array([0.8]))
+
+
+def test_kkt_residual_is_the_lagrangian_gradient():
+    """On the central path (y = -c, s y = mu: r̂ = 0) Qu of E7 is the derivative of
+    L = J + sum s^T c along the rollout: in U (no gains), and in the feedforward d of
+    u_k = U_k + d_k + K_k (x_k - X_k) (gains K), by central differences."""
+    ocp = _nonlinear_ocp()
+    rng = np.random.default_rng(8)
+    U = rng.uniform(-2.0, 2.0, (ocp.N, ocp.nu))
+    X = ocp.rollout(U)
+    d = ocp.derivatives(X, U)
+    mu = 0.1
+    y = -d.c
+    assert np.all(y > 0), "the test point must be strictly feasible"
+    s = mu / y
+    K = rng.normal(0.0, 0.5, (ocp.N, ocp.nu, ocp.ndx))
+
+    def lagrangian(dU, gains):
+        Xn = np.empty_like(X); Un = np.empty_like(U)
+        Xn[0] = ocp.x0
+        for t in range(ocp.N):
+            Un[t] = U[t] + dU[t] + (0.0 if gains is None else gains[t] @ (Xn[t] - X[t]))
+            Xn[t + 1] = ocp.step(Xn[t], Un[t])
+        return ocp.cost(Xn, Un) + float(np.sum(s * ocp.constraints(Xn, Un)))
+
+    for gains in (None, K):
+        _, Qu = kkt_residual_reference(d.A, d.B, d.lx, d.lu, d.VxN, d.c, d.cx, d.cu, s, y, mu, gains)
+        fd = np.empty_like(Qu)
+        eps = 1e-6
+        for t in range(ocp.N):
+            for i in range(ocp.nu):
+                e = np.zeros_like(U); e[t, i] = eps
+                fd[t, i] = (lagrangian(e, gains) - lagrangian(-e, gains)) / (2 * eps)
+        np.testing.assert_allclose(Qu, fd, rtol=1e-6, atol=1e-7, err_msg=f"gains {'K' if gains is not None else 'none'}")
+
+
+@pytest.mark.parametrize("obstacles", [(), (SPHERE_B2,)])
+def test_reported_kkt_error_is_the_adjoint_error_of_the_returned_iterate(obstacles):
+    """A converged solve reports the optimality error E7 of the iterate it returns, in the
+    parametrisation of the gains it returns."""
+    ocp = _b1(obstacles)
+    res = IpddpSolver(IpddpOptions(tol=1e-6)).solve(ocp)
+    assert res.status == "converged" and res.K is not None
+    d = ocp.derivatives(res.X, res.U)
+    err, _ = kkt_residual_reference(d.A, d.B, d.lx, d.lu, d.VxN, d.c, d.cx, d.cu, res.s, res.y, res.mu, res.K)
+    assert res.kkt_error == pytest.approx(float(err.max()), rel=1e-9, abs=1e-15)
+    assert res.kkt_error <= 1e-6
+
+
+def test_warm_resolve_of_a_converged_plan_stops_at_once_and_carries_gains():
+    """The warm start's gains parametrise the first optimality test: re-solving a converged plan
+    (B3: no input at its bound, so the start is the plan itself) takes no iteration; without
+    ``final_gains`` it passes the warm start's gains on, with it those of a backward pass at the plan."""
+    ocp = _b3()
+    res = IpddpSolver(IpddpOptions(tol=1e-6)).solve(ocp)
+    assert res.status == "converged"
+    d = ocp.derivatives(res.X, res.U)
+    warm = shifted_warm_start(res, 0.0, ocp.dt, mu_floor=res.mu)
+    assert warm.K is not None
+    for final_gains in (False, True):
+        again = IpddpSolver(IpddpOptions(tol=1e-6, final_gains=final_gains)).solve(ocp, warm=warm)
+        assert again.status == "converged" and again.iterations == 0
+        np.testing.assert_array_equal(again.U, res.U)
+        if final_gains:  # the gains of a backward pass at the returned iterate (rho = rho0 = 0)
+            ok, gains, _, _ = backward_pass_reference(*d, again.s, again.y, again.mu, 0.0)
+            assert ok
+            np.testing.assert_allclose(again.K, gains.K, rtol=1e-9, atol=1e-9)
+        else:  # no backward pass ran: the warm start's gains are passed on
+            np.testing.assert_array_equal(again.K, warm.K)
 
 
 # ---------------------------------------------------------------- quadrotor cost and constraints

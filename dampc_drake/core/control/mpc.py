@@ -55,7 +55,8 @@ shifted by the elapsed fraction of a knot (``core.solver.warmstart.shifted_warm_
 ``"feedback"`` rolls the shifted plan forward from the new start state with the plan's feedback
 gains, ``u_k = clip(u_k^prev + K_k (x_k ⊖ x_k^prev), box)`` (``core.solver.warmstart.feedback_rollout``),
 so that the noise in the start state and in d_hat does not carry the warm start open loop into
-the tightened margin. The default is ``"shift"``: ``"feedback"`` helped DA-MPC in the realistic
+the tightened margin (its solvers run with ``IpddpOptions.final_gains``, so that the gains are
+those at the plan also when a solve converges without a step). The default is ``"shift"``: ``"feedback"`` helped DA-MPC in the realistic
 scenarios 3 and 4 but lost vanilla MPC in the realistic scenario 4 and makes two solves fail
 after leaving the obstacle in ``tests/test_safety.py`` (measurements in ``docs/realism.md``).
 ``MpcSettings.fallback_filter`` (default off, same document) adds the obstacle safety filter of
@@ -148,7 +149,7 @@ class MpcSettings:
     @property
     def solver_options(self) -> IpddpOptions:
         return IpddpOptions(tol=self.tol, max_iter=self.max_iter, time_budget_s=self.time_budget_s,
-                            fail_on_violation=False)
+                            fail_on_violation=False, final_gains=self.warm_start == "feedback")
 
     @property
     def acceptable_kkt(self) -> float:
@@ -194,7 +195,8 @@ class MpcController:
         self.model = QuadrotorModel(self.params)
         self.solver = IpddpSolver(settings.solver_options)
         self.cold_solver = IpddpSolver(IpddpOptions(tol=settings.tol, max_iter=settings.cold_max_iter,
-                                                    time_budget_s=settings.time_budget_s, fail_on_violation=False))
+                                                    time_budget_s=settings.time_budget_s, fail_on_violation=False,
+                                                    final_gains=settings.warm_start == "feedback"))
         self._fallback = None  # HoverLqr, built at its first use (see ``fallback``)
         # the margin is whatever the settings say: the eq. 45 radius for DA-MPC, 0 for Problem 1
         # unless a caller deliberately gives it one (benchmarks/ablation_tightening.py)
@@ -220,7 +222,8 @@ class MpcController:
     def initial_plan(self, x0, t0: float = 0.0, max_iter: int = 200) -> MpcStep:
         """A converged cold solve from ``x0`` (the plan a vehicle computes before it starts), so
         that the first MPC tick is warm-started like every other one."""
-        cold = IpddpSolver(IpddpOptions(tol=self.settings.tol, max_iter=max_iter))
+        cold = IpddpSolver(IpddpOptions(tol=self.settings.tol, max_iter=max_iter,
+                                        final_gains=self.settings.warm_start == "feedback"))
         return self.step(x0, t0, None, solver=cold)
 
     def initial_warm_start(self) -> WarmStart:
@@ -399,11 +402,11 @@ class MpcController:
     def closed_loop_warm(ocp, warm: FeedbackWarmStart) -> WarmStart:
         """The warm start with its inputs replaced by the closed-loop rollout of the shifted
         previous plan from the OCP's start state (``core.solver.warmstart.feedback_rollout``);
-        duals, slacks, barrier and the kept plan unchanged (a new object: warm starts are never
+        duals, slacks, barrier, gains and the kept plan unchanged (a new object: warm starts are never
         mutated)."""
         return WarmStart(U=feedback_rollout(ocp, warm.U, warm.X_nom, warm.K), s=warm.s, y=warm.y, mu=warm.mu,
                          plan_X=warm.plan_X, plan_t0=warm.plan_t0, recovery=warm.recovery,
-                         recovery_t0=warm.recovery_t0)
+                         recovery_t0=warm.recovery_t0, K=warm.K)
 
     @staticmethod
     def _solve(solver: IpddpSolver, ocp, warm: WarmStart, faulted: bool) -> OcpResult:

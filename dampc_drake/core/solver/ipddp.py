@@ -3,7 +3,7 @@
 Reference: A. Pavlov, I. Shames, C. Manzie, "Interior Point Differential Dynamic Programming",
 IEEE TCST 2021 (arXiv 2004.12710), and its MATLAB reference code ``xapavlov/ipddp``
 (``backwardpass.m``, ``forwardpass.m``). The paper's text was not available to us here, so the
-equations below carry our own labels (E1-E6) instead of the paper's numbers; each names the
+equations below carry our own labels (E1-E7) instead of the paper's numbers; each names the
 reference-code quantity it matches.
 
 Problem::
@@ -30,12 +30,29 @@ Forward pass (E6): ``u = u + a k + K dx`` with ``dx = x̂ ⊖ x`` on the state m
 ``s``, ``y``; fraction-to-boundary ``s, y >= (1 - tau) s_old, y_old`` with ``tau = max(0.99, 1 - mu)``;
 step sizes ``a = 2^-i``, i = 0..10. Acceptance uses a filter on (barrier cost
 ``phi = J - mu sum log y``, primal infeasibility ``theta = sum |c + y|`` over slack rows); when all
-constraints are feasible-type, phi must decrease. Barrier update: when the optimality error
-``max(|Qu|, |r|, |c + y|) <= 0.2 mu``, ``mu <- max(tol / 10, min(0.2 mu, mu^1.2))``, the backward
-pass is re-run on the same linearisation, and the filter is reset *and seeded with the current
-iterate* (an empty filter admits spurious steps, cddp-cpp PR 174). Here ``|Qu|`` is the
-Lagrangian gradient ``lu + fu^T Vx' + cu^T s`` (the reference code uses the barrier-corrected Q̂u;
-both vanish together at a KKT point).
+constraints are feasible-type, phi must decrease.
+
+Optimality error (the convergence and barrier-update test) ``max(|Qu|, |r|, |c + y|)`` over all
+stages and rows, computed from the linearisation alone, *before* the backward pass
+(``ipddp_kernels.kkt_residual``)::
+
+    (E7) lam_N = VxN,  Qu_k = lu_k + B_k^T lam_{k+1} + cu_k^T s_k,
+         lam_k = Q̂x_k + K_k^T Q̂u_k  (Q̂x, Q̂u of E2 with lam_{k+1} for Vx')
+
+with K the gains of the previous backward pass (the first iteration: the warm start's
+``WarmStart.K``, or K = 0 without them). This is the backward pass's own error (E5 gives
+Vx = Q̂x + K^T Q̂u when rho = 0), which was the test before, with the previous gains instead of
+the pass's own, so that a converged solve no longer pays a full backward pass only to confirm it
+(and every barrier update another). Where r̂ = 0 (the duals on the central path, c + y = 0), Qu is
+the gradient of the Lagrangian ``J + sum_k s_k^T c_k`` with respect to the feedforward d of the
+inputs u_k = U_k + d_k + K_k dx_k (K = 0: its gradient in U, the open-loop adjoint); it vanishes
+exactly when that gradient does, for any K. The feedback parametrisation matters at a finite
+tolerance: with K = 0 the error of a shifted MPC warm start is often 100x larger (strong feedback
+gains of the attitude loop), and the warm-started B4 loop needed 50 % more iterations.
+Barrier update: when this error ``<= 0.2 mu``, ``mu <- max(tol / 10, min(0.2 mu, mu^1.2))`` (the
+filter is reset *and seeded with the current iterate*: an empty filter admits spurious steps,
+cddp-cpp PR 174), the error is re-evaluated with the new mu (E7 costs a few percent of a backward
+pass) and the rule repeats on the same linearisation; then one backward pass runs with the final mu.
 
 Regularisation: ``Q̂uu + rho I`` (additive, so it does not vanish when ``Quu`` is singular,
 unlike the reference MATLAB code's scaling); rho grows by 10x on a failed Cholesky or a failed
@@ -43,14 +60,16 @@ line search and shrinks by 10x after a success; at ``rho_max`` the solve stops w
 ``failed`` and the current (best) iterate instead of looping forever.
 
 Structure. The solver depends only on ``core.solver.ocp_model.OcpModel`` (no type dispatch). One
-iteration of ``IpddpSolver.solve`` is: ``model.derivatives`` -> ``_backward_regularised`` (E1-E5
-with the rho loop) -> ``_barrier_update`` (may re-run the backward pass) -> ``_line_search``
-(E6 with fraction-to-boundary and ``_filter_accepts``) -> ``_accept`` or ``_reject``. An
+iteration of ``IpddpSolver.solve`` is: ``model.derivatives`` -> ``_kkt_error`` (E7; stop if
+converged) -> ``_barrier_update`` (repeated while the error allows, stop if converged) ->
+``_backward_regularised`` (E1-E5 with the rho loop) -> ``_line_search`` (E6 with
+fraction-to-boundary and ``_filter_accepts``) -> ``_accept`` or ``_reject``. An
 optional ``callback(IterationInfo)`` is called once per iteration (``verbose`` prints it).
 
 Stopping (all documented, each tested):
 
-* ``converged``: ``max(kkt_error, mu) <= tol``, with ``kkt_error`` the optimality error above;
+* ``converged``: ``max(kkt_error, mu) <= tol``, with ``kkt_error`` the optimality error E7 of the
+  returned iterate (a converged solve runs no backward pass at it unless ``final_gains``);
 * ``iteration_cap``: ``max_iter`` iterations done;
 * ``time_cap``: ``time_budget_s`` wall time spent (checked between iterations);
 * ``failed``: regularisation cap reached, non-finite rollout, initial cost, barrier parameter,
@@ -70,11 +89,13 @@ import numpy as np
 from typing import Callable, NamedTuple
 
 from . import ipddp_kernels as kern
-from .ipddp_reference import backward_pass_reference
+from .ipddp_reference import backward_pass_reference, kkt_residual_reference
 from .ocp import OcpResult
 from .ocp_model import Gains, OcpModel, forward_reference
 
 STATUSES = ("converged", "iteration_cap", "time_cap", "failed")
+_NO_GAINS = np.empty((0, 0, 0))  # kkt_residual without gains: the open-loop parametrisation
+_NO_ROWS = np.empty((0, 0))  # start_duals without a warm start's slacks / duals
 
 
 @dataclass(frozen=True)
@@ -96,6 +117,9 @@ class IpddpOptions:
     reference: bool = False  # readable numpy backward and forward passes through the Protocol (slow)
     verbose: bool = False  # print one line per iteration (``print_iteration`` as the callback)
     central_start: bool = True  # cold start: box duals s = mu / y (else s0 everywhere, as the reference code)
+    # converged solves also run the backward pass at the returned iterate, so that OcpResult.K are
+    # the gains at the plan (the MPC's feedback warm start); else K are the last iteration's gains
+    final_gains: bool = False
 
     def __post_init__(self):
         if not (np.isfinite(self.tol) and self.tol > 0):
@@ -114,6 +138,8 @@ class IpddpOptions:
 class WarmStart:
     """Primal-dual iterate carried between MPC solves (replaced, never mutated, by the MPC).
 
+    ``K``: the gains of the parametrisation in which the first iteration measures optimality (E7);
+    None: the open-loop one (a warm start from a converged solve then usually costs an iteration).
     The MPC also keeps here (so that it lives in the Drake Context) the last *valid* plan, which
     its closed-loop fallback tracks (``core.control.fallback``), and whether the previous tick already
     started from a violated constraint (``core.solver.ocp.start_relaxation``).
@@ -127,6 +153,7 @@ class WarmStart:
     plan_t0: float = float("nan")  # s, time of the plan's first knot
     recovery: np.ndarray | None = None  # (n_obstacles, 4) anchored relaxation profile (core.solver.ocp), or None
     recovery_t0: float = float("nan")  # s, time at which ``recovery`` was anchored
+    K: np.ndarray | None = None  # (N, nu, ndx) previous plan's feedback gains (E3), shifted: the first optimality test's (E7)
 
     def __deepcopy__(self, memo):
         # Drake deep-copies abstract state on every clone / update; the generic dataclass path is
@@ -146,7 +173,7 @@ class IterationInfo(NamedTuple):
     iteration: int
     cost: float  # J of the iterate the line search started from
     mu: float
-    kkt: float  # optimality error max(|Qu|, |r|, |c + y|)
+    kkt: float  # optimality error max(|Qu|, |r|, |c + y|) (E7, at the iterate the step started from)
     err: tuple  # (|Qu|, |r|, |c + y|)
     alpha: float  # accepted step size (0 when rejected)
     rho: float  # regularisation used by the backward pass
@@ -167,6 +194,9 @@ def _all_finite(*values) -> bool:
     for v in values:  # scalars through math.isfinite, arrays through one ufunc each (same result)
         if isinstance(v, float):
             if not math.isfinite(v):
+                return False
+        elif v.ndim == 2 and v.dtype == np.float64:  # one compiled loop instead of two ufunc calls
+            if not kern.all_finite(v):
                 return False
         elif not np.isfinite(v).all():
             return False
@@ -225,6 +255,18 @@ class IpddpSolver:
                                 k, K, ks, Ks, ky, Ky, dV, err)
         return ok, Gains(k, K, ks, Ks, ky, Ky), dV, err
 
+    def _kkt_error(self, derivs, s, y, mu, K):
+        """Optimality error (E7) of the iterate from its linearisation ``derivs``: err (3,) =
+        (max |Qu|, max |s y - mu|, max |c + y|) with Qu the Lagrangian gradient of the adjoint
+        recursion in the feedback parametrisation of gains K (N, nu, ndx), or in U when K is None
+        (``ipddp_kernels.kkt_residual``, numpy ``kkt_residual_reference`` when ``options.reference``)."""
+        A, B, lx, lu, _, _, _, VxN, _, c, cx, cu = derivs
+        if self.options.reference:
+            return kkt_residual_reference(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K)[0]
+        err = np.zeros(3)
+        kern.kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, float(mu), _NO_GAINS if K is None else K, err)
+        return err
+
     def _backward_regularised(self, derivs, s, y, mu, rho):
         """Backward pass, raising rho (x10, at least 1e-6) until Q̂uu + rho I is positive definite.
 
@@ -251,12 +293,10 @@ class IpddpSolver:
     def _merit(model, J, c, y, mu):
         """(phi, theta): barrier cost J - mu sum log y and primal infeasibility sum |c + y| over the
         slack rows (columns n_box..nc of c, y (N, nc))."""
-        nb = model.n_box
         if y.size == 0:
             return J, 0.0
-        phi = J - mu * float(np.log(y).sum())
-        theta = float(np.abs(c[:, nb:] + y[:, nb:]).sum()) if c.shape[1] > nb else 0.0
-        return phi, theta
+        logsum, theta = kern.merit_terms(c, y, model.n_box)
+        return J - mu * logsum, theta
 
     @staticmethod
     def _filter_accepts(phin: float, thetan: float, filt: list, has_slack_rows: bool) -> bool:
@@ -280,20 +320,22 @@ class IpddpSolver:
         opt = self.options
         nc, nb = model.nc, model.n_box
         forward = (lambda *a: forward_reference(model, *a)) if opt.reference else model.forward
-        tau = max(0.99, 1.0 - it.mu)
+        keep = 1.0 - max(0.99, 1.0 - it.mu)  # 1 - tau
         alpha = 1.0
         for _ in range(opt.n_alpha):
             okf, Xn, Un, sn, yn, cn = forward(it.X, it.U, it.s, it.y, gains, alpha)
             alpha *= 0.5
             if not okf:
                 continue
-            if nc:
-                if (yn < (1.0 - tau) * it.y).any() or (sn < (1.0 - tau) * it.s).any():
+            logsum = thetan = 0.0
+            if nc:  # fraction to boundary, and the merit's barrier and infeasibility terms
+                okb, logsum, thetan = kern.trial_terms(it.s, it.y, sn, yn, cn, keep, nb)
+                if not okb:
                     continue
-            Jn = model.cost(Xn, Un)
-            if not np.isfinite(Jn):
+            Jn = float(model.cost(Xn, Un))
+            if not math.isfinite(Jn):
                 continue
-            phin, thetan = self._merit(model, Jn, cn, yn, it.mu)
+            phin = Jn - it.mu * logsum if nc else Jn
             if not self._filter_accepts(phin, thetan, it.filt, nc > nb):
                 continue
             return True, 2.0 * alpha, (Xn, Un, sn, yn, cn, Jn, phin, thetan)
@@ -349,42 +391,34 @@ class IpddpSolver:
         U = np.array(U0, dtype=float)
         if U.shape != (N, nu):
             raise ValueError(f"initial input guess must have shape ({N}, {nu}), got {U.shape}")
-        if not np.isfinite(U).all():
-            raise ValueError("initial input guess must be finite")
         if nb:  # box rows are feasible-type: push the guess strictly inside the box
             lo, hi = model.input_bounds()
-            margin = 1e-6 * np.maximum(1.0, hi - lo)
-            U = np.clip(U, lo + margin, hi - margin)
+            finite = kern.into_box(U, np.asarray(lo, float), np.asarray(hi, float))
+        else:
+            finite = kern.all_finite(U)
+        if not finite:
+            raise ValueError("initial input guess must be finite")
         X = model.rollout(U)
-        if not np.isfinite(X).all():
+        if not kern.all_finite(X):
             return _Iterate(X, U, np.zeros((N, nc)), np.zeros((N, nc)), None, np.nan, 0.0, 0.0), np.nan, \
                 "initial rollout is not finite"
-        J = model.cost(X, U)
+        J = float(model.cost(X, U))
         c = model.constraints(X, U)
-        if not (np.isfinite(J) and np.isfinite(c).all()):
-            return _Iterate(X, U, np.zeros((N, nc)), np.zeros((N, nc)), c, J, 0.0, 0.0), np.nan, \
-                "initial cost or constraints are not finite"
-        c_max = float(c.max()) if c.size else 0.0
-        viol0 = max(0.0, c_max)
-        y = np.maximum(-c, opt.y0)
-        if warm is not None and warm.y is not None and warm.y.shape == (N, nc):
-            y[:, nb:] = np.maximum(warm.y[:, nb:], 1e-8)
-        y[:, :nb] = -c[:, :nb]
         if warm is not None and warm.mu is not None:
             mu = float(warm.mu)
         elif opt.mu0 is not None:
             mu = opt.mu0
         else:
             mu = max(abs(J) / max(N * max(nc, 1), 1), 1e-8) if nc else 0.0
-        if warm is not None and warm.s is not None and warm.s.shape == (N, nc):
-            s = np.maximum(warm.s, 1e-10)
-        else:
-            s = np.full((N, nc), opt.s0)
-            if opt.central_start and nb:
-                # box rows start on the central path (s y = mu): their slacks are large (the guess
-                # is far inside the box), and s0 = 0.1 would give a complementarity residual
-                # s y >> mu that costs many iterations to remove.
-                s[:, :nb] = np.clip(mu / y[:, :nb], 1e-8, opt.s0)
+        y, s = np.empty((N, nc)), np.empty((N, nc))
+        wy = warm.y if warm is not None and warm.y is not None else _NO_ROWS
+        ws = warm.s if warm is not None and warm.s is not None else _NO_ROWS
+        ok, c_max = kern.start_duals(c, wy, ws, nb, opt.y0, mu, opt.s0, opt.central_start, y, s)
+        if not (ok and math.isfinite(J)):
+            return _Iterate(X, U, np.zeros((N, nc)), np.zeros((N, nc)), c, J, 0.0, 0.0), np.nan, \
+                "initial cost or constraints are not finite"
+        c_max = c_max if nc else 0.0
+        viol0 = max(0.0, c_max)
         it = _Iterate(X, U, s, y, c, J, mu, opt.rho0)
         it.filt = [self._merit(model, J, c, y, mu)]
         it.best = (c_max, X, U, s, y)
@@ -409,35 +443,41 @@ class IpddpSolver:
         n_iter = 0
         kkt = np.inf
         gains = None
+        K = getattr(warm, "K", None)  # gains of the optimality test (E7): the warm start's, then the last backward pass's
+        if K is not None and K.shape != (model.N, model.nu, model.ndx):
+            K = None
         while n_iter < opt.max_iter:
             if opt.time_budget_s is not None and time.perf_counter() - t_start > opt.time_budget_s:
                 status = "time_cap"
                 break
             n_iter += 1
             derivs = model.derivatives(it.X, it.U)
-            # backward pass with regularisation; barrier updates re-run it on the same derivatives
-            done = nonfinite = False
-            while True:
-                ok, gains_try, dV, err, it.rho = self._backward_regularised(derivs, it.s, it.y, it.mu, it.rho)
-                if not ok:
-                    break
-                gains = gains_try
-                kkt = float(err.max()) if nc else float(err[0])
-                if not _all_finite(it.mu, kkt, dV, gains_try[0], gains_try[2], gains_try[4]):
-                    ok, nonfinite = False, True  # non-finite barrier, residual or step: stop, never loop
-                    break
-                if max(kkt, it.mu) <= opt.tol:
-                    done = True
-                    break
+            # optimality error from the linearisation (E7); barrier updates on the same derivatives
+            err = self._kkt_error(derivs, it.s, it.y, it.mu, K)
+            kkt = float(err.max()) if nc else float(err[0])
+            done = max(kkt, it.mu) <= opt.tol
+            while not done and math.isfinite(kkt):
                 mu_new = self._barrier_update(it.mu, kkt, nc)
                 if mu_new is None:
                     break
                 it.mu = mu_new
                 it.filt = [self._merit(model, it.J, it.c, it.y, it.mu)]
-            if not ok:
-                status, msg = "failed", ("non-finite barrier, residual or step" if nonfinite
-                                         else "regularisation cap reached in the backward pass")
+                err = self._kkt_error(derivs, it.s, it.y, it.mu, K)
+                kkt = float(err.max())
+                done = max(kkt, it.mu) <= opt.tol
+            if not _all_finite(it.mu, kkt):  # non-finite barrier or residual: stop, never loop
+                status, msg = "failed", "non-finite barrier, residual or step"
                 break
+            if not done or opt.final_gains:  # backward pass (E1-E5) with the final mu
+                ok, gains_try, dV, _, it.rho = self._backward_regularised(derivs, it.s, it.y, it.mu, it.rho)
+                if not ok:
+                    status, msg = "failed", "regularisation cap reached in the backward pass"
+                    break
+                gains = gains_try
+                K = gains.K
+                if not _all_finite(dV, gains.k, gains.ks, gains.ky):
+                    status, msg = "failed", "non-finite barrier, residual or step"
+                    break
             if done:
                 status = "converged"
                 n_iter -= 1  # this iteration only verified optimality
@@ -454,22 +494,26 @@ class IpddpSolver:
                 if fail:
                     status, msg = "failed", fail
                     break
-        c_now = it.c
+        c_now, J_now = it.c, it.J  # constraints and cost of the iterate, already evaluated
         if status == "failed" and it.best[0] < (float(np.max(c_now)) if c_now.size else 0.0):
             _, it.X, it.U, it.s, it.y = it.best  # report the least-violating iterate seen
-        res = self._result(status, model, it.X, it.U, it.s, it.y, it.mu, n_iter, kkt, t_start, msg, gains)
+            c_now = J_now = None
+        res = self._result(status, model, it.X, it.U, it.s, it.y, it.mu, n_iter, kkt, t_start, msg, K, c_now, J_now)
         res.initial_violation = viol0
         return res
 
-    def _result(self, status, model, X, U, s, y, mu, n_iter, kkt, t_start, msg, gains=None):
-        c = model.constraints(X, U) if model.nc else np.zeros((model.N, 0))
+    def _result(self, status, model, X, U, s, y, mu, n_iter, kkt, t_start, msg, K=None, c=None, J=None):
+        """The ``OcpResult`` of (X, U, s, y); c (N, nc) and J: the constraints and cost of (X, U)
+        when the caller has them (the iterate's), else evaluated here."""
+        if c is None:
+            c = model.constraints(X, U) if model.nc else np.zeros((model.N, 0))
         viol = float(max(0.0, np.max(c))) if c.size else 0.0
         if status != "failed" and viol > self.options.violation_tol and status != "converged":
             if self.options.fail_on_violation:
                 status, msg = "failed", f"constraints violated by {viol:.3g} at exit"
             else:
                 msg = f"constraints violated by {viol:.3g} at exit"
-        J = float(model.cost(X, U))
+        J = float(model.cost(X, U) if J is None else J)
         return OcpResult(status=status, X=X, U=U, s=s, y=y, mu=float(mu), cost=J, max_violation=viol,
                          iterations=int(n_iter), kkt_error=float(kkt), solve_time_s=time.perf_counter() - t_start,
-                         message=msg, K=None if gains is None else gains[1])
+                         message=msg, K=K)

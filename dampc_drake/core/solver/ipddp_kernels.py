@@ -247,6 +247,181 @@ def backward_pass(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, r
     return True
 
 
+@njit(cache=True, fastmath=FASTMATH)
+def kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err):
+    """Optimality error of the iterate from its linearisation alone (E7 of ``core.solver.ipddp``),
+    without the backward pass: the backward pass's error (``backward_pass``, err) with the
+    value-function gradient propagated through given gains K (N, nu, ndx) instead of the pass's own
+    (K of shape (0, ...): K = 0)::
+
+        lam_N = VxN,  w_k = Y_k^-1 r̂_k,  r̂ = S (c + y) - (S y - mu)       (E1)
+        Qu_k = lu_k + B_k^T lam_{k+1} + cu_k^T s_k                          (reported)
+        lam_k = Q̂x_k + K_k^T Q̂u_k,  Q̂x_k = lx_k + A_k^T lam_{k+1} + cx_k^T (s_k + w_k),
+                                   Q̂u_k = Qu_k + cu_k^T w_k               (E2)
+
+    With the pass's own gains at rho = 0 this is its recursion exactly (E5: Vx = Q̂x + K^T Q̂u when
+    Q̂uu k = -Q̂u). Writes err[0:3] = (max |Qu|, max |s y - mu|, max |c + y|).
+    ``ipddp_reference.kkt_residual_reference`` is the readable version.
+    """
+    N, ndx, nu = B.shape
+    nc = c.shape[1]
+    fb = K.shape[0] == N
+    lam = VxN.copy()
+    nxt = np.empty(ndx)
+    Qh = np.empty(nu)
+    e_u = 0.0
+    e_r = 0.0
+    e_p = 0.0
+    for t in range(N - 1, -1, -1):
+        At = A[t]
+        Bt = B[t]
+        for i in range(nu):
+            acc = lu[t, i]
+            for j in range(ndx):
+                acc += Bt[j, i] * lam[j]
+            Qh[i] = acc
+        for i in range(ndx):
+            nxt[i] = lx[t, i]
+        for j in range(ndx):
+            lj = lam[j]
+            if lj != 0.0:
+                for i in range(ndx):
+                    nxt[i] += At[j, i] * lj
+        for q in range(nc):
+            sq = s[t, q]
+            yq = y[t, q]
+            rq = sq * yq - mu
+            pq = c[t, q] + yq
+            if abs(rq) > e_r:
+                e_r = abs(rq)
+            if abs(pq) > e_p:
+                e_p = abs(pq)
+            w = (sq * pq - rq) / yq
+            for i in range(nu):
+                cui = cu[t, q, i]
+                if cui != 0.0:
+                    Qh[i] += sq * cui
+            for i in range(ndx):
+                cxi = cx[t, q, i]
+                if cxi != 0.0:
+                    nxt[i] += (sq + w) * cxi
+        for i in range(nu):  # Qh is Qu here: the reported stationarity residual
+            if abs(Qh[i]) > e_u:
+                e_u = abs(Qh[i])
+        if fb:
+            for q in range(nc):
+                sq = s[t, q]
+                yq = y[t, q]
+                w = (sq * (c[t, q] + yq) - (sq * yq - mu)) / yq
+                if w != 0.0:
+                    for i in range(nu):
+                        Qh[i] += w * cu[t, q, i]
+            for a in range(nu):
+                qa = Qh[a]
+                for i in range(ndx):
+                    nxt[i] += K[t, a, i] * qa
+        for i in range(ndx):
+            lam[i] = nxt[i]
+    err[0] = e_u
+    err[1] = e_r
+    err[2] = e_p
+
+
+# ---------------------------------------------------------------- iterate bookkeeping (any model)
+# Fused replacements of chains of small numpy calls in ``core.solver.ipddp`` (each numpy call costs
+# about a microsecond of dispatch; the arrays are N x nc, a few hundred numbers). No fastmath: the
+# finiteness tests must survive, and the sums are plain sequential loops, used for every merit
+# value the filter compares (``merit_terms``, ``trial_terms``).
+@njit(cache=True)
+def merit_terms(c, y, n_box):
+    """(sum log y over all rows, sum |c + y| over the slack rows n_box..nc) of y, c (N, nc): the
+    barrier term and the infeasibility theta of the merit (``IpddpSolver._merit``)."""
+    N, nc = y.shape
+    logsum = 0.0
+    theta = 0.0
+    for k in range(N):
+        for q in range(nc):
+            logsum += np.log(y[k, q])
+            if q >= n_box:
+                theta += abs(c[k, q] + y[k, q])
+    return logsum, theta
+
+
+@njit(cache=True)
+def trial_terms(s, y, sn, yn, cn, keep, n_box):
+    """Line-search trial (E6): fraction to boundary sn >= keep s and yn >= keep y (keep = 1 - tau),
+    then ``merit_terms(cn, yn, n_box)``. Returns (ok, logsum, theta); ok False on a violated bound."""
+    N, nc = y.shape
+    for k in range(N):
+        for q in range(nc):
+            if yn[k, q] < keep * y[k, q] or sn[k, q] < keep * s[k, q]:
+                return False, 0.0, 0.0
+    logsum, theta = merit_terms(cn, yn, n_box)
+    return True, logsum, theta
+
+
+@njit(cache=True)
+def all_finite(Z):
+    """Every entry of the 2-D array Z is finite."""
+    for i in range(Z.shape[0]):
+        for j in range(Z.shape[1]):
+            if not np.isfinite(Z[i, j]):
+                return False
+    return True
+
+
+@njit(cache=True)
+def into_box(U, lo, hi):
+    """U (N, nu) clipped in place strictly inside the box, into [lo + m, hi - m] with the margin
+    m = 1e-6 max(1, hi - lo) per input (as ``np.clip(U, lo + m, hi - m)``); returns False if U is
+    not finite (U then untouched from the first non-finite entry on)."""
+    N, nu = U.shape
+    for k in range(N):
+        for i in range(nu):
+            u = U[k, i]
+            if not np.isfinite(u):
+                return False
+            m = 1e-6 * max(1.0, hi[i] - lo[i])
+            U[k, i] = min(max(u, lo[i] + m), hi[i] - m)
+    return True
+
+
+@njit(cache=True)
+def start_duals(c, wy, ws, n_box, y0, mu, s0, central, y, s):
+    """Slacks and duals of the first iterate (``IpddpSolver._initial_iterate``) into y, s (N, nc):
+    y = max(-c, y0), the slack rows from the warm start wy (max(wy, 1e-8)) when wy has c's shape,
+    the box rows y = -c; s = max(ws, 1e-10) when ws has c's shape, else s0 with the box rows on
+    the central path clip(mu / y, 1e-8, s0) when ``central``. Returns (finite, max c): finite
+    False (y, s unset) when c is not finite."""
+    N, nc = c.shape
+    cmax = -np.inf
+    for k in range(N):
+        for q in range(nc):
+            v = c[k, q]
+            if not np.isfinite(v):
+                return False, 0.0
+            if v > cmax:
+                cmax = v
+    warm_y = wy.shape[0] == N and wy.shape[1] == nc
+    warm_s = ws.shape[0] == N and ws.shape[1] == nc
+    for k in range(N):
+        for q in range(nc):
+            if q < n_box:
+                yq = -c[k, q]
+            elif warm_y:
+                yq = max(wy[k, q], 1e-8)
+            else:
+                yq = max(-c[k, q], y0)
+            y[k, q] = yq
+            if warm_s:
+                s[k, q] = max(ws[k, q], 1e-10)
+            elif central and q < n_box:
+                s[k, q] = min(max(mu / yq, 1e-8), s0)
+            else:
+                s[k, q] = s0
+    return True, cmax
+
+
 # ---------------------------------------------------------------- quadrotor kernels
 @njit(cache=True, fastmath=FASTMATH)
 def quad_cost(X, U, p_ref, v_ref, u_ref, W, dt):

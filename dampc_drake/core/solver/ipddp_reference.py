@@ -63,6 +63,33 @@ def backward_pass_reference(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s
     return True, Gains(k, K, ks, Ks, ky, Ky), dV, err
 
 
+def kkt_residual_reference(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K=None):
+    """Readable ``ipddp_kernels.kkt_residual``: returns (err (3,), Qu (N, nu)). The backward pass's
+    value-function gradient recursion (E2, E5) with given gains K (None: K = 0):
+    lam_N = VxN, w = (s (c + y) - (s y - mu)) / y, Qu_k = lu_k + B_k^T lam_{k+1} + cu_k^T s_k,
+    lam_k = lx_k + A_k^T lam_{k+1} + cx_k^T (s_k + w_k) + K_k^T (Qu_k + cu_k^T w_k);
+    err = (max |Qu|, max |s y - mu|, max |c + y|). Where w = 0 (on the central path, c + y = 0),
+    Qu is the gradient of the Lagrangian J + sum_k s_k^T c_k with respect to the feedforward d of
+    the inputs u_k = U_k + d_k + K_k dx_k (with K = 0: in U)."""
+    N, ndx, nu = B.shape
+    lam = np.array(VxN, float)
+    Qu = np.zeros((N, nu))
+    for t in reversed(range(N)):
+        w = (s[t] * (c[t] + y[t]) - (s[t] * y[t] - mu)) / y[t] if c.size else np.zeros(0)
+        Qu[t] = lu[t] + B[t].T @ lam + cu[t].T @ s[t]
+        lam_next = lx[t] + A[t].T @ lam + cx[t].T @ (s[t] + w)
+        if K is not None:
+            lam_next = lam_next + K[t].T @ (Qu[t] + cu[t].T @ w)
+        lam = lam_next
+    err = np.zeros(3)
+    if Qu.size:
+        err[0] = np.max(np.abs(Qu))
+    if c.size:
+        err[1] = np.max(np.abs(s * y - mu))
+        err[2] = np.max(np.abs(c + y))
+    return err, Qu
+
+
 @dataclass
 class GenericOcp:
     """Euclidean OCP: x_{k+1} = step(x_k, u_k); cost sum (x-x_ref)^T Q (x-x_ref) + (u-u_ref)^T R (u-u_ref)

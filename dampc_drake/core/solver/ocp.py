@@ -280,7 +280,7 @@ class OcpResult:
     kkt_error: float
     solve_time_s: float
     message: str = ""
-    K: np.ndarray | None = None  # (N, nu, ndx) feedback gains of the last backward pass
+    K: np.ndarray | None = None  # (N, nu, ndx) gains of the last optimality test (core.solver.ipddp E7): the last backward pass's (at the returned iterate only with IpddpOptions.final_gains), else the warm start's, or None
     initial_violation: float = float("nan")  # max(0, max c) of the initial guess's rollout
 
     @property

@@ -52,7 +52,10 @@ def shifted_warm_start(result: OcpResult, elapsed_s: float, knot_dt: float, mu_f
     mu = max(result.mu, mu_floor)
     if mu_cap is not None:
         mu = min(mu, mu_cap)
-    return WarmStart(U=U, s=s, y=y, mu=mu)
+    K = result.K
+    if K is not None:  # the gains of the next solve's first optimality test (E7 of core.solver.ipddp)
+        K = shift_array(K.reshape(K.shape[0], -1), sh).reshape(K.shape) if np.isfinite(K).all() else None
+    return WarmStart(U=U, s=s, y=y, mu=mu, K=K)
 
 
 @dataclass
@@ -62,7 +65,7 @@ class FeedbackWarmStart(WarmStart):
     ``WarmStart`` fields."""
 
     X_nom: np.ndarray | None = None  # (N+1, nx) previous plan's states at the new knots
-    K: np.ndarray | None = None  # (N, nu, ndx) previous plan's feedback gains at the new knots
+    # K (WarmStart's field): (N, nu, ndx) previous plan's feedback gains at the new knots
 
 
 def _normalise_quaternions(X: np.ndarray) -> np.ndarray:
@@ -76,12 +79,10 @@ def feedback_warm_start(result: OcpResult, elapsed_s: float, knot_dt: float, mu_
     """``shifted_warm_start`` plus the plan's states and last backward-pass gains ``result.K``,
     shifted by the same fraction of a knot (a plain ``WarmStart`` when the result has no gains)."""
     w = shifted_warm_start(result, elapsed_s, knot_dt, mu_floor=mu_floor, mu_cap=mu_cap)
-    if result.K is None or not np.all(np.isfinite(result.K)):
+    if w.K is None:
         return w
-    sh = elapsed_s / knot_dt
-    X = _normalise_quaternions(shift_array(np.asarray(result.X, float), sh))
-    K = shift_array(np.asarray(result.K, float).reshape(result.K.shape[0], -1), sh).reshape(result.K.shape)
-    return FeedbackWarmStart(U=w.U, s=w.s, y=w.y, mu=w.mu, X_nom=X, K=K)
+    X = _normalise_quaternions(shift_array(np.asarray(result.X, float), elapsed_s / knot_dt))
+    return FeedbackWarmStart(U=w.U, s=w.s, y=w.y, mu=w.mu, K=w.K, X_nom=X)
 
 
 def feedback_rollout(ocp, U: np.ndarray, X_nom: np.ndarray, K: np.ndarray) -> np.ndarray:
