@@ -269,6 +269,9 @@ def test_compiled_kkt_residual_equals_reference(seed):
         err_r, _ = kkt_residual_reference(*_kkt_args(D), mu, gains)
         np.testing.assert_allclose(err, err_r, rtol=1e-12, atol=1e-14,
                                    err_msg=f"seed {seed}, nc={nc}, gains {'K' if gains is not None else 'none'}")
+    # a non-finite derivative is reported, never skipped by the max (a NaN compares false)
+    D["lx"][2, 0] = np.nan
+    assert np.isnan(kern.kkt_residual(*_kkt_args(D), mu, K, np.zeros(3)))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

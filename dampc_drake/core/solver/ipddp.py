@@ -187,22 +187,6 @@ def print_iteration(info: IterationInfo) -> None:
           f"p {e[2]:.1e}) alpha {info.alpha:.4f} rho {info.rho:.1e}")
 
 
-def _all_finite(*values) -> bool:
-    """True when every scalar / array in ``values`` is finite (the solver's guard against overflow:
-    an infinite cost makes the barrier parameter mu = |J| / (N nc) infinite, and mu = min(0.2 mu,
-    mu^1.2) would then never decrease)."""
-    for v in values:  # scalars through math.isfinite, arrays through one ufunc each (same result)
-        if isinstance(v, float):
-            if not math.isfinite(v):
-                return False
-        elif v.ndim == 2 and v.dtype == np.float64:  # one compiled loop instead of two ufunc calls
-            if not kern.all_finite(v):
-                return False
-        elif not np.isfinite(v).all():
-            return False
-    return True
-
-
 @dataclass
 class _Iterate:
     """The primal-dual iterate and the globalisation state of one solve.
@@ -256,16 +240,17 @@ class IpddpSolver:
         return ok, Gains(k, K, ks, Ks, ky, Ky), dV, err
 
     def _kkt_error(self, derivs, s, y, mu, K):
-        """Optimality error (E7) of the iterate from its linearisation ``derivs``: err (3,) =
-        (max |Qu|, max |s y - mu|, max |c + y|) with Qu the Lagrangian gradient of the adjoint
-        recursion in the feedback parametrisation of gains K (N, nu, ndx), or in U when K is None
-        (``ipddp_kernels.kkt_residual``, numpy ``kkt_residual_reference`` when ``options.reference``)."""
+        """Optimality error (E7) of the iterate from its linearisation ``derivs``, with the gains K
+        (N, nu, ndx) of the previous backward pass (None: K = 0). Returns (kkt, err): err (3,) =
+        (max |Qu|, max |s y - mu|, max |c + y|), kkt = max(err) (NaN if a term is not finite)
+        (``ipddp_kernels.kkt_residual``; numpy ``kkt_residual_reference`` when ``options.reference``)."""
         A, B, lx, lu, _, _, _, VxN, _, c, cx, cu = derivs
         if self.options.reference:
-            return kkt_residual_reference(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K)[0]
+            err = kkt_residual_reference(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K)[0]
+            return float(err.max()), err
         err = np.zeros(3)
-        kern.kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, float(mu), _NO_GAINS if K is None else K, err)
-        return err
+        kkt = kern.kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, float(mu), _NO_GAINS if K is None else K, err)
+        return kkt, err
 
     def _backward_regularised(self, derivs, s, y, mu, rho):
         """Backward pass, raising rho (x10, at least 1e-6) until Q̂uu + rho I is positive definite.
@@ -453,8 +438,7 @@ class IpddpSolver:
             n_iter += 1
             derivs = model.derivatives(it.X, it.U)
             # optimality error from the linearisation (E7); barrier updates on the same derivatives
-            err = self._kkt_error(derivs, it.s, it.y, it.mu, K)
-            kkt = float(err.max()) if nc else float(err[0])
+            kkt, err = self._kkt_error(derivs, it.s, it.y, it.mu, K)
             done = max(kkt, it.mu) <= opt.tol
             while not done and math.isfinite(kkt):
                 mu_new = self._barrier_update(it.mu, kkt, nc)
@@ -462,10 +446,11 @@ class IpddpSolver:
                     break
                 it.mu = mu_new
                 it.filt = [self._merit(model, it.J, it.c, it.y, it.mu)]
-                err = self._kkt_error(derivs, it.s, it.y, it.mu, K)
-                kkt = float(err.max())
+                kkt, err = self._kkt_error(derivs, it.s, it.y, it.mu, K)
                 done = max(kkt, it.mu) <= opt.tol
-            if not _all_finite(it.mu, kkt):  # non-finite barrier or residual: stop, never loop
+            # non-finite barrier or residual: stop (an infinite cost makes mu = |J| / (N nc) infinite,
+            # and mu = min(0.2 mu, mu^1.2) would never decrease)
+            if not (math.isfinite(it.mu) and math.isfinite(kkt)):
                 status, msg = "failed", "non-finite barrier, residual or step"
                 break
             if not done or opt.final_gains:  # backward pass (E1-E5) with the final mu
@@ -475,7 +460,7 @@ class IpddpSolver:
                     break
                 gains = gains_try
                 K = gains.K
-                if not _all_finite(dV, gains.k, gains.ks, gains.ky):
+                if not kern.step_finite(dV, gains.k, gains.ks, gains.ky):
                     status, msg = "failed", "non-finite barrier, residual or step"
                     break
             if done:

@@ -260,8 +260,9 @@ def kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err):
                                    Q̂u_k = Qu_k + cu_k^T w_k               (E2)
 
     With the pass's own gains at rho = 0 this is its recursion exactly (E5: Vx = Q̂x + K^T Q̂u when
-    Q̂uu k = -Q̂u). Writes err[0:3] = (max |Qu|, max |s y - mu|, max |c + y|).
-    ``ipddp_reference.kkt_residual_reference`` is the readable version.
+    Q̂uu k = -Q̂u). Writes err[0:3] = (max |Qu|, max |s y - mu|, max |c + y|) (NaN where a term is
+    not finite) and returns max(err). ``ipddp_reference.kkt_residual_reference`` is the readable
+    version.
     """
     N, ndx, nu = B.shape
     nc = c.shape[1]
@@ -294,8 +295,12 @@ def kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err):
             pq = c[t, q] + yq
             if abs(rq) > e_r:
                 e_r = abs(rq)
+            elif not np.isfinite(rq):
+                e_r = np.nan
             if abs(pq) > e_p:
                 e_p = abs(pq)
+            elif not np.isfinite(pq):
+                e_p = np.nan
             w = (sq * pq - rq) / yq
             for i in range(nu):
                 cui = cu[t, q, i]
@@ -308,6 +313,10 @@ def kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err):
         for i in range(nu):  # Qh is Qu here: the reported stationarity residual
             if abs(Qh[i]) > e_u:
                 e_u = abs(Qh[i])
+            elif not np.isfinite(Qh[i]):
+                e_u = np.nan
+        if np.isnan(e_u) or np.isnan(e_r) or np.isnan(e_p):
+            break
         if fb:
             for q in range(nc):
                 sq = s[t, q]
@@ -325,6 +334,9 @@ def kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err):
     err[0] = e_u
     err[1] = e_r
     err[2] = e_p
+    if np.isnan(e_u) or np.isnan(e_r) or np.isnan(e_p):
+        return np.nan
+    return max(e_u, max(e_r, e_p))
 
 
 # ---------------------------------------------------------------- iterate bookkeeping (any model)
@@ -368,6 +380,15 @@ def all_finite(Z):
             if not np.isfinite(Z[i, j]):
                 return False
     return True
+
+
+@njit(cache=True)
+def step_finite(dV, k, ks, ky):
+    """The backward pass's expected decrease dV (2,) and feedforward steps k (N, nu), ks, ky (N, nc)
+    are all finite (the solver's guard against an overflowing step)."""
+    if not (np.isfinite(dV[0]) and np.isfinite(dV[1])):
+        return False
+    return all_finite(k) and all_finite(ks) and all_finite(ky)
 
 
 @njit(cache=True)
@@ -465,6 +486,7 @@ def quad_cost_derivs(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, lxx, luu, lux, Vx
     VxxN[:, :] = 0.0
     Jm = np.empty((3, 6))  # d(R v)/d(dtheta, dv)
     R = np.empty((3, 3))
+    rv = np.empty(3)
     for k in range(N + 1):
         x = X[k]
         qw, qx, qy, qz = x[3], x[4], x[5], x[6]
@@ -472,7 +494,8 @@ def quad_cost_derivs(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, lxx, luu, lux, Vx
         R[1, 0] = 2 * (qx * qy + qw * qz); R[1, 1] = 1 - 2 * (qx * qx + qz * qz); R[1, 2] = 2 * (qy * qz - qw * qx)
         R[2, 0] = 2 * (qx * qz - qw * qy); R[2, 1] = 2 * (qy * qz + qw * qx); R[2, 2] = 1 - 2 * (qx * qx + qy * qy)
         v = x[7:10]
-        rv = R @ v  # BLAS, as before: an explicit loop rounds differently (1e-15 in the solutions)
+        for i in range(3):  # R v (a BLAS matmul here cost about a microsecond per knot)
+            rv[i] = R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2]
         # -R [v]x
         for i in range(3):
             Jm[i, 0] = -(R[i, 1] * v[2] - R[i, 2] * v[1])

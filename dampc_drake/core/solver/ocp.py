@@ -54,6 +54,7 @@ tests compare the kernels with. Other robots: ``core.solver.generic_ocp.Manifold
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -323,39 +324,50 @@ class QuadrotorOcp:
     nu = 4
 
     def __post_init__(self):
+        # (built once per MPC tick: the defaults take paths without numpy calls where they can)
         if not (isinstance(self.N, (int, np.integer)) and self.N >= 1):
             raise ValueError(f"N must be a positive integer, got {self.N!r}")
-        if not (np.isfinite(self.dt) and self.dt > 0):
+        if not (math.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"dt must be > 0 [s], got {self.dt!r}")
-        x0 = np.asarray(self.x0, float)
+        x0 = np.array(self.x0, float)  # a copy
         if x0.shape != (13,):
             raise ValueError(f"x0 must have shape (13,), got {x0.shape}")
         if not np.isfinite(x0).all():
             raise ValueError(f"x0 must be finite, got {x0}")
-        x0 = x0.copy()
-        nq = np.linalg.norm(x0[3:7])
+        q = x0[3:7]
+        nq = math.sqrt(q.dot(q))  # np.linalg.norm of a vector, without its dispatch
         if not 0.5 < nq < 2.0:
             raise ValueError(f"x0 quaternion must be (near) unit norm, got norm {nq:.6g}")
-        x0[3:7] /= nq
+        q /= nq
         self.x0 = x0
         self.p_ref = self._traj("p_ref", self.p_ref, self.N + 1, 3)
-        self.v_ref = self._traj("v_ref", np.zeros(3) if self.v_ref is None else self.v_ref, self.N + 1, 3)
+        self.v_ref = np.zeros((self.N + 1, 3)) if self.v_ref is None else self._traj("v_ref", self.v_ref, self.N + 1, 3)
         uh = self.params.hover_thrust
-        self.u_ref = self._traj("u_ref", np.full(4, uh) if self.u_ref is None else self.u_ref, self.N, 4)
+        if self.u_ref is None and math.isfinite(uh):
+            self.u_ref = np.empty((self.N, 4))
+            self.u_ref.fill(uh)
+        else:
+            self.u_ref = self._traj("u_ref", np.full(4, uh) if self.u_ref is None else self.u_ref, self.N, 4)
         if self.q_ref is not None:
             q = self._traj("q_ref", self.q_ref, self.N + 1, 4)
             nq = np.linalg.norm(q, axis=1)
             if np.any(np.abs(nq - 1.0) > 1e-6):
                 raise ValueError(f"q_ref must hold unit quaternions, got norms {nq.min():.6g}..{nq.max():.6g}")
             self.q_ref = np.ascontiguousarray(q / nq[:, None])
-        d = np.zeros(6) if self.d_W is None else np.asarray(self.d_W, float)
-        if d.shape != (6,) or not np.isfinite(d).all():
-            raise ValueError(f"d_W must be 6 finite numbers, got {self.d_W!r}")
-        self.d_W = d
-        dB = np.zeros(6) if self.d_B is None else np.asarray(self.d_B, float)
-        if dB.shape != (6,) or not np.isfinite(dB).all():
-            raise ValueError(f"d_B must be 6 finite numbers, got {self.d_B!r}")
-        self.d_B = dB
+        if self.d_W is None:
+            self.d_W = np.zeros(6)
+        else:
+            d = np.asarray(self.d_W, float)
+            if d.shape != (6,) or not np.isfinite(d).all():
+                raise ValueError(f"d_W must be 6 finite numbers, got {self.d_W!r}")
+            self.d_W = d
+        if self.d_B is None:
+            self.d_B = np.zeros(6)
+        else:
+            dB = np.asarray(self.d_B, float)
+            if dB.shape != (6,) or not np.isfinite(dB).all():
+                raise ValueError(f"d_B must be 6 finite numbers, got {self.d_B!r}")
+            self.d_B = dB
         self.obstacles = tuple(self.obstacles)
         for o in self.obstacles:
             if not isinstance(o, ObstacleConstraint):

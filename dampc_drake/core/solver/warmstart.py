@@ -16,9 +16,11 @@ tightened margin.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .ipddp import WarmStart
 from .ocp import OcpResult
@@ -40,21 +42,53 @@ def shift_array(Z: np.ndarray, shift_knots: float) -> np.ndarray:
     return out
 
 
+@njit(cache=True)
+def _shift_rows(Z, whole, f):
+    """``shift_array`` of a 2-D float array by ``whole + f`` knots (0 <= f < 1, whole < N - 1), in one
+    compiled loop (the same arithmetic, so the same numbers); also whether Z is finite."""
+    N, m = Z.shape
+    out = np.empty((N, m))
+    finite = True
+    n = N - 1 - whole
+    for k in range(N):
+        for j in range(m):
+            if not np.isfinite(Z[k, j]):
+                finite = False
+            if k < n:
+                out[k, j] = (1.0 - f) * Z[whole + k, j] + f * Z[whole + k + 1, j]
+            else:
+                out[k, j] = Z[N - 1, j]
+    return out, finite
+
+
+def _shift_fast(Z: np.ndarray, shift_knots: float):
+    """(``shift_array(Z, shift_knots)``, Z finite), Z of 2 or more dimensions (the leading one the
+    knots); the compiled ``_shift_rows`` for a float array and an interpolating shift."""
+    N = Z.shape[0]
+    if not (math.isfinite(shift_knots) and shift_knots >= 0) or shift_knots >= N - 1 or Z.dtype != np.float64:
+        return shift_array(Z, shift_knots), bool(np.isfinite(Z).all())  # (raises on a bad shift)
+    whole = int(np.floor(shift_knots))
+    Z2 = Z.reshape(N, -1)
+    out, finite = _shift_rows(Z2, whole, float(shift_knots - whole))
+    return out.reshape(Z.shape), finite
+
+
 def shifted_warm_start(result: OcpResult, elapsed_s: float, knot_dt: float, mu_floor: float = 1e-6,
                        mu_cap: float | None = None) -> WarmStart:
     """Warm start for the next solve, ``elapsed_s`` after the one that produced ``result``."""
     if not (np.isfinite(elapsed_s) and elapsed_s >= 0):
         raise ValueError(f"elapsed time must be >= 0 [s], got {elapsed_s!r}")
     sh = elapsed_s / knot_dt
-    U = shift_array(result.U, sh)
-    s = shift_array(result.s, sh) if result.s.size else result.s.copy()
-    y = shift_array(result.y, sh) if result.y.size else result.y.copy()
+    U = _shift_fast(result.U, sh)[0]
+    s = _shift_fast(result.s, sh)[0] if result.s.size else result.s.copy()
+    y = _shift_fast(result.y, sh)[0] if result.y.size else result.y.copy()
     mu = max(result.mu, mu_floor)
     if mu_cap is not None:
         mu = min(mu, mu_cap)
     K = result.K
     if K is not None:  # the gains of the next solve's first optimality test (E7 of core.solver.ipddp)
-        K = shift_array(K.reshape(K.shape[0], -1), sh).reshape(K.shape) if np.isfinite(K).all() else None
+        K, finite = _shift_fast(K, sh)
+        K = K if finite else None
     return WarmStart(U=U, s=s, y=y, mu=mu, K=K)
 
 
