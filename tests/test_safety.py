@@ -70,8 +70,9 @@ def test_closed_loop_leaves_the_obstacle():
     """MPC closed loop (plain numpy plant, the MPC's own model) started inside the obstacle grown by
     the vehicle radius: the vehicle gets out and stays out. Ticks without an acceptable plan
     (``core.control.mpc``, "Recovery": capped solves must reach the acceptable optimality error)
-    fly the fallback and say so; once out, every tick has a valid plan. Measured: 8 of 150 ticks,
-    between t = 0.1 and 0.18 s, with capped solves at optimality errors 0.01-0.08."""
+    fly the fallback and say so; once out, every tick has a valid plan. Measured: 10 of 150 ticks,
+    between t = 0.09 and 0.2 s, with capped solves at optimality errors 0.011-6 (8 ticks, 0.1-0.18 s,
+    0.01-0.08 before the optimality test E7 of ``core.solver.ipddp``)."""
     P = QuadrotorParams()
     model = QuadrotorModel(P)
     o = ObstacleConstraint("sphere", (1.0, 0.0, 2.0), 0.4 + P.collision_radius)
