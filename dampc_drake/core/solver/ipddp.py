@@ -192,7 +192,8 @@ class _Iterate:
     """The primal-dual iterate and the globalisation state of one solve.
 
     X (N+1, nx), U (N, nu), s / y / c (N, nc), J cost, mu barrier, rho regularisation,
-    filt list of (phi, theta), best = (max c, X, U, s, y) of the least-violating accepted iterate.
+    filt list of (phi, theta), best = (max c, X, U, s, y) of the least-violating accepted iterate,
+    c_max = max c (0 without constraints).
     """
 
     X: np.ndarray
@@ -206,6 +207,7 @@ class _Iterate:
     filt: list = field(default_factory=list)
     best: tuple = ()
     dual_reset: bool = False
+    c_max: float = 0.0
 
 
 class IpddpSolver:
@@ -331,7 +333,7 @@ class IpddpSolver:
         (dominated entries removed) and shrink rho by 10 (to 0 below 10 rho_min)."""
         Xn, Un, sn, yn, cn, Jn, phin, thetan = trial
         it.X, it.U, it.s, it.y, it.c, it.J = Xn, Un, sn, yn, cn, Jn
-        viol = float(it.c.max()) if it.c.size else 0.0
+        viol = it.c_max = float(it.c.max()) if it.c.size else 0.0
         if viol < it.best[0]:
             it.best = (viol, it.X, it.U, it.s, it.y)
         if model.nc > model.n_box:
@@ -404,7 +406,7 @@ class IpddpSolver:
                 "initial cost or constraints are not finite"
         c_max = c_max if nc else 0.0
         viol0 = max(0.0, c_max)
-        it = _Iterate(X, U, s, y, c, J, mu, opt.rho0)
+        it = _Iterate(X, U, s, y, c, J, mu, opt.rho0, c_max=c_max)
         it.filt = [self._merit(model, J, c, y, mu)]
         it.best = (c_max, X, U, s, y)
         return it, viol0, ""
@@ -479,20 +481,25 @@ class IpddpSolver:
                 if fail:
                     status, msg = "failed", fail
                     break
-        c_now, J_now = it.c, it.J  # constraints and cost of the iterate, already evaluated
-        if status == "failed" and it.best[0] < (float(np.max(c_now)) if c_now.size else 0.0):
+        c_now, J_now, c_max = it.c, it.J, it.c_max  # of the iterate, already evaluated
+        if status == "failed" and it.best[0] < c_max:
             _, it.X, it.U, it.s, it.y = it.best  # report the least-violating iterate seen
-            c_now = J_now = None
-        res = self._result(status, model, it.X, it.U, it.s, it.y, it.mu, n_iter, kkt, t_start, msg, K, c_now, J_now)
+            c_now = J_now = c_max = None
+        if K is not None and (gains is None or K is not gains.K):
+            K = K.copy()  # the warm start's gains (no backward pass ran): the result owns its arrays
+        res = self._result(status, model, it.X, it.U, it.s, it.y, it.mu, n_iter, kkt, t_start, msg, K, c_now, J_now,
+                           c_max)
         res.initial_violation = viol0
         return res
 
-    def _result(self, status, model, X, U, s, y, mu, n_iter, kkt, t_start, msg, K=None, c=None, J=None):
-        """The ``OcpResult`` of (X, U, s, y); c (N, nc) and J: the constraints and cost of (X, U)
-        when the caller has them (the iterate's), else evaluated here."""
+    def _result(self, status, model, X, U, s, y, mu, n_iter, kkt, t_start, msg, K=None, c=None, J=None, c_max=None):
+        """The ``OcpResult`` of (X, U, s, y); c (N, nc), J and c_max: the constraints, cost and
+        max c of (X, U) when the caller has them (the iterate's), else evaluated here."""
         if c is None:
             c = model.constraints(X, U) if model.nc else np.zeros((model.N, 0))
-        viol = float(max(0.0, np.max(c))) if c.size else 0.0
+        if c_max is None:
+            c_max = float(np.max(c)) if c.size else 0.0
+        viol = max(0.0, c_max)
         if status != "failed" and viol > self.options.violation_tol and status != "converged":
             if self.options.fail_on_violation:
                 status, msg = "failed", f"constraints violated by {viol:.3g} at exit"

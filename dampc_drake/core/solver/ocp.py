@@ -456,7 +456,10 @@ class QuadrotorOcp:
         return k
 
     def input_bounds(self):
-        return np.full(4, self.params.u_min), np.full(4, self.params.u_max)
+        lo, hi = np.empty(4), np.empty(4)  # (np.full costs a few times more; read once per solve)
+        lo.fill(self.params.u_min)
+        hi.fill(self.params.u_max)
+        return lo, hi
 
     def initial_guess(self) -> np.ndarray:
         return self.hover_guess()
