@@ -255,9 +255,8 @@ def summary(times, its, timers, steps_instr) -> dict:
                                        "mean": float(ph[:, :len(PHASES)].sum(axis=1).mean())}
         calls = np.rint(ph[:, -3:]).sum(axis=0)  # stored as 1e-6 per call, so that the [us] scaling gives counts
         out["calls_per_step"] = {k: float(c / ph.shape[0]) for k, c in zip(("linearise", "backward", "forward"), calls)}
-        out["us_per_call_mean"] = {k: float(ph[:, j].sum() / max(c, 1)) for k, j, c in
-                                   zip(("linearise", "backward", "forward"), (PHASES.index(k) for k in ("linearise", "backward", "forward")),
-                                       calls)}
+        counted = ("linearise", "backward", "forward")
+        out["us_per_call_mean"] = {k: float(ph[:, PHASES.index(k)].sum() / max(c, 1)) for k, c in zip(counted, calls)}
     return out
 
 
