@@ -767,6 +767,17 @@ def test_shifted_warm_start():
     assert np.all(w.U >= 0) and np.all(w.U <= 20), "interpolation of box-feasible inputs stays in the box"
     with pytest.raises(ValueError, match="elapsed time must be >= 0"):
         shifted_warm_start(res, -0.01, 0.05)
+    assert w.K is None  # a result without gains
+    # the gains of the next solve's first optimality test (E7) are shifted like the inputs, and
+    # dropped when not finite; the compiled shift equals shift_array (also past the horizon)
+    res.K = rng.normal(size=(N, 4, 12))
+    for elapsed in (0.01, 0.137, 0.96, 1.5):
+        wk = shifted_warm_start(res, elapsed, 0.05)
+        for name in ("U", "s", "y"):
+            np.testing.assert_array_equal(getattr(wk, name), shift_array(getattr(res, name), elapsed / 0.05))
+        np.testing.assert_array_equal(wk.K, shift_array(res.K.reshape(N, -1), elapsed / 0.05).reshape(N, 4, 12))
+    res.K[7, 2, 3] = np.inf
+    assert shifted_warm_start(res, 0.01, 0.05).K is None
 
 
 # ---------------------------------------------------------------- non-finite guard

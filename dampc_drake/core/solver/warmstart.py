@@ -43,11 +43,11 @@ def shift_array(Z: np.ndarray, shift_knots: float) -> np.ndarray:
 
 
 @njit(cache=True)
-def _shift_rows(Z, whole, f):
-    """``shift_array`` of a 2-D float array by ``whole + f`` knots (0 <= f < 1, whole < N - 1), in one
-    compiled loop (the same arithmetic, so the same numbers); also whether Z is finite."""
+def _shift_rows_into(Z, whole, f, out):
+    """``shift_array`` of a 2-D float array Z by ``whole + f`` knots (0 <= f < 1, whole < N - 1) into
+    out, in one compiled loop (the same arithmetic, so the same numbers); returns whether Z is
+    finite."""
     N, m = Z.shape
-    out = np.empty((N, m))
     finite = True
     n = N - 1 - whole
     for k in range(N):
@@ -58,37 +58,52 @@ def _shift_rows(Z, whole, f):
                 out[k, j] = (1.0 - f) * Z[whole + k, j] + f * Z[whole + k + 1, j]
             else:
                 out[k, j] = Z[N - 1, j]
-    return out, finite
+    return finite
 
 
-def _shift_fast(Z: np.ndarray, shift_knots: float):
-    """(``shift_array(Z, shift_knots)``, Z finite), Z of 2 or more dimensions (the leading one the
-    knots); the compiled ``_shift_rows`` for a float array and an interpolating shift."""
-    N = Z.shape[0]
-    if not (math.isfinite(shift_knots) and shift_knots >= 0) or shift_knots >= N - 1 or Z.dtype != np.float64:
-        return shift_array(Z, shift_knots), bool(np.isfinite(Z).all())  # (raises on a bad shift)
-    whole = int(np.floor(shift_knots))
-    Z2 = Z.reshape(N, -1)
-    out, finite = _shift_rows(Z2, whole, float(shift_knots - whole))
-    return out.reshape(Z.shape), finite
+@njit(cache=True)
+def _shift_iterate(U, s, y, K, whole, f):
+    """The four arrays of a warm start (U, s, y, K flattened to (N, nu ndx)) shifted in one call;
+    also whether K is finite."""
+    Un = np.empty(U.shape)
+    sn = np.empty(s.shape)
+    yn = np.empty(y.shape)
+    Kn = np.empty(K.shape)
+    _shift_rows_into(U, whole, f, Un)
+    _shift_rows_into(s, whole, f, sn)
+    _shift_rows_into(y, whole, f, yn)
+    finite = _shift_rows_into(K, whole, f, Kn)
+    return Un, sn, yn, Kn, finite
+
+
+_NO_GAINS = np.empty((0, 0))
 
 
 def shifted_warm_start(result: OcpResult, elapsed_s: float, knot_dt: float, mu_floor: float = 1e-6,
                        mu_cap: float | None = None) -> WarmStart:
-    """Warm start for the next solve, ``elapsed_s`` after the one that produced ``result``."""
+    """Warm start for the next solve, ``elapsed_s`` after the one that produced ``result``: U, s, y
+    and the gains K shifted (``shift_array``; K dropped if not finite), mu floored (and capped)."""
     if not (np.isfinite(elapsed_s) and elapsed_s >= 0):
         raise ValueError(f"elapsed time must be >= 0 [s], got {elapsed_s!r}")
     sh = elapsed_s / knot_dt
-    U = _shift_fast(result.U, sh)[0]
-    s = _shift_fast(result.s, sh)[0] if result.s.size else result.s.copy()
-    y = _shift_fast(result.y, sh)[0] if result.y.size else result.y.copy()
-    mu = max(result.mu, mu_floor)
+    R, K = result, result.K
+    N = R.U.shape[0]
+    arrays = (R.U, R.s, R.y) if K is None else (R.U, R.s, R.y, K)
+    if math.isfinite(sh) and sh < N - 1 and all(a.dtype == np.float64 and a.ndim >= 2 and a.shape[0] == N
+                                                for a in arrays):
+        whole = int(sh)  # = floor(sh), sh >= 0
+        U, s, y, Kn, finite = _shift_iterate(R.U, R.s, R.y, _NO_GAINS if K is None else K.reshape(N, -1), whole,
+                                             float(sh - whole))
+        K = None if K is None or not finite else Kn.reshape(K.shape)
+    else:  # whole-horizon shifts, other dtypes (raises on a non-finite shift)
+        U = shift_array(R.U, sh)
+        s = shift_array(R.s, sh) if R.s.size else R.s.copy()
+        y = shift_array(R.y, sh) if R.y.size else R.y.copy()
+        if K is not None:  # the gains of the next solve's first optimality test (E7 of core.solver.ipddp)
+            K = shift_array(K.reshape(K.shape[0], -1), sh).reshape(K.shape) if np.isfinite(K).all() else None
+    mu = max(R.mu, mu_floor)
     if mu_cap is not None:
         mu = min(mu, mu_cap)
-    K = result.K
-    if K is not None:  # the gains of the next solve's first optimality test (E7 of core.solver.ipddp)
-        K, finite = _shift_fast(K, sh)
-        K = K if finite else None
     return WarmStart(U=U, s=s, y=y, mu=mu, K=K)
 
 
