@@ -16,9 +16,11 @@ tightened margin.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .ipddp import WarmStart
 from .ocp import OcpResult
@@ -40,19 +42,69 @@ def shift_array(Z: np.ndarray, shift_knots: float) -> np.ndarray:
     return out
 
 
+@njit(cache=True)
+def _shift_rows_into(Z, whole, f, out):
+    """``shift_array`` of a 2-D float array Z by ``whole + f`` knots (0 <= f < 1, whole < N - 1) into
+    out, in one compiled loop (the same arithmetic, so the same numbers); returns whether Z is
+    finite."""
+    N, m = Z.shape
+    finite = True
+    n = N - 1 - whole
+    for k in range(N):
+        for j in range(m):
+            if not np.isfinite(Z[k, j]):
+                finite = False
+            if k < n:
+                out[k, j] = (1.0 - f) * Z[whole + k, j] + f * Z[whole + k + 1, j]
+            else:
+                out[k, j] = Z[N - 1, j]
+    return finite
+
+
+@njit(cache=True)
+def _shift_iterate(U, s, y, K, whole, f):
+    """The four arrays of a warm start (U, s, y, K flattened to (N, nu ndx)) shifted in one call;
+    also whether K is finite."""
+    Un = np.empty(U.shape)
+    sn = np.empty(s.shape)
+    yn = np.empty(y.shape)
+    Kn = np.empty(K.shape)
+    _shift_rows_into(U, whole, f, Un)
+    _shift_rows_into(s, whole, f, sn)
+    _shift_rows_into(y, whole, f, yn)
+    finite = _shift_rows_into(K, whole, f, Kn)
+    return Un, sn, yn, Kn, finite
+
+
+_NO_GAINS = np.empty((0, 0))
+
+
 def shifted_warm_start(result: OcpResult, elapsed_s: float, knot_dt: float, mu_floor: float = 1e-6,
                        mu_cap: float | None = None) -> WarmStart:
-    """Warm start for the next solve, ``elapsed_s`` after the one that produced ``result``."""
+    """Warm start for the next solve, ``elapsed_s`` after the one that produced ``result``: U, s, y
+    and the gains K shifted (``shift_array``; K dropped if not finite), mu floored (and capped)."""
     if not (np.isfinite(elapsed_s) and elapsed_s >= 0):
         raise ValueError(f"elapsed time must be >= 0 [s], got {elapsed_s!r}")
     sh = elapsed_s / knot_dt
-    U = shift_array(result.U, sh)
-    s = shift_array(result.s, sh) if result.s.size else result.s.copy()
-    y = shift_array(result.y, sh) if result.y.size else result.y.copy()
-    mu = max(result.mu, mu_floor)
+    R, K = result, result.K
+    N = R.U.shape[0]
+    arrays = (R.U, R.s, R.y) if K is None else (R.U, R.s, R.y, K)
+    if math.isfinite(sh) and sh < N - 1 and all(a.dtype == np.float64 and a.ndim >= 2 and a.shape[0] == N
+                                                for a in arrays):
+        whole = int(sh)  # = floor(sh), sh >= 0
+        U, s, y, Kn, finite = _shift_iterate(R.U, R.s, R.y, _NO_GAINS if K is None else K.reshape(N, -1), whole,
+                                             float(sh - whole))
+        K = None if K is None or not finite else Kn.reshape(K.shape)
+    else:  # whole-horizon shifts, other dtypes (raises on a non-finite shift)
+        U = shift_array(R.U, sh)
+        s = shift_array(R.s, sh) if R.s.size else R.s.copy()
+        y = shift_array(R.y, sh) if R.y.size else R.y.copy()
+        if K is not None:  # the gains of the next solve's first optimality test (E7 of core.solver.ipddp)
+            K = shift_array(K.reshape(K.shape[0], -1), sh).reshape(K.shape) if np.isfinite(K).all() else None
+    mu = max(R.mu, mu_floor)
     if mu_cap is not None:
         mu = min(mu, mu_cap)
-    return WarmStart(U=U, s=s, y=y, mu=mu)
+    return WarmStart(U=U, s=s, y=y, mu=mu, K=K)
 
 
 @dataclass
@@ -62,7 +114,7 @@ class FeedbackWarmStart(WarmStart):
     ``WarmStart`` fields."""
 
     X_nom: np.ndarray | None = None  # (N+1, nx) previous plan's states at the new knots
-    K: np.ndarray | None = None  # (N, nu, ndx) previous plan's feedback gains at the new knots
+    # K (WarmStart's field): (N, nu, ndx) previous plan's feedback gains at the new knots
 
 
 def _normalise_quaternions(X: np.ndarray) -> np.ndarray:
@@ -76,12 +128,10 @@ def feedback_warm_start(result: OcpResult, elapsed_s: float, knot_dt: float, mu_
     """``shifted_warm_start`` plus the plan's states and last backward-pass gains ``result.K``,
     shifted by the same fraction of a knot (a plain ``WarmStart`` when the result has no gains)."""
     w = shifted_warm_start(result, elapsed_s, knot_dt, mu_floor=mu_floor, mu_cap=mu_cap)
-    if result.K is None or not np.all(np.isfinite(result.K)):
+    if w.K is None:
         return w
-    sh = elapsed_s / knot_dt
-    X = _normalise_quaternions(shift_array(np.asarray(result.X, float), sh))
-    K = shift_array(np.asarray(result.K, float).reshape(result.K.shape[0], -1), sh).reshape(result.K.shape)
-    return FeedbackWarmStart(U=w.U, s=w.s, y=w.y, mu=w.mu, X_nom=X, K=K)
+    X = _normalise_quaternions(shift_array(np.asarray(result.X, float), elapsed_s / knot_dt))
+    return FeedbackWarmStart(U=w.U, s=w.s, y=w.y, mu=w.mu, K=w.K, X_nom=X)
 
 
 def feedback_rollout(ocp, U: np.ndarray, X_nom: np.ndarray, K: np.ndarray) -> np.ndarray:
