@@ -143,3 +143,36 @@ def test_nan_in_closed_loop_is_logged_and_does_not_crash(caplog):
     assert stats[0] == STATUS_CODES["unsafe_state"]
     np.testing.assert_allclose(mpc.GetOutputPort("rotor_thrust").Eval(ctx), ctl.params.hover_thrust)
     assert any("unsafe_state" in r.getMessage() for r in caplog.records), "the event must be logged"
+
+
+def test_validity_checks_of_a_plan_and_a_state():
+    """``MpcController.valid`` and ``_usable_state`` (compiled in ``core.control.mpc``): a plan
+    with a non-finite state or input, or an input outside the box by more than 1e-9, is never
+    applied; a state with a NaN, a wrong shape or a quaternion that does not normalise is unusable."""
+    import dataclasses
+
+    from dampc_drake.core.control.mpc import MpcController, MpcSettings, _usable_state
+    from dampc_drake.core.model.params import QuadrotorParams, hover_state
+    from dampc_drake.core.profiles import PiecewiseConstantReference
+
+    P = QuadrotorParams()
+    c = MpcController(MpcSettings(), PiecewiseConstantReference(times=(0.0,), positions=((0.0, 0.0, 1.0),)), P)
+    x = hover_state((0.0, 0.0, 1.0))
+    res = c.solver.solve(c.build_ocp(x, 0.0), warm=c.initial_warm_start())
+    assert res.status == "converged" and c.valid(res)
+    for k, i, v in ((3, 1, np.nan), (0, 2, np.inf)):
+        U = res.U.copy(); U[k, i] = v
+        assert not c.valid(dataclasses.replace(res, U=U))
+        X = res.X.copy(); X[k + 1, i] = v
+        assert not c.valid(dataclasses.replace(res, X=X))
+    for bound, sign in ((P.u_max, 1.0), (P.u_min, -1.0)):
+        U = res.U.copy(); U[5, 3] = bound + sign * 1e-8
+        assert not c.valid(dataclasses.replace(res, U=U))
+        U[5, 3] = bound + sign * 1e-10  # the solver's interior-point round-off is accepted
+        assert c.valid(dataclasses.replace(res, U=U))
+    assert _usable_state(x) and _usable_state(x.astype(np.float32))
+    bad = x.copy(); bad[8] = np.nan
+    assert not _usable_state(bad)
+    bad = x.copy(); bad[3:7] = 0.1  # quaternion norm 0.2
+    assert not _usable_state(bad)
+    assert not _usable_state(x[:12]) and not _usable_state(np.zeros((13, 1)))

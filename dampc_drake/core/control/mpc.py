@@ -68,9 +68,11 @@ Each tick reports whether the fallback was applied and whether a cold restart wa
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from .fallback import HoverLqr
 from ..solver.ipddp import IpddpOptions, IpddpSolver, WarmStart
@@ -182,7 +184,36 @@ class MpcStep:
 def _usable_state(x: np.ndarray) -> bool:
     """A state the controller can plan (or fall back) from: 13 finite numbers, a quaternion that
     normalises (norm > 0.5)."""
-    return x.shape == (13,) and bool(np.all(np.isfinite(x))) and np.linalg.norm(x[3:7]) > 0.5
+    if x.shape != (13,):
+        return False
+    if x.dtype == np.float64:
+        return _state_ok(x)
+    return bool(np.all(np.isfinite(x))) and np.linalg.norm(x[3:7]) > 0.5
+
+
+@njit(cache=True)
+def _state_ok(x):
+    """``_usable_state`` of a float (13,) x in one compiled call (run at every MPC tick)."""
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            return False
+    return math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6]) > 0.5
+
+
+@njit(cache=True)
+def _plan_ok(U, X, u_lo, u_hi):
+    """The plan checks of ``MpcController.valid`` in one compiled call: X and U finite, U inside
+    [u_lo, u_hi] to 1e-9 (every tick's solve goes through them)."""
+    for k in range(X.shape[0]):
+        for i in range(X.shape[1]):
+            if not np.isfinite(X[k, i]):
+                return False
+    for k in range(U.shape[0]):
+        for i in range(U.shape[1]):
+            u = U[k, i]
+            if not np.isfinite(u) or u < u_lo - 1e-9 or u > u_hi + 1e-9:
+                return False
+    return True
 
 
 class MpcController:
@@ -339,10 +370,8 @@ class MpcController:
         """Whether a solve's plan may be applied (module docstring)."""
         if res.status == "failed":
             return False
-        if not (np.all(np.isfinite(res.U)) and np.all(np.isfinite(res.X))):
-            return False
         P = self.params
-        if np.any(res.U < P.u_min - 1e-9) or np.any(res.U > P.u_max + 1e-9):
+        if not _plan_ok(np.asarray(res.U, float), np.asarray(res.X, float), float(P.u_min), float(P.u_max)):
             return False
         if res.status == "converged":
             return True

@@ -59,6 +59,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import ipddp_kernels as _kern
 from ..model.lie import quat_log, quat_mul, quat_conj, quat_to_rot, state_difference, state_integrate
 from ..model.params import QuadrotorParams
 from ..model.quadrotor import QuadrotorModel
@@ -332,7 +333,7 @@ class QuadrotorOcp:
         x0 = np.array(self.x0, float)  # a copy
         if x0.shape != (13,):
             raise ValueError(f"x0 must have shape (13,), got {x0.shape}")
-        if not np.isfinite(x0).all():
+        if not math.isfinite(x0.dot(x0)) and not np.isfinite(x0).all():  # (the dot overflows only if huge)
             raise ValueError(f"x0 must be finite, got {x0}")
         q = x0[3:7]
         nq = math.sqrt(q.dot(q))  # np.linalg.norm of a vector, without its dispatch
@@ -396,9 +397,10 @@ class QuadrotorOcp:
             return out
         if a.shape != (n, m):
             raise ValueError(f"{name} must have shape ({m},) or ({n}, {m}), got {a.shape}")
-        if not np.isfinite(a).all():
+        a = np.ascontiguousarray(a)
+        if not _kern.all_finite(a):  # one compiled pass (built at every MPC tick)
             raise ValueError(f"{name} must be finite")
-        return np.ascontiguousarray(a)
+        return a
 
     @property
     def n_box(self) -> int:
