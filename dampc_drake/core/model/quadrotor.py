@@ -210,8 +210,13 @@ def continuous(x, u, dW, dB, m, g, J, Jinv, Bal):
 def input_matrix(m, Jinv, Bal):
     """d x_dot / du (13x4): constant for this model."""
     G = np.zeros((13, Bal.shape[1]))
-    G[7:10, :] = Bal[:3, :] / m
-    G[10:13, :] = Jinv @ np.ascontiguousarray(Bal[3:, :])
+    # Element by element: the slice assignment and the matrix product Jinv @ Bal[3:] compile numba's
+    # broadcast checks, its BLAS call and their error-message formatting (seconds of first-run
+    # compile) for a constant 6x4 block; the values are the same (bit-identical for a diagonal J).
+    for j in range(Bal.shape[1]):
+        for i in range(3):
+            G[7 + i, j] = Bal[i, j] / m
+            G[10 + i, j] = Jinv[i, 0] * Bal[3, j] + Jinv[i, 1] * Bal[4, j] + Jinv[i, 2] * Bal[5, j]
     return G
 
 
