@@ -146,13 +146,53 @@ def prepare_out_dir(out_dir) -> Path:
     return out_dir
 
 
+def _uses_default_simulation(simulate_fn) -> bool:
+    """``simulate_fn`` is ``closed_loop.simulate`` (None: the default), whose kernels ``warmup`` knows."""
+    return simulate_fn is None or (getattr(simulate_fn, "__module__", None) == "dampc_drake.closed_loop"
+                                   and getattr(simulate_fn, "__name__", None) == "simulate")
+
+
+def _warm_up(pool, workers, scenario, controllers, simulate_fn, progress) -> bool:
+    """With an empty numba cache, compile the kernels once, half in each of two pool workers
+    (``dampc_drake/warmup.py``), before the controller runs start; they then load the other
+    worker's half from the cache instead of compiling all of it in every worker. Only for the
+    default simulation (``closed_loop.simulate``; a custom ``simulate_fn`` may not use these
+    kernels). The lanes are ordinary tasks that never raise and the runs are submitted after
+    both returned, so nothing waits on another worker; a lane that fails costs its time only.
+    Returns False when the pool broke meanwhile (a worker died): the caller starts a new one."""
+    if workers < 2 or not _uses_default_simulation(simulate_fn):
+        return True
+    from dampc_drake import warmup
+
+    if not warmup.cold_cache():
+        return True
+    if progress:
+        print(warmup.MESSAGE, file=sys.stderr, flush=True)
+    lanes = [pool.submit(warmup.try_warm_lane, lane, scenario, tuple(controllers)) for lane in range(warmup.LANES)]
+    alive = True
+    for f in lanes:
+        try:
+            f.result()
+        except Exception:  # noqa: BLE001 - a worker died (BrokenProcessPool): the runs get a new pool
+            alive = False
+    return alive
+
+
 def _simulate_all(scenario, controllers, simulate_fn, jobs, progress) -> dict:
     if jobs <= 1 or len(controllers) == 1:
+        if progress and _uses_default_simulation(simulate_fn):
+            from dampc_drake import warmup
+
+            if warmup.cold_cache():  # compiled here at the first calls, one process: no lanes
+                print(warmup.MESSAGE, file=sys.stderr, flush=True)
         return {c: _run_one(simulate_fn, scenario, c, progress) for c in controllers}
     ctx = multiprocessing.get_context("spawn")
-    pool = cf.ProcessPoolExecutor(max_workers=min(jobs, len(controllers)), mp_context=ctx,
-                                  initializer=lifecycle.die_with_parent)
+    workers = min(jobs, len(controllers))
+    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=lifecycle.die_with_parent)
     try:
+        if not _warm_up(pool, workers, scenario, controllers, simulate_fn, progress):
+            pool.shutdown(wait=True)
+            pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=lifecycle.die_with_parent)
         futures = {c: pool.submit(_run_one, simulate_fn, scenario, c, progress) for c in controllers}
         out = {}
         for c, f in futures.items():

@@ -1,0 +1,120 @@
+"""First-run compile of the numba kernels of a ``dampc run``, split over the worker processes.
+
+Every controller of a quadrotor scenario runs the MPC of ``core/control/mpc.py``, so with an empty
+numba cache each worker process of ``runner._simulate_all`` compiled the same solver kernels
+(``core/model/quadrotor.py``, ``core/solver/ipddp_kernels.py``) at the same time: twice the CPU
+for the wall time of one compile. Instead, when the cache is cold, the pool's two workers first
+compile one *lane* each (``warm_lane``): disjoint sets of kernels of about equal compile time,
+written to the numba cache (``cache=True``), from which the other worker then loads them at its
+first call. Lane 0 holds the model kernels (``linearize``, ``rollout``, ``step``, the fused
+forward pass built on the same RK4 stage), lane 1 the cost, constraint and backward-pass kernels
+and the NDOB / L1 updates of the controllers that use them.
+
+A lane calls each kernel once with arguments built the way the run builds them (the MPC's own
+``QuadrotorOcp`` and ``QuadrotorKernels``, ``IpddpSolver._backward``, the observers' kernel
+arguments), so the signature it compiles is the one the run uses
+(``tests/test_warmup.py`` checks that a warmed-up run compiles no kernel twice). A lane is only an
+optimisation: it never raises into the run (a kernel it misses is compiled at its first call, as
+before), and ``cold_cache`` is False when the cache cannot be written (then numba compiles in
+memory in every process and a lane would save nothing).
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+LANES = 2
+MESSAGE = "dampc: compiling numba kernels (first run only, about 20 s) ..."
+
+
+def _lane_dispatchers(lane: int) -> tuple:
+    """The kernels ``warm_lane(lane)`` compiles at top level (what ``cold_cache`` looks up)."""
+    from dampc_drake.core.model import quadrotor
+    from dampc_drake.core.solver import ipddp_kernels
+
+    if lane == 0:
+        return quadrotor.linearize, quadrotor.rollout, quadrotor.step, ipddp_kernels.quad_forward
+    return (ipddp_kernels.backward_pass, ipddp_kernels.quad_cost_derivs, ipddp_kernels.quad_constraints,
+            ipddp_kernels.quad_cost)
+
+
+def cold_cache() -> bool:
+    """True when some lane kernel has no entry in a writable numba cache (the first run after an
+    install, or after a kernel's source changed: numba's index is stamped with the source file's
+    modification time and size). False when every one has an entry, or when a cache directory is
+    not writable, or numba's cache internals are not as expected (then nothing is warmed up)."""
+    try:
+        cold = False
+        for lane in range(LANES):
+            for disp in _lane_dispatchers(lane):
+                cache = disp._cache
+                if not os.access(cache._cache_path, os.W_OK):
+                    return False
+                if not cache._cache_file._load_index():
+                    cold = True
+        return cold
+    except Exception:  # noqa: BLE001 - unknown numba layout: behave as without a warm-up
+        return False
+
+
+def warm_lane(lane: int, scenario, controllers) -> None:
+    """Compile (or load) lane ``lane``'s kernels by calling each once on one problem of
+    ``scenario`` (its MPC settings, first controller's horizon and obstacles). ``controllers``:
+    the run's controller names (the NDOB and L1 kernels only when a controller uses them)."""
+    from dampc_drake import controllers as registry
+    from dampc_drake.closed_loop import mpc_settings_for, ndob_params_for
+    from dampc_drake.core.control.mpc import MpcController
+    from dampc_drake.core.model.params import hover_state
+    from dampc_drake.core.solver import ipddp_kernels as kern
+    from dampc_drake.core.solver.ipddp import IpddpSolver
+    from dampc_drake.core.solver.ocp_model import Derivatives
+    from dampc_drake.core.solver.quadrotor_eval import _linearize_kernel
+
+    params = scenario.vehicle
+    ctrl = MpcController(mpc_settings_for(scenario, controllers[0], params), scenario.reference, params)
+    x0 = hover_state(scenario.p0)
+    ocp = ctrl.build_ocp(x0, 0.0)
+    k = ocp._kernels()
+    N, nc = ocp.N, ocp.nc
+    U = np.tile(ctrl.hover, (N, 1))
+    X = k.rollout(U)
+    s, y = np.full((N, nc), 0.1), np.full((N, nc), 0.1)
+    if lane == 0:
+        ctrl.model.step(x0, U[0], ctrl.settings.period, d_W=ocp.d_W, d_B=ocp.d_B)
+        _linearize_kernel(X, U, ocp.d_W, k.dB, ocp.dt, *k.arr)  # as QuadrotorKernels.derivatives
+        gains = tuple(np.zeros(shape) for shape in ((N, 4), (N, 4, 12), (N, nc), (N, nc, 12), (N, nc), (N, nc, 12)))
+        k.forward(X, U, s, y, gains, 1.0)
+        return
+    k.cost(X, U)
+    k.constraints(X, U)
+    b = k.buf
+    kern.quad_cost_derivs(X, U, ocp.p_ref, ocp.v_ref, ocp.u_ref, k.W, ocp.dt, b["lx"], b["lu"], b["lxx"],
+                          b["luu"], b["lux"], b["VxN"], b["VxxN"])  # as QuadrotorKernels.derivatives
+    derivs = Derivatives(np.zeros((N, 12, 12)), np.zeros((N, 12, 4)), b["lx"], b["lu"], b["lxx"], b["luu"],
+                         b["lux"], b["VxN"], b["VxxN"], b["c"], b["cx"], b["cu"])
+    IpddpSolver(ctrl.settings.solver_options)._backward(derivs, s, y, 0.1, 1e-6)
+    names = set(controllers)
+    if any(registry.get(c).mpc_mode == "da" for c in names):
+        from dampc_drake.core.estimation.ndob import QuadrotorNdob, ndob_tick_kernel
+
+        obs = QuadrotorNdob(params, ndob_params_for(scenario, params))
+        # as systems/ndob_system.NdobSystem._update: the discrete state (writable), two port values
+        state = np.concatenate([x0, np.zeros(6)])
+        ndob_tick_kernel(state, x0.copy(), ctrl.hover.copy(), 1.0, *obs.kernel_args)
+    if "l1-nmpc" in names:
+        from dampc_drake.core.control.l1 import L1Augmentation
+
+        aug = L1Augmentation(params, scenario.controller_config("l1-nmpc").l1_params())
+        s0 = aug.initial(x0)
+        s0.flags.writeable = False  # systems/l1_system reads Drake's discrete state: a read-only view
+        aug.update(s0, x0.copy(), ctrl.hover.copy())
+
+
+def try_warm_lane(lane: int, scenario, controllers) -> str | None:
+    """``warm_lane`` that never raises (a pool task): None, or the one-line cause of a failure."""
+    try:
+        warm_lane(lane, scenario, controllers)
+        return None
+    except Exception as exc:  # noqa: BLE001 - the run compiles what the lane missed
+        return f"{type(exc).__name__}: {exc}"
