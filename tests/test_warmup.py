@@ -1,0 +1,66 @@
+"""First-run compile lanes (dampc_drake/warmup.py): a lane compiles the signature the run uses, so a
+warmed-up run compiles no lane kernel a second time; the cold-cache test and its fallbacks."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from dampc_drake import warmup
+
+ROOT = Path(__file__).resolve().parents[1]
+
+_SCRIPT = r"""
+import json
+from dampc_drake import builtin_scenarios, warmup
+from dampc_drake.closed_loop import simulate
+from dampc_drake.core.control import l1
+from dampc_drake.core.estimation import ndob
+
+s = builtin_scenarios.get("scenario1").fast()
+warmup.warm_lane(0, s, s.controllers)
+warmup.warm_lane(1, s, s.controllers)
+kernels = [d for lane in range(warmup.LANES) for d in warmup._lane_dispatchers(lane)]
+kernels += [ndob.ndob_tick_kernel, l1._l1_update]
+short = s.with_duration(0.3)
+for c in s.controllers:
+    simulate(short, c)
+print(json.dumps({d.py_func.__name__: [str(sig) for sig in d.signatures] for d in kernels}))
+"""
+
+
+def test_warmed_up_run_compiles_no_lane_kernel_twice():
+    """Each kernel the lanes compile is called by the closed loop of every controller with the
+    lanes' argument types: one signature each after the run (a lane that built an argument
+    differently, e.g. a writable L1 state where Drake gives a read-only view, leaves two)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.run([sys.executable, "-c", _SCRIPT], capture_output=True, text=True, env=env, cwd=ROOT,
+                          timeout=900)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    sigs = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert set(sigs) >= {"linearize", "rollout", "backward_pass", "quad_forward", "ndob_tick_kernel", "_l1_update"}
+    assert {k: v for k, v in sigs.items() if len(v) != 1} == {}
+
+
+def test_cold_cache_for_an_empty_cache_dir(tmp_path):
+    """An empty NUMBA_CACHE_DIR is cold (no kernel compiled: the test only reads the index)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), NUMBA_CACHE_DIR=str(tmp_path))
+    code = "from dampc_drake import warmup; print(warmup.cold_cache())"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip().splitlines()[-1] == "True"
+
+
+def test_no_lanes_when_the_cache_cannot_be_written(monkeypatch):
+    """Without a writable cache every process compiles in memory: lanes would only add work."""
+    monkeypatch.setattr(warmup.os, "access", lambda path, mode: False)
+    assert warmup.cold_cache() is False
+
+
+def test_no_lanes_when_numba_internals_differ(monkeypatch):
+    """An unknown numba cache layout disables the warm-up instead of failing the run."""
+    from dampc_drake.core.model import quadrotor
+
+    monkeypatch.setattr(quadrotor.linearize, "_cache", None)
+    assert warmup.cold_cache() is False
