@@ -7,8 +7,9 @@ for the wall time of one compile. Instead, when the cache is cold, the pool's tw
 compile one *lane* each (``warm_lane``): disjoint sets of kernels of about equal compile time,
 written to the numba cache (``cache=True``), from which the other worker then loads them at its
 first call. Lane 0 holds the model kernels (``linearize``, ``rollout``, ``step``, the fused
-forward pass built on the same RK4 stage), lane 1 the cost, constraint and backward-pass kernels
-and the NDOB / L1 updates of the controllers that use them.
+forward pass built on the same RK4 stage) and the backward pass, lane 1 the cost and constraint
+kernels and the NDOB / L1 updates of the controllers that use them: the kernels that use numba's
+matrix product, whose BLAS call and shape-error formatting compile once per process.
 
 A lane calls each kernel once with arguments built the way the run builds them (the MPC's own
 ``QuadrotorOcp`` and ``QuadrotorKernels``, ``IpddpSolver._backward``, the observers' kernel
@@ -34,9 +35,9 @@ def _lane_dispatchers(lane: int) -> tuple:
     from dampc_drake.core.solver import ipddp_kernels
 
     if lane == 0:
-        return quadrotor.linearize, quadrotor.rollout, quadrotor.step, ipddp_kernels.quad_forward
-    return (ipddp_kernels.backward_pass, ipddp_kernels.quad_cost_derivs, ipddp_kernels.quad_constraints,
-            ipddp_kernels.quad_cost)
+        return (quadrotor.linearize, quadrotor.rollout, quadrotor.step, ipddp_kernels.quad_forward,
+                ipddp_kernels.backward_pass)
+    return ipddp_kernels.quad_cost_derivs, ipddp_kernels.quad_constraints, ipddp_kernels.quad_cost
 
 
 def cold_cache() -> bool:
@@ -78,22 +79,23 @@ def warm_lane(lane: int, scenario, controllers) -> None:
     k = ocp._kernels()
     N, nc = ocp.N, ocp.nc
     U = np.tile(ctrl.hover, (N, 1))
-    X = k.rollout(U)
+    X = np.tile(x0, (N + 1, 1))  # the hover rollout, without compiling lane 0's rollout in lane 1
     s, y = np.full((N, nc), 0.1), np.full((N, nc), 0.1)
+    b = k.buf
     if lane == 0:
+        X = k.rollout(U)
         ctrl.model.step(x0, U[0], ctrl.settings.period, d_W=ocp.d_W, d_B=ocp.d_B)
-        _linearize_kernel(X, U, ocp.d_W, k.dB, ocp.dt, *k.arr)  # as QuadrotorKernels.derivatives
+        A, B = _linearize_kernel(X, U, ocp.d_W, k.dB, ocp.dt, *k.arr)  # as QuadrotorKernels.derivatives
+        derivs = Derivatives(A, B, *(np.zeros_like(b[key]) for key in
+                                     ("lx", "lu", "lxx", "luu", "lux", "VxN", "VxxN", "c", "cx", "cu")))
+        IpddpSolver(ctrl.settings.solver_options)._backward(derivs, s, y, 0.1, 1e-6)
         gains = tuple(np.zeros(shape) for shape in ((N, 4), (N, 4, 12), (N, nc), (N, nc, 12), (N, nc), (N, nc, 12)))
         k.forward(X, U, s, y, gains, 1.0)
         return
     k.cost(X, U)
     k.constraints(X, U)
-    b = k.buf
     kern.quad_cost_derivs(X, U, ocp.p_ref, ocp.v_ref, ocp.u_ref, k.W, ocp.dt, b["lx"], b["lu"], b["lxx"],
                           b["luu"], b["lux"], b["VxN"], b["VxxN"])  # as QuadrotorKernels.derivatives
-    derivs = Derivatives(np.zeros((N, 12, 12)), np.zeros((N, 12, 4)), b["lx"], b["lu"], b["lxx"], b["luu"],
-                         b["lux"], b["VxN"], b["VxxN"], b["c"], b["cx"], b["cu"])
-    IpddpSolver(ctrl.settings.solver_options)._backward(derivs, s, y, 0.1, 1e-6)
     names = set(controllers)
     if any(registry.get(c).mpc_mode == "da" for c in names):
         from dampc_drake.core.estimation.ndob import QuadrotorNdob, ndob_tick_kernel

@@ -424,7 +424,8 @@ def step_jac(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
 def rollout(x0, U, dW, dB, dt, m, g, J, Jinv, Bal):
     N = U.shape[0]
     X = np.empty((N + 1, 13))
-    X[0] = x0
+    for i in range(13):  # element by element: a row assignment compiles numba's shape-error formatting
+        X[0, i] = x0[i]
     w = np.empty((5, 13))
     for k in range(N):
         _step_into(X[k], U[k], dW, dB, dt, m, g, J, Jinv, Bal, X[k + 1], w)
