@@ -26,7 +26,7 @@ import os
 import numpy as np
 
 LANES = 2
-MESSAGE = "dampc: compiling numba kernels (first run only, about 20 s) ..."
+MESSAGE = "dampc: compiling kernels, first run only ..."
 
 
 def _lane_dispatchers(lane: int) -> tuple:
