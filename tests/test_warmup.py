@@ -64,3 +64,66 @@ def test_no_lanes_when_numba_internals_differ(monkeypatch):
 
     monkeypatch.setattr(quadrotor.linearize, "_cache", None)
     assert warmup.cold_cache() is False
+
+
+class _Future:
+    def __init__(self, exc=None):
+        self.exc = exc
+
+    def result(self):
+        if self.exc is not None:
+            raise self.exc
+        return None
+
+
+class _Pool:
+    """Records the tasks submitted; their futures raise ``exc`` (a worker that died)."""
+
+    def __init__(self, exc=None):
+        self.tasks, self.exc = [], exc
+
+    def submit(self, fn, *args):
+        self.tasks.append((fn, args))
+        return _Future(self.exc)
+
+
+def test_cold_cache_submits_one_task_per_lane_and_says_so_once(monkeypatch, capsys):
+    from dampc_drake import builtin_scenarios, runner
+
+    monkeypatch.setattr(warmup, "cold_cache", lambda: True)
+    s = builtin_scenarios.get("scenario1").fast()
+    pool = _Pool()
+    assert runner._warm_up(pool, 2, s, s.controllers, None, True) is True
+    assert sorted(args[0] for fn, args in pool.tasks) == list(range(warmup.LANES))
+    assert all(fn is warmup.try_warm_lane for fn, _ in pool.tasks)
+    assert capsys.readouterr().err == warmup.MESSAGE + "\n"
+
+
+def test_no_lanes_for_a_custom_simulation_one_worker_or_a_warm_cache(monkeypatch, capsys):
+    from dampc_drake import builtin_scenarios, runner
+
+    s = builtin_scenarios.get("scenario1").fast()
+    monkeypatch.setattr(warmup, "cold_cache", lambda: True)
+    for workers, fn in ((2, lambda scenario, controller, cb: {}), (1, None)):
+        pool = _Pool()
+        assert runner._warm_up(pool, workers, s, s.controllers, fn, True) is True
+        assert pool.tasks == []
+    monkeypatch.setattr(warmup, "cold_cache", lambda: False)
+    pool = _Pool()
+    assert runner._warm_up(pool, 2, s, s.controllers, None, True) is True and pool.tasks == []
+    assert capsys.readouterr().err == ""
+
+
+def test_a_worker_that_died_in_a_lane_asks_for_a_new_pool(monkeypatch):
+    from concurrent.futures.process import BrokenProcessPool
+
+    from dampc_drake import builtin_scenarios, runner
+
+    monkeypatch.setattr(warmup, "cold_cache", lambda: True)
+    s = builtin_scenarios.get("scenario1").fast()
+    assert runner._warm_up(_Pool(BrokenProcessPool("worker died")), 2, s, s.controllers, None, False) is False
+
+
+def test_a_failing_lane_is_reported_not_raised(monkeypatch):
+    monkeypatch.setattr(warmup, "warm_lane", lambda lane, scenario, controllers: 1 / 0)
+    assert warmup.try_warm_lane(0, None, ()) == "ZeroDivisionError: division by zero"
