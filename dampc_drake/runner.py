@@ -16,6 +16,8 @@ The simulation is a callable ``simulate_fn(scenario, controller, progress_cb) ->
 time [s] as the run advances. The dict holds the arrays of ``metrics.LOG_SHAPES`` plus the scalars
 ``tightening_m`` and ``wall_time_s``. Independent controller runs go to a process pool (spawn
 context, ``jobs`` workers): ``simulate_fn`` must then be a module-level (picklable) function.
+With an empty numba cache the pool's workers first compile the kernels of ``closed_loop.simulate``
+in two halves, one each (``dampc_drake/warmup.py``), and say so in one stderr line.
 """
 from __future__ import annotations
 

@@ -17,21 +17,22 @@ from dampc_drake.closed_loop import simulate
 from dampc_drake.core.control import l1
 from dampc_drake.core.estimation import ndob
 
-s = builtin_scenarios.get("scenario1").fast()
-warmup.warm_lane(0, s, s.controllers)
-warmup.warm_lane(1, s, s.controllers)
 kernels = [d for lane in range(warmup.LANES) for d in warmup._lane_dispatchers(lane)]
 kernels += [ndob.ndob_tick_kernel, l1._l1_update]
-short = s.with_duration(0.3)
-for c in s.controllers:
-    simulate(short, c)
+for name in ("scenario1", "scenario3"):  # without and with obstacles
+    s = builtin_scenarios.get(name).fast()
+    warmup.warm_lane(0, s, s.controllers)
+    warmup.warm_lane(1, s, s.controllers)
+    short = s.with_duration(0.3)
+    for c in s.controllers:
+        simulate(short, c)
 print(json.dumps({d.py_func.__name__: [str(sig) for sig in d.signatures] for d in kernels}))
 """
 
 
 def test_warmed_up_run_compiles_no_lane_kernel_twice():
-    """Each kernel the lanes compile is called by the closed loop of every controller with the
-    lanes' argument types: one signature each after the run (a lane that built an argument
+    """Each kernel the lanes compile is called by the closed loop of every controller (scenarios 1
+    and 3) with the lanes' argument types: one signature each after the run (a lane that built an argument
     differently, e.g. a writable L1 state where Drake gives a read-only view, leaves two)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.run([sys.executable, "-c", _SCRIPT], capture_output=True, text=True, env=env, cwd=ROOT,
