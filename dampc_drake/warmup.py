@@ -6,10 +6,10 @@ numba cache each worker process of ``runner._simulate_all`` compiled the same so
 for the wall time of one compile. Instead, when the cache is cold, the pool's two workers first
 compile one *lane* each (``warm_lane``): disjoint sets of kernels of about equal compile time,
 written to the numba cache (``cache=True``), from which the other worker then loads them at its
-first call. Lane 0 holds the model kernels (``linearize``, ``rollout``, ``step``, the fused
-forward pass built on the same RK4 stage) and the backward pass, lane 1 the cost and constraint
-kernels and the NDOB / L1 updates of the controllers that use them: the kernels that use numba's
-matrix product, whose BLAS call and shape-error formatting compile once per process.
+first call. Lane 0 holds the model kernels (``linearize``, ``rollout``, ``step``) and the
+backward pass, lane 1 the fused forward pass, the cost and constraint kernels and the NDOB / L1
+updates of the controllers that use them: the kernels that use numba's matrix product or a row
+assignment, whose BLAS call and shape-error formatting compile once per process.
 
 A lane calls each kernel once with arguments built the way the run builds them (the MPC's own
 ``QuadrotorOcp`` and ``QuadrotorKernels``, ``IpddpSolver._backward``, the observers' kernel
@@ -35,9 +35,9 @@ def _lane_dispatchers(lane: int) -> tuple:
     from dampc_drake.core.solver import ipddp_kernels
 
     if lane == 0:
-        return (quadrotor.linearize, quadrotor.rollout, quadrotor.step, ipddp_kernels.quad_forward,
-                ipddp_kernels.backward_pass)
-    return ipddp_kernels.quad_cost_derivs, ipddp_kernels.quad_constraints, ipddp_kernels.quad_cost
+        return quadrotor.linearize, quadrotor.rollout, quadrotor.step, ipddp_kernels.backward_pass
+    return (ipddp_kernels.quad_forward, ipddp_kernels.quad_cost_derivs, ipddp_kernels.quad_constraints,
+            ipddp_kernels.quad_cost)
 
 
 def cold_cache() -> bool:
@@ -89,9 +89,9 @@ def warm_lane(lane: int, scenario, controllers) -> None:
         derivs = Derivatives(A, B, *(np.zeros_like(b[key]) for key in
                                      ("lx", "lu", "lxx", "luu", "lux", "VxN", "VxxN", "c", "cx", "cu")))
         IpddpSolver(ctrl.settings.solver_options)._backward(derivs, s, y, 0.1, 1e-6)
-        gains = tuple(np.zeros(shape) for shape in ((N, 4), (N, 4, 12), (N, nc), (N, nc, 12), (N, nc), (N, nc, 12)))
-        k.forward(X, U, s, y, gains, 1.0)
         return
+    gains = tuple(np.zeros(shape) for shape in ((N, 4), (N, 4, 12), (N, nc), (N, nc, 12), (N, nc), (N, nc, 12)))
+    k.forward(X, U, s, y, gains, 1.0)
     k.cost(X, U)
     k.constraints(X, U)
     kern.quad_cost_derivs(X, U, ocp.p_ref, ocp.v_ref, ocp.u_ref, k.W, ocp.dt, b["lx"], b["lu"], b["lxx"],

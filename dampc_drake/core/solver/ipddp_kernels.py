@@ -462,8 +462,7 @@ def quad_forward(x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, n_box, obs, rela
     nc = s.shape[1]
     w = np.empty((5, 13))
     dx = np.empty(12)
-    for i in range(x0.shape[0]):  # element by element: a row assignment compiles numba's shape-error formatting
-        Xn[0, i] = x0[i]
+    Xn[0] = x0
     for k in range(N):
         _state_difference_into(X[k], Xn[k], dx)
         for i in range(nu):
