@@ -6,8 +6,8 @@ numba cache each worker process of ``runner._simulate_all`` compiled the same so
 for the wall time of one compile. Instead, when the cache is cold, the pool's two workers first
 compile one *lane* each (``warm_lane``): disjoint sets of kernels of about equal compile time,
 written to the numba cache (``cache=True``), from which the other worker then loads them at its
-first call. Lane 0 holds the model kernels (``linearize``, ``rollout``, ``step``) and the
-backward pass, lane 1 the fused forward pass, the cost and constraint kernels and the NDOB / L1
+first call. Lane 0 holds the model kernels (``linearize``, ``rollout``, ``step``), the
+backward pass and the solver's and MPC tick's small bookkeeping kernels, lane 1 the fused forward pass, the cost and constraint kernels and the NDOB / L1
 updates of the controllers that use them: the kernels that use numba's matrix product or a row
 assignment, whose BLAS call and shape-error formatting compile once per process.
 
@@ -35,7 +35,13 @@ def _lane_dispatchers(lane: int) -> tuple:
     from dampc_drake.core.solver import ipddp_kernels
 
     if lane == 0:
-        return quadrotor.linearize, quadrotor.rollout, quadrotor.step, ipddp_kernels.backward_pass
+        from dampc_drake.core.control import mpc
+        from dampc_drake.core.solver import warmstart
+
+        k = ipddp_kernels
+        return (quadrotor.linearize, quadrotor.rollout, quadrotor.step, k.backward_pass, k.kkt_residual,
+                k.merit_terms, k.trial_terms, k.into_box, k.all_finite, k.start_duals, k.step_finite,
+                warmstart._shift_iterate, mpc._plan_ok, mpc._state_ok)
     return (ipddp_kernels.quad_forward, ipddp_kernels.quad_cost_derivs, ipddp_kernels.quad_constraints,
             ipddp_kernels.quad_cost)
 
@@ -88,7 +94,29 @@ def warm_lane(lane: int, scenario, controllers) -> None:
         A, B = _linearize_kernel(X, U, ocp.d_W, k.dB, ocp.dt, *k.arr)  # as QuadrotorKernels.derivatives
         derivs = Derivatives(A, B, *(np.zeros_like(b[key]) for key in
                                      ("lx", "lu", "lxx", "luu", "lux", "VxN", "VxxN", "c", "cx", "cu")))
-        IpddpSolver(ctrl.settings.solver_options)._backward(derivs, s, y, 0.1, 1e-6)
+        ok, gains, dV, _ = IpddpSolver(ctrl.settings.solver_options)._backward(derivs, s, y, 0.1, 1e-6)
+        # the solver's bookkeeping kernels and the MPC tick's checks, with the argument types of
+        # core/solver/ipddp.py, core/solver/warmstart.py and core/control/mpc.py (about 3 s of compile)
+        from dampc_drake.core.control.mpc import _plan_ok, _usable_state
+        from dampc_drake.core.solver.ipddp import _NO_GAINS, _NO_ROWS
+        from dampc_drake.core.solver.warmstart import _shift_iterate
+
+        c = np.full((N, nc), -0.1)
+        err = np.zeros(3)
+        kern.kkt_residual(A, B, derivs.lx, derivs.lu, derivs.VxN, c, derivs.cx, derivs.cu, s, y, 0.1, _NO_GAINS, err)
+        kern.kkt_residual(A, B, derivs.lx, derivs.lu, derivs.VxN, c, derivs.cx, derivs.cu, s, y, 0.1, gains.K, err)
+        kern.merit_terms(c, y, ocp.n_box)
+        kern.trial_terms(s, y, s.copy(), y.copy(), c, 0.01, ocp.n_box)
+        lo, hi = ocp.input_bounds()
+        kern.into_box(U.copy(), np.asarray(lo, float), np.asarray(hi, float))
+        kern.all_finite(X)
+        opt = ctrl.settings.solver_options
+        kern.start_duals(c, _NO_ROWS, _NO_ROWS, ocp.n_box, opt.y0, 0.1, opt.s0, opt.central_start,
+                         np.empty((N, nc)), np.empty((N, nc)))
+        kern.step_finite(dV, gains.k, gains.ks, gains.ky)
+        _shift_iterate(U, s, y, gains.K.reshape(N, -1), 0, 0.1)
+        _plan_ok(U, X, float(params.u_min), float(params.u_max))
+        _usable_state(x0)
         return
     gains = tuple(np.zeros(shape) for shape in ((N, 4), (N, 4, 12), (N, nc), (N, nc, 12), (N, nc), (N, nc, 12)))
     k.forward(X, U, s, y, gains, 1.0)
