@@ -135,6 +135,11 @@ class TimedModel:
     def forward(self, *a):
         return self._timed("forward", self._m.forward, *a)[0]
 
+    def optimality(self, *a):  # the optional cheap optimality test (E7 without derivatives), in "kkt"
+        out, dt = self._timed("kkt", self._m.optimality, *a)
+        self._timer.last_pass = dt  # a converged solve's last check may be this call alone
+        return out
+
     def cost(self, X, U):
         return self._timed("ls_cost", self._m.cost, X, U)[0] if self._in_ls else self._m.cost(X, U)
 

@@ -631,6 +631,144 @@ def test_b4_warm_started_mpc_loop(name):
         assert min_dist >= -3e-3, f"closed loop entered the sphere by {-min_dist * 1e3:.2f} mm"
 
 
+# ---------------------------------------------------------------- the cheap optimality test
+def _optimality_cases():
+    """(label, ocp, guess): B1, B2, B2-cross (infeasible start), B4-obs-seg (midpoint rows), B2 with
+    segment rows, a cylinder and a sphere on midpoint rows with a relaxation, B1 with q_ref."""
+    from benchmarks.problems import initial_guess
+
+    out = [(name, problem(name).ocp(), initial_guess(problem(name))) for name in ("B1", "B2", "B2-cross", "B4-obs-seg")]
+    out[2] = ("B2-cross", problem("B2-cross").ocp(), crossing_guess())
+    hover = problem("B2").ocp().hover_guess()
+    out.append(("segment", problem("B2").ocp(intersample=True, intersample_method="segment"), hover))
+    cyl = ObstacleConstraint("cylinder", (0.6, 0.1, 0.0), 0.15)
+    out.append(("midpoint+cylinder", problem("B2").ocp(intersample=True, obstacles=(SPHERE, cyl)), hover))
+    q_ref = np.array([np.cos(0.3), 0.0, np.sin(0.1), np.sin(0.3)])
+    out.append(("q_ref", _b1(q_ref=q_ref / np.linalg.norm(q_ref)), hover))
+    return out
+
+
+@pytest.mark.parametrize("case", range(7))
+def test_optimality_equals_kkt_residual_of_the_linearisation(case):
+    """``QuadrotorOcp.optimality`` (E7 through the RK4 step's vector-Jacobian products) equals
+    ``derivatives`` + ``kkt_residual`` to round-off: random perturbed inputs, duals, slacks, mu and
+    gains (and none), with one stage's obstacle duals made dominant so that the max |Qu| is set by
+    an obstacle row's terms pushed through the dynamics."""
+    name, ocp, U0 = _optimality_cases()[case]
+    rng = np.random.default_rng(31 + case)
+    nb = ocp.n_box
+    for trial in range(8):
+        U = U0 + rng.normal(0.0, 0.3, U0.shape)
+        X = ocp.rollout(U)
+        s = rng.uniform(0.01, 2.0, (ocp.N, ocp.nc))
+        y = rng.uniform(0.01, 2.0, (ocp.N, ocp.nc))
+        y[:, :nb] = -ocp.constraints(X, U)[:, :nb] if trial % 2 else y[:, :nb]  # box rows on / off c + y = 0
+        if ocp.nc > nb and trial >= 4:
+            s[rng.integers(ocp.N), nb:] *= 1e3
+        mu = float(10.0 ** rng.uniform(-6, 0))
+        K = None if trial % 4 == 0 else rng.normal(0.0, 1.0, (ocp.N, 4, 12))
+        d = ocp.derivatives(X, U)
+        err = np.zeros(3)
+        kkt = kern.kkt_residual(d.A, d.B, d.lx, d.lu, d.VxN, d.c, d.cx, d.cu, s, y, mu,
+                                np.empty((0, 0, 0)) if K is None else K, err)
+        kkt2, err2 = ocp.optimality(X, U, s, y, mu, K)
+        np.testing.assert_allclose(err2, err, rtol=1e-12, atol=0, err_msg=f"{name}, trial {trial}")
+        assert kkt2 == max(err2) and abs(kkt2 - kkt) <= 1e-12 * kkt
+
+
+def test_optimality_at_a_converged_iterate_and_non_finite():
+    """At B2's converged iterate the two evaluations agree to 1e-12 absolute (errors ~1e-8 there);
+    a non-finite input makes both NaN."""
+    ocp = problem("B2").ocp()
+    res = IpddpSolver(IpddpOptions(tol=1e-7)).solve(ocp)
+    d = ocp.derivatives(res.X, res.U)
+    err = np.zeros(3)
+    kern.kkt_residual(d.A, d.B, d.lx, d.lu, d.VxN, d.c, d.cx, d.cu, res.s, res.y, res.mu, res.K, err)
+    _, err2 = ocp.optimality(res.X, res.U, res.s, res.y, res.mu, res.K)
+    assert err.max() <= 1e-7
+    np.testing.assert_allclose(err2, err, rtol=0, atol=1e-12)
+    s = res.s.copy()
+    s[3, 8] = np.nan  # the obstacle row
+    assert np.isnan(ocp.optimality(res.X, res.U, s, res.y, res.mu, res.K)[0])
+
+
+class _Counting:
+    """Proxy of an OcpModel counting ``derivatives`` / ``optimality`` calls; ``hide`` removes
+    ``optimality`` (the solver then runs as without the method)."""
+
+    def __init__(self, model, counts, hide=False):
+        self._m, self._counts, self._hide = model, counts, hide
+
+    def __getattr__(self, name):
+        if name == "optimality" and self._hide:
+            raise AttributeError(name)
+        attr = getattr(self._m, name)
+        if name in ("derivatives", "optimality"):
+            def counted(*a):
+                self._counts[name] = self._counts.get(name, 0) + 1
+                return attr(*a)
+            return counted
+        return attr
+
+
+def _assert_same(a, b, info):
+    assert (a.status, a.iterations) == (b.status, b.iterations), info
+    for f in ("X", "U", "s", "y"):
+        np.testing.assert_allclose(getattr(a, f), getattr(b, f), rtol=0, atol=1e-10, err_msg=f"{f}, {info}")
+    assert a.mu == b.mu and abs(a.kkt_error - b.kkt_error) <= 1e-10, info
+
+
+@pytest.mark.parametrize("name", ["B1", "B2", "B2-cross", "B3"])
+def test_cheap_optimality_test_leaves_cold_solves_unchanged(name):
+    """A cold solve with ``optimality`` takes the same iterates, status, iteration count and
+    (to round-off) kkt_error as without it, and linearises fewer times."""
+    ocp = problem(name).ocp()
+    U0 = crossing_guess() if name == "B2-cross" else None
+    runs = []
+    for hide in (False, True):
+        counts = {}
+        res = IpddpSolver(IpddpOptions(tol=1e-7)).solve(_Counting(ocp, counts, hide), U0=U0)
+        runs.append((res, counts))
+    (a, ca), (b, cb) = runs
+    _assert_same(a, b, name)
+    assert a.status == "converged" and ca.get("optimality", 0) >= 1 and "optimality" not in cb
+    assert ca["derivatives"] == cb["derivatives"] - 1  # the final check alone skipped the linearisation
+
+
+@pytest.mark.parametrize("name", ["B4", "B4-obs", "B4-obs-seg"])
+def test_cheap_optimality_test_leaves_warm_mpc_loops_unchanged(name):
+    """The warm-started MPC loops (B4 protocol) with and without ``optimality``: the same statuses
+    and iteration counts at every step and the same plans to 1e-10, with far fewer linearisations."""
+    inst = problem(name)
+    model = QuadrotorModel(QuadrotorParams())
+    solver = IpddpSolver(IpddpOptions(tol=1e-4, max_iter=30))
+    loops = []
+    for hide in (False, True):
+        counts, x, warm, out = {}, inst.x0.copy(), None, []
+        for i in range(MPC_STEPS):
+            ocp = inst.ocp(x)
+            res = solver.solve(_Counting(ocp, counts, hide), warm=warm)
+            out.append(res)
+            for _ in range(MPC_SUBSTEPS):
+                x = model.step(x, res.U[0], MPC_DT / MPC_SUBSTEPS)
+            warm = shifted_warm_start(res, MPC_DT, ocp.dt, mu_floor=1e-4)
+        loops.append((out, counts))
+    (ra, ca), (rb, cb) = loops
+    for i, (a, b) in enumerate(zip(ra, rb)):
+        _assert_same(a, b, f"{name} step {i}")
+    assert ca["derivatives"] <= 0.75 * cb["derivatives"], (ca, cb)
+    assert ca["optimality"] >= 100, ca
+
+
+def test_cheap_optimality_test_not_used_with_final_gains_or_reference():
+    """``final_gains`` (the converged solve's backward pass needs the linearisation) and
+    ``reference`` never call ``optimality``."""
+    for kw in ({"final_gains": True}, {"reference": True}):
+        counts = {}
+        res = IpddpSolver(IpddpOptions(tol=1e-7, **kw)).solve(_Counting(_b1(), counts))
+        assert res.status == "converged" and "optimality" not in counts, kw
+
+
 # ---------------------------------------------------------------- stopping rules
 def test_iteration_cap():
     res = IpddpSolver(IpddpOptions(max_iter=2)).solve(_b1())

@@ -81,6 +81,28 @@ def test_linearize_batch_matches_step_jac():
         np.testing.assert_allclose(B[k], Bk, rtol=1e-12, atol=1e-12, err_msg=f"linearize B at knot {k}")
 
 
+@pytest.mark.parametrize("dt", [1e-3, 0.05])
+def test_step_vjp_equals_transposed_linearisation(dt):
+    """``step_vjp`` (reverse mode through the RK4 stages, no Jacobian formed) gives A^T w and B^T w
+    of ``linearize`` to round-off, on random states, inputs, both disturbances and adjoints w."""
+    from dampc_drake.core.model.quadrotor import linearize, model_arrays, step_vjp
+
+    params = QuadrotorParams()
+    arr = model_arrays(params)
+    rng = np.random.default_rng(2024)
+    for trial in range(40):
+        x, u, d_W = _random_case(rng, params)
+        x[7:] += rng.normal(size=6)  # fast body rates and velocities: every block of F contributes
+        d_B = rng.normal(size=6)
+        w = rng.normal(size=12) * 10.0 ** rng.uniform(-3, 3, 12)
+        A, B = linearize(x[None].copy(), u[None].copy(), d_W, d_B, dt, *arr)
+        ATw, BTw = step_vjp(x, u, d_W, d_B, dt, *arr, w)
+        for name, got, want in (("A^T w", ATw, A[0].T @ w), ("B^T w", BTw, B[0].T @ w)):
+            scale = np.abs(A[0] if name == "A^T w" else B[0]).T @ np.abs(w)  # round-off scale of each entry
+            assert np.all(np.abs(got - want) <= 1e-13 * scale), \
+                f"{name}, trial {trial}, dt={dt}: max error {np.max(np.abs(got - want) / scale):.2e} relative"
+
+
 def test_world_wrench_equals_rotated_body_wrench():
     """d_W and d_B = (R^T f_W, R^T tau_W) give the same dynamics (the NDOB's disturbance coordinates)."""
     from dampc_drake.core.model.lie import quat_to_rot

@@ -416,6 +416,120 @@ def step_jac(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
 
 
 @njit(cache=True)
+def _vjp_workspace(nu):
+    """Scratch of ``_step_vjp_into``: R, tmp34, stage rates K (4x13), stage Jacobians Fs (4x13x13)
+    and Ds (4x13x6) (zeroed once: ``_cont_jac`` writes the same entries every call), stage
+    state, E0, Ep, P, adjoints (bar_x, bar_k, sum bar_k, scratch) (13,)."""
+    return (np.empty((3, 3)), np.empty((3, 4)), np.empty((4, 13)), np.zeros((4, 13, 13)), np.zeros((4, 13, 6)),
+            np.empty(13), np.empty((4, 3)), np.empty((3, 4)), np.empty((3, 4)), np.empty(13), np.empty(13),
+            np.empty(13), np.empty(13), np.empty(13))
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _step_vjp_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, Wv, nv, ATw, BTw, ws):
+    """Reverse-mode vector-Jacobian products of the RK4 step (``_step_into``) in tangent
+    coordinates, without forming A, B: for each of the first ``nv`` rows w of Wv (., 12), the row
+    of ATw (., 12) gets A^T w and the row of BTw (., nu) gets B^T w, with A, B exactly those of
+    ``_step_jac_into`` (equal up to round-off).
+
+    The chain of ``_step_jac_into`` transposed: mu = P^T w (P the 12x13 output map of the
+    normalised quaternion), a_s = (h / 6) (1, 2, 2, 1)_s mu; stage 4 bar_k4 = a_4,
+    bar_x4 = F4^T bar_k4; bar_k3 = a_3 + h bar_x4, bar_x3 = F3^T bar_k3; bar_k2 = a_2 + h/2 bar_x3;
+    bar_k1 = a_1 + h/2 bar_x2; bar_x = mu + sum_s bar_x_s; A^T w = Ein^T bar_x and, f being affine
+    in u with the constant G (``input_matrix``), B^T w = G^T sum_s bar_k_s. The stage Jacobians F_s
+    (``_cont_jac``) are built once and shared by the nv vectors (cost: the four ``_cont_jac``
+    calls, then about 4 x 13 x 13 multiply-adds per vector instead of the 4 products 13x13 by
+    13x16 of the forward Jacobian). A non-finite step writes NaN."""
+    h = dt
+    nu = G.shape[1]
+    R, tmp34, K, Fs, Ds, xs, E0, Ep, P, bx, bk, sk, mu, tv = ws
+    _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, R, K[0], Fs[0], Ds[0], tmp34, False)
+    for i in range(13):
+        xs[i] = x[i] + 0.5 * h * K[0, i]
+    _cont_jac(xs, u, dW, dB, m, g, J, Jinv, Bal, R, K[1], Fs[1], Ds[1], tmp34, False)
+    for i in range(13):
+        xs[i] = x[i] + 0.5 * h * K[1, i]
+    _cont_jac(xs, u, dW, dB, m, g, J, Jinv, Bal, R, K[2], Fs[2], Ds[2], tmp34, False)
+    for i in range(13):
+        xs[i] = x[i] + h * K[2, i]
+    _cont_jac(xs, u, dW, dB, m, g, J, Jinv, Bal, R, K[3], Fs[3], Ds[3], tmp34, False)
+    for i in range(13):  # raw next state (xs reused)
+        xs[i] = x[i] + (h / 6.0) * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
+    nq = np.sqrt(xs[3] ** 2 + xs[4] ** 2 + xs[5] ** 2 + xs[6] ** 2)
+    if not (nq > 0.0 and np.isfinite(nq)):
+        for r in range(nv):
+            for i in range(12):
+                ATw[r, i] = np.nan
+            for i in range(nu):
+                BTw[r, i] = np.nan
+        return
+    for i in range(3, 7):
+        xs[i] /= nq
+    _tangent_into(xs[3:7], E0, Ep)
+    for i in range(3):
+        for j in range(4):
+            acc_ = 0.0
+            for l in range(4):
+                nl = (1.0 if l == j else 0.0) - xs[3 + l] * xs[3 + j]
+                acc_ += Ep[i, l] * nl
+            P[i, j] = acc_ / nq
+    _tangent_into(x[3:7], E0, Ep)  # the input map's quaternion block (E0 at x)
+    coef = (0.5 * h, 0.5 * h, h)  # stage s's state is x + coef[s - 1] k_{s-1}
+    wts = (1.0, 2.0, 2.0, 1.0)
+    for r in range(nv):
+        w = Wv[r]
+        for i in range(3):  # mu = P^T w (13,)
+            mu[i] = w[i]
+        for j in range(4):
+            mu[3 + j] = P[0, j] * w[3] + P[1, j] * w[4] + P[2, j] * w[5]
+        for i in range(6):
+            mu[7 + i] = w[6 + i]
+        for i in range(13):
+            bx[i] = mu[i]
+            sk[i] = 0.0
+            tv[i] = 0.0  # bar_x of the later stage (0 after stage 4)
+        for s in range(3, -1, -1):
+            c = coef[s] if s < 3 else 0.0  # the later stage's state coefficient on this stage's rate
+            a = (h / 6.0) * wts[s]
+            for i in range(13):
+                bk[i] = a * mu[i] + c * tv[i]
+                sk[i] += bk[i]
+            Fsv = Fs[s]
+            for j in range(13):  # tv = F_s^T bar_k_s (row by row: contiguous rows of F_s)
+                tv[j] = 0.0
+            for i in range(13):
+                bi = bk[i]
+                for j in range(13):
+                    tv[j] += Fsv[i, j] * bi
+            for i in range(13):
+                bx[i] += tv[i]
+        for i in range(3):  # A^T w = Ein^T bar_x
+            ATw[r, i] = bx[i]
+        for j in range(3):
+            ATw[r, 3 + j] = E0[0, j] * bx[3] + E0[1, j] * bx[4] + E0[2, j] * bx[5] + E0[3, j] * bx[6]
+        for i in range(6):
+            ATw[r, 6 + i] = bx[7 + i]
+        for j in range(nu):  # B^T w = G^T sum_s bar_k_s
+            acc = 0.0
+            for i in range(13):
+                acc += G[i, j] * sk[i]
+            BTw[r, j] = acc
+
+
+@njit(cache=True)
+def step_vjp(x, u, dW, dB, dt, m, g, J, Jinv, Bal, w):
+    """(A^T w (12,), B^T w (nu,)) of ``step`` in tangent coordinates (``_step_vjp_into``), w (12,)."""
+    nu = Bal.shape[1]
+    ATw = np.empty((1, 12))
+    BTw = np.empty((1, nu))
+    Wv = np.empty((1, 12))
+    Wv[0] = w
+    _step_vjp_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, input_matrix(m, Jinv, Bal), Wv, 1, ATw, BTw,
+                   _vjp_workspace(nu))
+    return ATw[0], BTw[0]
+
+
+@njit(cache=True)
 def rollout(x0, U, dW, dB, dt, m, g, J, Jinv, Bal):
     N = U.shape[0]
     X = np.empty((N + 1, 13))

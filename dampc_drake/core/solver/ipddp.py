@@ -54,6 +54,20 @@ filter is reset *and seeded with the current iterate*: an empty filter admits sp
 cddp-cpp PR 174), the error is re-evaluated with the new mu (E7 costs a few percent of a backward
 pass) and the rule repeats on the same linearisation; then one backward pass runs with the final mu.
 
+Cheap optimality test. A model may provide the optional ``OcpModel.optimality(X, U, s, y, mu, K)``:
+E7 of the iterate without its linearisation (the quadrotor's computes the products A_k^T v,
+B_k^T v by reverse-mode differentiation of the RK4 step, ``core.model.quadrotor._step_vjp_into``,
+at about half the cost of ``derivatives``). The solver calls it instead of ``derivatives`` +
+``kkt_residual`` for the check right after a full step (alpha = 1) from an iterate whose error was
+at most ``_CHEAP_TEST_KKT`` (100) x tol, the case in which the check usually passes (B4 / B4-obs
+of ``benchmarks/phases.py``, a cold solve and 200 warm steps: 91 % / 75 % of those checks passed,
+against 81 % / 49 % of the checks after every accepted step; after a shortened step none did). When it passes (after
+the barrier updates, evaluated the same way) the solve stops without linearising; when it fails,
+``derivatives`` and E7 run as before, from the barrier parameter reached. The decisions are those
+of the full test up to round-off (the two agree to about 1e-15 relative, ``tests/test_ipddp.py``),
+so the iterates are unchanged; not with ``final_gains`` (the converged solve then linearises for
+its backward pass anyway) or ``reference``.
+
 Regularisation: ``Q̂uu + rho I`` (additive, so it does not vanish when ``Quu`` is singular,
 unlike the reference MATLAB code's scaling); rho grows by 10x on a failed Cholesky or a failed
 line search and shrinks by 10x after a success; at ``rho_max`` the solve stops with status
@@ -61,7 +75,8 @@ line search and shrinks by 10x after a success; at ``rho_max`` the solve stops w
 
 Structure. The solver depends only on ``core.solver.ocp_model.OcpModel`` (no type dispatch). One
 iteration of ``IpddpSolver.solve`` is: ``model.derivatives`` -> ``_kkt_error`` (E7; stop if
-converged) -> ``_barrier_update`` (repeated while the error allows, stop if converged) ->
+converged; or first the cheap ``model.optimality``, below) -> ``_barrier_updates`` (repeated while
+the error allows, stop if converged) ->
 ``_backward_regularised`` (E1-E5 with the rho loop) -> ``_line_search`` (E6 with
 fraction-to-boundary and ``_filter_accepts``) -> ``_accept`` or ``_reject``. An
 optional ``callback(IterationInfo)`` is called once per iteration (``verbose`` prints it).
@@ -96,6 +111,7 @@ from .ocp_model import Gains, OcpModel, forward_reference
 STATUSES = ("converged", "iteration_cap", "time_cap", "failed")
 _NO_GAINS = np.empty((0, 0, 0))  # kkt_residual without gains: the open-loop parametrisation
 _NO_ROWS = np.empty((0, 0))  # start_duals without a warm start's slacks / duals
+_CHEAP_TEST_KKT = 100.0  # the cheap optimality test follows full steps from kkt <= this x tol (docstring)
 
 
 @dataclass(frozen=True)
@@ -276,6 +292,22 @@ class IpddpSolver:
             return max(tol / 10.0, min(0.2 * mu, mu ** 1.2))
         return None
 
+    def _barrier_updates(self, model, it: _Iterate, kkt: float, err, evaluate):
+        """The convergence test ``max(kkt, mu) <= tol`` and, while it fails and ``_barrier_update``
+        applies, the barrier update (filter reset and seeded with the iterate) and the error
+        re-evaluated by ``evaluate(mu) -> (kkt, err)`` at the new mu. Returns (kkt, err, done)."""
+        tol = self.options.tol
+        done = max(kkt, it.mu) <= tol
+        while not done and math.isfinite(kkt):
+            mu_new = self._barrier_update(it.mu, kkt, model.nc)
+            if mu_new is None:
+                break
+            it.mu = mu_new
+            it.filt = [self._merit(model, it.J, it.c, it.y, it.mu)]
+            kkt, err = evaluate(it.mu)
+            done = max(kkt, it.mu) <= tol
+        return kkt, err, done
+
     @staticmethod
     def _merit(model, J, c, y, mu):
         """(phi, theta): barrier cost J - mu sum log y and primal infeasibility sum |c + y| over the
@@ -433,23 +465,26 @@ class IpddpSolver:
         K = getattr(warm, "K", None)  # gains of the optimality test (E7): the warm start's, then the last backward pass's
         if K is not None and K.shape != (model.N, model.nu, model.ndx):
             K = None
+        # the model's optimality error without the linearisation (optional ``OcpModel.optimality``),
+        # tried first right after an accepted step (module docstring, "Cheap optimality test")
+        optimality = None if (opt.reference or opt.final_gains) else getattr(model, "optimality", None)
+        cheap = False
         while n_iter < opt.max_iter:
             if opt.time_budget_s is not None and time.perf_counter() - t_start > opt.time_budget_s:
                 status = "time_cap"
                 break
             n_iter += 1
-            derivs = model.derivatives(it.X, it.U)
-            # optimality error from the linearisation (E7); barrier updates on the same derivatives
-            kkt, err = self._kkt_error(derivs, it.s, it.y, it.mu, K)
-            done = max(kkt, it.mu) <= opt.tol
-            while not done and math.isfinite(kkt):
-                mu_new = self._barrier_update(it.mu, kkt, nc)
-                if mu_new is None:
-                    break
-                it.mu = mu_new
-                it.filt = [self._merit(model, it.J, it.c, it.y, it.mu)]
+            done = False
+            if cheap:
+                kkt, err = optimality(it.X, it.U, it.s, it.y, it.mu, K)
+                kkt, err, done = self._barrier_updates(model, it, kkt, err,
+                                                       lambda mu: optimality(it.X, it.U, it.s, it.y, mu, K))
+            if not done:
+                derivs = model.derivatives(it.X, it.U)
+                # optimality error from the linearisation (E7); barrier updates on the same derivatives
                 kkt, err = self._kkt_error(derivs, it.s, it.y, it.mu, K)
-                done = max(kkt, it.mu) <= opt.tol
+                kkt, err, done = self._barrier_updates(model, it, kkt, err,
+                                                       lambda mu: self._kkt_error(derivs, it.s, it.y, mu, K))
             # non-finite barrier or residual: stop (an infinite cost makes mu = |J| / (N nc) infinite,
             # and mu = min(0.2 mu, mu^1.2) would never decrease)
             if not (math.isfinite(it.mu) and math.isfinite(kkt)):
@@ -474,6 +509,9 @@ class IpddpSolver:
             if self.callback is not None:
                 self.callback(IterationInfo(n_iter, float(J_before), float(it.mu), kkt, tuple(float(e) for e in err),
                                             alpha, rho_used, accepted))
+            # the next check tries the cheap test only after a full step from an iterate already near
+            # the tolerance (module docstring, "Cheap optimality test")
+            cheap = optimality is not None and accepted and alpha == 1.0 and kkt <= _CHEAP_TEST_KKT * opt.tol
             if accepted:
                 self._accept(model, it, trial)
             else:

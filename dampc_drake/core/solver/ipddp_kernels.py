@@ -12,7 +12,7 @@ from numba import njit
 
 from ..model.lie import quat_conj, quat_log, quat_mul
 from ..model.params import FASTMATH
-from ..model.quadrotor import _step_into
+from ..model.quadrotor import _step_into, _step_vjp_into, _vjp_workspace, input_matrix
 
 
 @njit(cache=True)
@@ -535,6 +535,165 @@ def quad_cost_derivs(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, lxx, luu, lux, Vx
             for i in range(4):
                 lu[k, i] = sc * W[4, i] * (U[k, i] - u_ref[k, i])
                 luu[k, i, i] = sc * W[4, i]
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def quad_cost_grad(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN):
+    """The gradients lx (N, 12), lu (N, 4), VxN (12,) of ``quad_cost_derivs`` alone (same
+    formulas, no Gauss-Newton Hessians): what the optimality error (E7) needs."""
+    N = U.shape[0]
+    lx[:, :] = 0.0
+    VxN[:] = 0.0
+    Jm = np.empty((3, 6))
+    R = np.empty((3, 3))
+    rv = np.empty(3)
+    for k in range(N + 1):
+        x = X[k]
+        qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+        R[0, 0] = 1 - 2 * (qy * qy + qz * qz); R[0, 1] = 2 * (qx * qy - qw * qz); R[0, 2] = 2 * (qx * qz + qw * qy)
+        R[1, 0] = 2 * (qx * qy + qw * qz); R[1, 1] = 1 - 2 * (qx * qx + qz * qz); R[1, 2] = 2 * (qy * qz - qw * qx)
+        R[2, 0] = 2 * (qx * qz - qw * qy); R[2, 1] = 2 * (qy * qz + qw * qx); R[2, 2] = 1 - 2 * (qx * qx + qy * qy)
+        v = x[7:10]
+        for i in range(3):
+            rv[i] = R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2]
+        for i in range(3):
+            Jm[i, 0] = -(R[i, 1] * v[2] - R[i, 2] * v[1])
+            Jm[i, 1] = -(R[i, 2] * v[0] - R[i, 0] * v[2])
+            Jm[i, 2] = -(R[i, 0] * v[1] - R[i, 1] * v[0])
+            for j in range(3):
+                Jm[i, 3 + j] = R[i, j]
+        if k < N:
+            sc = 2.0 * dt
+            Wp = W[0]
+            Wv = W[1]
+            gx = lx[k]
+        else:
+            sc = 2.0
+            Wp = W[5]
+            Wv = W[6]
+            gx = VxN
+        for i in range(3):
+            gx[i] += sc * Wp[i] * (x[i] - p_ref[k, i])
+        for i in range(3):
+            ri = rv[i] - v_ref[k, i]
+            for a in range(6):
+                gx[3 + a] += sc * Wv[i] * Jm[i, a] * ri
+        if k < N:
+            att = quat_log(x[3:7])
+            for i in range(3):
+                gx[9 + i] += sc * W[2, i] * x[10 + i]
+                gx[3 + i] += sc * W[3, i] * att[i]
+            for i in range(4):
+                lu[k, i] = sc * W[4, i] * (U[k, i] - u_ref[k, i])
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def quad_kkt_residual(X, U, lx, lu, VxN, obs, relax, chord, umin, umax, dW, dB, dt, m, g, J, Jinv, Bal,
+                      s, y, mu, K, err):
+    """``kkt_residual`` (E7 of ``core.solver.ipddp``) of the quadrotor problem without its
+    linearisation: the products A_k^T v and B_k^T v it needs come from the reverse-mode
+    ``core.model.quadrotor._step_vjp_into`` (A_k, B_k never formed), the constraint rows from their
+    structure in ``quad_constraints``.
+
+    Box rows: cu = +-I, cx = 0. Obstacle row of kind 0 / 1 / 2 (``_row_offset``): with h = -d / |d|
+    and lam its segment parameter, cx = lam h^T A_k[0:3] + (1 - lam) h^T [I 0] and
+    cu = lam h^T B_k[0:3], so that every cx^T a + cu^T b term of E7 is pushed through the dynamics
+    with lam_{k+1}: v1 = lam_{k+1} + sum_q (s_q + w_q) lam_q h_q (on the position rows) gives
+    A^T v1 (Q̂x) and B^T v1 (Q̂u); the reported Qu (cu^T s, not cu^T (s + w)) subtracts B^T vd,
+    vd = sum_q w_q lam_q h_q. Same arguments as ``kkt_residual`` otherwise (lx, lu, VxN the cost
+    gradients, e.g. ``quad_cost_grad``), same err (3,) and return value up to round-off."""
+    N, nu = U.shape
+    nc = s.shape[1]
+    nob = obs.shape[0]
+    nrow = 2 if chord == 2 else 1
+    fb = K.shape[0] == N
+    G = input_matrix(m, Jinv, Bal)
+    ws = _vjp_workspace(nu)
+    lam = VxN.copy()
+    nxt = np.empty(12)
+    Wv = np.zeros((2, 12))
+    ATw = np.empty((2, 12))
+    BTw = np.empty((2, nu))
+    cv = np.empty(nc)
+    wq = np.empty(nc)
+    Qu = np.empty(nu)
+    Qh = np.empty(nu)
+    e_u = 0.0
+    e_r = 0.0
+    e_p = 0.0
+    for t in range(N - 1, -1, -1):
+        _stage_values(X[t], X[t + 1], U[t], obs, relax[t], chord, umin, umax, cv)
+        for q in range(nc):
+            sq = s[t, q]
+            yq = y[t, q]
+            rq = sq * yq - mu
+            pq = cv[q] + yq
+            if abs(rq) > e_r:
+                e_r = abs(rq)
+            elif not np.isfinite(rq):
+                e_r = np.nan
+            if abs(pq) > e_p:
+                e_p = abs(pq)
+            elif not np.isfinite(pq):
+                e_p = np.nan
+            wq[q] = (sq * pq - rq) / yq
+        for i in range(12):
+            Wv[0, i] = lam[i]
+            Wv[1, i] = 0.0
+            nxt[i] = lx[t, i]
+        for r in range(nrow):  # obstacle rows: their gradient in p_{k+1} (and p_k) times s + w
+            kind = (1 if chord == 1 else 0) if r == 0 else 2
+            for j in range(nob):
+                q = 2 * nu + r * nob + j
+                d0, d1, d2, n, lm = _row_offset(X[t], X[t + 1], obs[j], kind)
+                n = max(n, 1e-12)
+                h0 = -d0 / n
+                h1 = -d1 / n
+                h2 = -d2 / n
+                a = s[t, q] + wq[q]
+                Wv[0, 0] += a * lm * h0
+                Wv[0, 1] += a * lm * h1
+                Wv[0, 2] += a * lm * h2
+                b = wq[q] * lm
+                Wv[1, 0] += b * h0
+                Wv[1, 1] += b * h1
+                Wv[1, 2] += b * h2
+                if lm < 1.0:
+                    nxt[0] += a * (1.0 - lm) * h0
+                    nxt[1] += a * (1.0 - lm) * h1
+                    nxt[2] += a * (1.0 - lm) * h2
+        _step_vjp_into(X[t], U[t], dW, dB, dt, m, g, J, Jinv, Bal, G, Wv, 2 if nob else 1, ATw, BTw, ws)
+        for i in range(nu):
+            Qh[i] = lu[t, i] + BTw[0, i]
+            Qu[i] = Qh[i] - BTw[1, i] if nob else Qh[i]
+        if nc >= 2 * nu:  # the box rows: cu = +I (rows 0..nu-1), -I (rows nu..2nu-1)
+            for i in range(nu):
+                sp = s[t, i]
+                sm = s[t, nu + i]
+                Qu[i] += sp - sm
+                Qh[i] += (sp + wq[i]) - (sm + wq[nu + i])
+        for i in range(12):
+            nxt[i] += ATw[0, i]
+        for i in range(nu):  # Qu: the reported stationarity residual
+            if abs(Qu[i]) > e_u:
+                e_u = abs(Qu[i])
+            elif not np.isfinite(Qu[i]):
+                e_u = np.nan
+        if np.isnan(e_u) or np.isnan(e_r) or np.isnan(e_p):
+            break
+        if fb:
+            for a in range(nu):
+                qa = Qh[a]
+                for i in range(12):
+                    nxt[i] += K[t, a, i] * qa
+        for i in range(12):
+            lam[i] = nxt[i]
+    err[0] = e_u
+    err[1] = e_r
+    err[2] = e_p
+    if np.isnan(e_u) or np.isnan(e_r) or np.isnan(e_p):
+        return np.nan
+    return max(e_u, max(e_r, e_p))
 
 
 @njit(cache=True, fastmath=FASTMATH)

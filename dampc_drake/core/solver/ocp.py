@@ -492,6 +492,11 @@ class QuadrotorOcp:
     def derivatives(self, X, U):
         return self._kernels().derivatives(X, U)
 
+    def optimality(self, X, U, s, y, mu, K):
+        """The optional ``OcpModel.optimality`` (E7 of ``core.solver.ipddp`` without the
+        linearisation; ``core.solver.quadrotor_eval.QuadrotorKernels.optimality``)."""
+        return self._kernels().optimality(X, U, s, y, mu, K)
+
     def forward(self, X, U, s, y, gains, alpha):
         return self._kernels().forward(X, U, s, y, gains, alpha)
 

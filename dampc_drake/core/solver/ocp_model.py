@@ -115,6 +115,19 @@ class OcpModel(Protocol):
         """
 
 
+# -- optional (the solver looks it up with ``getattr``; models without it behave as before)
+#
+#     def optimality(self, X, U, s, y, mu, K) -> tuple[float, np.ndarray]:
+#         """(kkt, err (3,)): the optimality error E7 of ``core.solver.ipddp`` of the iterate
+#         (X, U, s (N, nc), y (N, nc)) at barrier mu with gains K (N, nu, ndx) or None (K = 0),
+#         equal up to round-off to ``ipddp_kernels.kkt_residual`` on ``derivatives(X, U)`` but
+#         cheaper (no linearisation). The solver tries it for the check after a full step
+#         ("Cheap optimality test" in ``core.solver.ipddp``). Implemented by
+#         ``core.solver.ocp.QuadrotorOcp`` (``core.solver.quadrotor_eval.QuadrotorKernels.optimality``)."""
+#
+# It is not a Protocol member: ``isinstance(model, OcpModel)`` must keep holding for models without it.
+
+
 def forward_reference(model: OcpModel, X, U, s, y, gains, alpha: float):
     """Readable forward pass (E6 of ``core.solver.ipddp``) through the Protocol's ``step`` and
     ``difference`` (the reference solver path, ``IpddpOptions.reference``). Same contract as

@@ -83,6 +83,22 @@ def attitude_ref_derivs(X, q_ref, watt, dt, lx, lxx):
                 lxx[k, 3 + a, 3 + b] += 2.0 * dt * h
 
 
+@njit(cache=True)
+def attitude_ref_grad(X, q_ref, watt, dt, lx):
+    """The gradient part of ``attitude_ref_derivs`` alone (added to lx)."""
+    for k in range(X.shape[0] - 1):
+        att = quat_log(quat_mul(quat_conj(q_ref[k]), X[k, 3:7]))
+        Jri = so3_left_jacobian_inv(att).T  # Jr^-1(att)
+        for a in range(3):
+            g = 0.0
+            for i in range(3):
+                g += Jri[i, a] * watt[i] * att[i]
+            lx[k, 3 + a] += 2.0 * dt * g
+
+
+_NO_GAINS = np.empty((0, 0, 0))
+
+
 class QuadrotorKernels:
     """Packed data and scratch buffers of one ``QuadrotorOcp`` (shapes: ``core.solver.ocp_model``)."""
 
@@ -105,7 +121,8 @@ class QuadrotorKernels:
         self.buf = dict(
             lx=np.empty((N, 12)), lu=np.empty((N, 4)), lxx=np.empty((N, 12, 12)), luu=np.empty((N, 4, 4)),
             lux=np.empty((N, 4, 12)), VxN=np.empty(12), VxxN=np.empty((12, 12)),
-            c=np.empty((N, nc)), cx=np.empty((N, nc, 12)), cu=np.empty((N, nc, 4)))
+            c=np.empty((N, nc)), cx=np.empty((N, nc, 12)), cu=np.empty((N, nc, 4)),
+            gx=np.empty((N, 12)), gu=np.empty((N, 4)), gN=np.empty(12))  # optimality's own (derivatives' stay valid)
 
     def step(self, x, u):
         o = self.ocp
@@ -144,6 +161,22 @@ class QuadrotorKernels:
                               b["c"], b["cx"], b["cu"], True)
         return Derivatives(A, B, b["lx"], b["lu"], b["lxx"], b["luu"], b["lux"], b["VxN"], b["VxxN"],
                            b["c"], b["cx"], b["cu"])
+
+    def optimality(self, X, U, s, y, mu, K):
+        """Optimality error (E7 of ``core.solver.ipddp``) of the iterate (X, U, s, y) at barrier mu
+        with the gains K (N, 4, 12) (None: K = 0), without the Jacobians: returns (kkt, err (3,)),
+        equal up to round-off to ``ipddp_kernels.kkt_residual`` on ``derivatives(X, U)`` (cost
+        gradients by ``quad_cost_grad`` / ``attitude_ref_grad``, the dynamics' transposed
+        products by ``ipddp_kernels.quad_kkt_residual``)."""
+        o, b = self.ocp, self.buf
+        kern.quad_cost_grad(X, U, o.p_ref, o.v_ref, o.u_ref, self.W, o.dt, b["gx"], b["gu"], b["gN"])
+        if self.q_ref is not None:
+            attitude_ref_grad(X, self.q_ref, self.watt, o.dt, b["gx"])
+        err = np.zeros(3)
+        kkt = kern.quad_kkt_residual(X, U, b["gx"], b["gu"], b["gN"], self.obs, self.relax, self.chord, self.umin,
+                                     self.umax, o.d_W, self.dB, o.dt, *self.arr, s, y, float(mu),
+                                     _NO_GAINS if K is None else K, err)
+        return kkt, err
 
     def forward(self, X, U, s, y, gains, alpha):
         o = self.ocp
