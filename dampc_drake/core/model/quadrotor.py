@@ -199,40 +199,17 @@ def _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd, F, D, tmp34, zero):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _cont_vjp(x, gk, dW, m, g, J, Jinv, T, out):
-    """out (13,) = F^T gk, F = d x_dot / dx (13x13) of ``_cont_jac`` at x, without forming F: its
-    blocks transposed one by one (the 3x4 quaternion blocks d(R v)/dq through ``_write_dRv`` into
-    the scratch T (3x4), the rest written out). gk (13,): the adjoint of x_dot. F does not depend on
-    u or d_B (eq. 46 is affine in both)."""
+def _cont_vjp(x, Gk, nv, dW, m, g, J, Jinv, T, Out):
+    """Out[r] (13,) = F^T Gk[r] for r < nv, F = d x_dot / dx (13x13) of ``_cont_jac`` at x, without
+    forming F: its blocks transposed one by one (the three 3x4 quaternion blocks d(R v)/dq of
+    ``_write_dRv`` into the scratch T (3, 3, 4), built once for the nv adjoints, the rest written
+    out). Gk[r]: an adjoint of x_dot. F does not depend on u or d_B (eq. 46 is affine in both)."""
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
     vx, vy, vz = x[7], x[8], x[9]
     wx, wy, wz = x[10], x[11], x[12]
-    g0, g1, g2 = gk[0], gk[1], gk[2]
-    g3, g4, g5, g6 = gk[3], gk[4], gk[5], gk[6]
-    g7, g8, g9 = gk[7], gk[8], gk[9]
-    # h = Jinv^T gk[10:13]: the adjoint of the torque balance
-    h0 = Jinv[0, 0] * gk[10] + Jinv[1, 0] * gk[11] + Jinv[2, 0] * gk[12]
-    h1 = Jinv[0, 1] * gk[10] + Jinv[1, 1] * gk[11] + Jinv[2, 1] * gk[12]
-    h2 = Jinv[0, 2] * gk[10] + Jinv[1, 2] * gk[11] + Jinv[2, 2] * gk[12]
-    out[0] = 0.0
-    out[1] = 0.0
-    out[2] = 0.0
-    # quaternion columns 3..6: quaternion kinematics, then d(R v)/dq (p_dot), d(R^T f)/dq / m (v_dot),
-    # d(R^T tau_W)/dq (w_dot, through h)
-    out[3] = 0.5 * (wx * g4 + wy * g5 + wz * g6)
-    out[4] = 0.5 * (-wx * g3 - wz * g5 + wy * g6)
-    out[5] = 0.5 * (-wy * g3 + wz * g4 - wx * g6)
-    out[6] = 0.5 * (-wz * g3 - wy * g4 + wx * g5)
-    _write_dRv(T, 0, 0, qw, qx, qy, qz, vx, vy, vz, False, 1.0)
-    for j in range(4):
-        out[3 + j] += T[0, j] * g0 + T[1, j] * g1 + T[2, j] * g2
-    _write_dRv(T, 0, 0, qw, qx, qy, qz, dW[0], dW[1], dW[2] - m * g, True, 1.0 / m)
-    for j in range(4):
-        out[3 + j] += T[0, j] * g7 + T[1, j] * g8 + T[2, j] * g9
-    _write_dRv(T, 0, 0, qw, qx, qy, qz, dW[3], dW[4], dW[5], True, 1.0)
-    for j in range(4):
-        out[3 + j] += T[0, j] * h0 + T[1, j] * h1 + T[2, j] * h2
-    # velocity columns 7..9: R^T gk[0:3] (p_dot) and -[w]x transposed (v_dot)
+    _write_dRv(T[0], 0, 0, qw, qx, qy, qz, vx, vy, vz, False, 1.0)  # p_dot = R v
+    _write_dRv(T[1], 0, 0, qw, qx, qy, qz, dW[0], dW[1], dW[2] - m * g, True, 1.0 / m)  # v_dot: R^T f / m
+    _write_dRv(T[2], 0, 0, qw, qx, qy, qz, dW[3], dW[4], dW[5], True, 1.0)  # w_dot: R^T tau_W
     r00 = 1 - 2 * (qy * qy + qz * qz)
     r01 = 2 * (qx * qy - qw * qz)
     r02 = 2 * (qx * qz + qw * qy)
@@ -242,24 +219,47 @@ def _cont_vjp(x, gk, dW, m, g, J, Jinv, T, out):
     r20 = 2 * (qx * qz - qw * qy)
     r21 = 2 * (qy * qz + qw * qx)
     r22 = 1 - 2 * (qx * qx + qy * qy)
-    out[7] = r00 * g0 + r10 * g1 + r20 * g2 - wz * g8 + wy * g9
-    out[8] = r01 * g0 + r11 * g1 + r21 * g2 + wz * g7 - wx * g9
-    out[9] = r02 * g0 + r12 * g1 + r22 * g2 - wy * g7 + wx * g8
-    # body-rate columns 10..12: quaternion kinematics, -(w x v) (v_dot), ([Jw]x - [w]x J) (w_dot, through h)
-    out[10] = 0.5 * (-qx * g3 + qw * g4 + qz * g5 - qy * g6) + vz * g8 - vy * g9
-    out[11] = 0.5 * (-qy * g3 - qz * g4 + qw * g5 + qx * g6) - vz * g7 + vx * g9
-    out[12] = 0.5 * (-qz * g3 + qy * g4 - qx * g5 + qw * g6) + vy * g7 - vx * g8
     jw0 = J[0, 0] * wx + J[0, 1] * wy + J[0, 2] * wz
     jw1 = J[1, 0] * wx + J[1, 1] * wy + J[1, 2] * wz
     jw2 = J[2, 0] * wx + J[2, 1] * wy + J[2, 2] * wz
-    for j in range(3):  # M = [Jw]x - [w]x J, column j, as in _cont_jac
-        m0 = -(wy * J[2, j] - wz * J[1, j])
-        m1 = -(wz * J[0, j] - wx * J[2, j])
-        m2 = -(wx * J[1, j] - wy * J[0, j])
-        out[10 + j] += m0 * h0 + m1 * h1 + m2 * h2
-    out[10] += jw2 * h1 - jw1 * h2
-    out[11] += -jw2 * h0 + jw0 * h2
-    out[12] += jw1 * h0 - jw0 * h1
+    for r in range(nv):
+        gk = Gk[r]
+        out = Out[r]
+        g0, g1, g2 = gk[0], gk[1], gk[2]
+        g3, g4, g5, g6 = gk[3], gk[4], gk[5], gk[6]
+        g7, g8, g9 = gk[7], gk[8], gk[9]
+        # h = Jinv^T gk[10:13]: the adjoint of the torque balance
+        h0 = Jinv[0, 0] * gk[10] + Jinv[1, 0] * gk[11] + Jinv[2, 0] * gk[12]
+        h1 = Jinv[0, 1] * gk[10] + Jinv[1, 1] * gk[11] + Jinv[2, 1] * gk[12]
+        h2 = Jinv[0, 2] * gk[10] + Jinv[1, 2] * gk[11] + Jinv[2, 2] * gk[12]
+        out[0] = 0.0
+        out[1] = 0.0
+        out[2] = 0.0
+        # quaternion columns 3..6: quaternion kinematics, then the three d(R v)/dq blocks
+        out[3] = 0.5 * (wx * g4 + wy * g5 + wz * g6)
+        out[4] = 0.5 * (-wx * g3 - wz * g5 + wy * g6)
+        out[5] = 0.5 * (-wy * g3 + wz * g4 - wx * g6)
+        out[6] = 0.5 * (-wz * g3 - wy * g4 + wx * g5)
+        for j in range(4):
+            out[3 + j] += (T[0, 0, j] * g0 + T[0, 1, j] * g1 + T[0, 2, j] * g2
+                           + T[1, 0, j] * g7 + T[1, 1, j] * g8 + T[1, 2, j] * g9
+                           + T[2, 0, j] * h0 + T[2, 1, j] * h1 + T[2, 2, j] * h2)
+        # velocity columns 7..9: R^T gk[0:3] (p_dot) and -[w]x transposed (v_dot)
+        out[7] = r00 * g0 + r10 * g1 + r20 * g2 - wz * g8 + wy * g9
+        out[8] = r01 * g0 + r11 * g1 + r21 * g2 + wz * g7 - wx * g9
+        out[9] = r02 * g0 + r12 * g1 + r22 * g2 - wy * g7 + wx * g8
+        # body-rate columns 10..12: quaternion kinematics, -(w x v) (v_dot), ([Jw]x - [w]x J) (w_dot, through h)
+        out[10] = 0.5 * (-qx * g3 + qw * g4 + qz * g5 - qy * g6) + vz * g8 - vy * g9
+        out[11] = 0.5 * (-qy * g3 - qz * g4 + qw * g5 + qx * g6) - vz * g7 + vx * g9
+        out[12] = 0.5 * (-qz * g3 + qy * g4 - qx * g5 + qw * g6) + vy * g7 - vx * g8
+        for j in range(3):  # M = [Jw]x - [w]x J, column j, as in _cont_jac
+            m0 = -(wy * J[2, j] - wz * J[1, j])
+            m1 = -(wz * J[0, j] - wx * J[2, j])
+            m2 = -(wx * J[1, j] - wy * J[0, j])
+            out[10 + j] += m0 * h0 + m1 * h1 + m2 * h2
+        out[10] += jw2 * h1 - jw1 * h2
+        out[11] += -jw2 * h0 + jw0 * h2
+        out[12] += jw1 * h0 - jw0 * h1
 
 
 @njit(cache=True)
@@ -480,12 +480,12 @@ def step_jac(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
 
 
 @njit(cache=True)
-def _vjp_workspace(nu):
-    """Scratch of ``_step_vjp_into``: T (3x4), stage rates K (4x13), stage states Xs (4x13), next
-    state, E0, Ep, P, adjoints (bar_x, bar_k, sum bar_k, mu, F^T bar_k) (13,)."""
-    return (np.empty((3, 4)), np.empty((4, 13)), np.empty((4, 13)), np.empty(13), np.empty((4, 3)),
-            np.empty((3, 4)), np.empty((3, 4)), np.empty(13), np.empty(13), np.empty(13), np.empty(13),
-            np.empty(13))
+def _vjp_workspace(nu, nv):
+    """Scratch of ``_step_vjp_into`` for up to nv vectors: T (3, 3, 4), stage rates K (4x13), stage
+    states Xs (4x13), next state, E0, Ep, P, adjoints bar_x, bar_k, sum bar_k, mu, F^T bar_k (nv, 13)."""
+    return (np.empty((3, 3, 4)), np.empty((4, 13)), np.empty((4, 13)), np.empty(13), np.empty((4, 3)),
+            np.empty((3, 4)), np.empty((3, 4)), np.empty((nv, 13)), np.empty((nv, 13)), np.empty((nv, 13)),
+            np.empty((nv, 13)), np.empty((nv, 13)))
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -493,15 +493,15 @@ def _step_vjp_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, Wv, nv, ATw, BTw, ws
     """Reverse-mode vector-Jacobian products of the RK4 step (``_step_into``) in tangent
     coordinates, without forming A, B: for each of the first ``nv`` rows w of Wv (., 12), the row
     of ATw (., 12) gets A^T w and the row of BTw (., nu) gets B^T w, with A, B those of
-    ``_step_jac_into`` (equal up to round-off).
+    ``_step_jac_into`` (equal up to round-off). ``ws``: ``_vjp_workspace(nu, >= nv)``.
 
     The chain of ``_step_jac_into`` transposed: mu = P^T w (P the 12x13 output map of the
     normalised quaternion), a_s = (h / 6) (1, 2, 2, 1)_s mu; stage 4 bar_k4 = a_4,
     bar_x4 = F4^T bar_k4; bar_k3 = a_3 + h bar_x4, bar_x3 = F3^T bar_k3; bar_k2 = a_2 + h/2 bar_x3;
     bar_k1 = a_1 + h/2 bar_x2; bar_x = mu + sum_s bar_x_s; A^T w = Ein^T bar_x and, f being affine
     in u with the constant G (``input_matrix``), B^T w = G^T sum_s bar_k_s. F_s^T bar_k_s at the
-    stage states by ``_cont_vjp`` (F_s never formed): per knot four ``_cont_r`` calls, then four
-    ``_cont_vjp`` per vector. A non-finite step writes NaN."""
+    stage states by ``_cont_vjp`` (F_s never formed): per knot four ``_cont_r`` calls and four
+    ``_cont_vjp`` (shared by the nv vectors). A non-finite step writes NaN."""
     h = dt
     nu = G.shape[1]
     T, K, Xs, xn, E0, Ep, P, bx, bk, sk, mu, tv = ws
@@ -538,39 +538,43 @@ def _step_vjp_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, Wv, nv, ATw, BTw, ws
                 acc_ += Ep[i, l] * nl
             P[i, j] = acc_ / nq
     _tangent_into(x[3:7], E0, Ep)  # the input map's quaternion block (E0 at x)
-    coef = (0.5 * h, 0.5 * h, h)  # stage s + 1's state is x + coef[s] k_s
-    wts = (1.0, 2.0, 2.0, 1.0)
     for r in range(nv):
         w = Wv[r]
         for i in range(3):  # mu = P^T w (13,)
-            mu[i] = w[i]
+            mu[r, i] = w[i]
         for j in range(4):
-            mu[3 + j] = P[0, j] * w[3] + P[1, j] * w[4] + P[2, j] * w[5]
+            mu[r, 3 + j] = P[0, j] * w[3] + P[1, j] * w[4] + P[2, j] * w[5]
         for i in range(6):
-            mu[7 + i] = w[6 + i]
+            mu[r, 7 + i] = w[6 + i]
         for i in range(13):
-            bx[i] = mu[i]
-            sk[i] = 0.0
-            tv[i] = 0.0  # bar_x of the later stage (0 after stage 4)
-        for s in range(3, -1, -1):
-            c = coef[s] if s < 3 else 0.0
-            a = (h / 6.0) * wts[s]
+            bx[r, i] = mu[r, i]
+            sk[r, i] = 0.0
+            tv[r, i] = 0.0  # bar_x of the later stage (0 after stage 4)
+    coef = (0.5 * h, 0.5 * h, h)  # stage s + 1's state is x + coef[s] k_s
+    wts = (1.0, 2.0, 2.0, 1.0)
+    for s in range(3, -1, -1):
+        c = coef[s] if s < 3 else 0.0
+        a = (h / 6.0) * wts[s]
+        for r in range(nv):
             for i in range(13):
-                bk[i] = a * mu[i] + c * tv[i]
-                sk[i] += bk[i]
-            _cont_vjp(Xs[s], bk, dW, m, g, J, Jinv, T, tv)  # tv = F_s^T bar_k_s
+                b = a * mu[r, i] + c * tv[r, i]
+                bk[r, i] = b
+                sk[r, i] += b
+        _cont_vjp(Xs[s], bk, nv, dW, m, g, J, Jinv, T, tv)  # tv = F_s^T bar_k_s
+        for r in range(nv):
             for i in range(13):
-                bx[i] += tv[i]
+                bx[r, i] += tv[r, i]
+    for r in range(nv):
         for i in range(3):  # A^T w = Ein^T bar_x
-            ATw[r, i] = bx[i]
+            ATw[r, i] = bx[r, i]
         for j in range(3):
-            ATw[r, 3 + j] = E0[0, j] * bx[3] + E0[1, j] * bx[4] + E0[2, j] * bx[5] + E0[3, j] * bx[6]
+            ATw[r, 3 + j] = E0[0, j] * bx[r, 3] + E0[1, j] * bx[r, 4] + E0[2, j] * bx[r, 5] + E0[3, j] * bx[r, 6]
         for i in range(6):
-            ATw[r, 6 + i] = bx[7 + i]
+            ATw[r, 6 + i] = bx[r, 7 + i]
         for j in range(nu):  # B^T w = G^T sum_s bar_k_s
             acc = 0.0
             for i in range(13):
-                acc += G[i, j] * sk[i]
+                acc += G[i, j] * sk[r, i]
             BTw[r, j] = acc
 
 
@@ -583,7 +587,7 @@ def step_vjp(x, u, dW, dB, dt, m, g, J, Jinv, Bal, w):
     Wv = np.empty((1, 12))
     Wv[0] = w
     _step_vjp_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, input_matrix(m, Jinv, Bal), Wv, 1, ATw, BTw,
-                   _vjp_workspace(nu))
+                   _vjp_workspace(nu, 1))
     return ATw[0], BTw[0]
 
 

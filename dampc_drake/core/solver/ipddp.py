@@ -57,7 +57,7 @@ pass) and the rule repeats on the same linearisation; then one backward pass run
 Cheap optimality test. A model may provide the optional ``OcpModel.optimality(X, U, s, y, mu, K)``:
 E7 of the iterate without its linearisation (the quadrotor's computes the products A_k^T v,
 B_k^T v by reverse-mode differentiation of the RK4 step, ``core.model.quadrotor._step_vjp_into``:
-about 45 us at N = 20 without obstacles, 60 us with, against 95-100 us for ``derivatives`` +
+about 30 us at N = 20 without obstacles, 35-40 us with, against 85-95 us for ``derivatives`` +
 ``kkt_residual``). The solver calls it instead of ``derivatives`` +
 ``kkt_residual`` for the check right after a full step (alpha = 1) from an iterate whose error was
 at most ``_CHEAP_TEST_KKT`` (100) x tol, the case in which the check usually passes (B4 / B4-obs

@@ -608,7 +608,7 @@ def quad_kkt_residual(X, U, lx, lu, VxN, obs, relax, chord, umin, umax, dW, dB, 
     nrow = 2 if chord == 2 else 1
     fb = K.shape[0] == N
     G = input_matrix(m, Jinv, Bal)
-    ws = _vjp_workspace(nu)
+    ws = _vjp_workspace(nu, 2)
     lam = VxN.copy()
     nxt = np.empty(12)
     Wv = np.zeros((2, 12))
