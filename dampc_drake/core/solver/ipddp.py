@@ -293,10 +293,11 @@ class IpddpSolver:
             return max(tol / 10.0, min(0.2 * mu, mu ** 1.2))
         return None
 
-    def _barrier_updates(self, model, it: _Iterate, kkt: float, err, evaluate):
-        """The convergence test ``max(kkt, mu) <= tol`` and, while it fails and ``_barrier_update``
-        applies, the barrier update (filter reset and seeded with the iterate) and the error
-        re-evaluated by ``evaluate(mu) -> (kkt, err)`` at the new mu. Returns (kkt, err, done)."""
+    def _barrier_updates(self, model, it: _Iterate, kkt: float, err, K, derivs):
+        """The convergence test ``max(kkt, mu) <= tol`` of the error (kkt, err) and, while it fails
+        and ``_barrier_update`` applies, the barrier update (filter reset and seeded with the
+        iterate) and the error E7 re-evaluated at the new mu with the gains K: from ``derivs``
+        (``_kkt_error``), or by ``model.optimality`` when derivs is None. Returns (kkt, err, done)."""
         tol = self.options.tol
         done = max(kkt, it.mu) <= tol
         while not done and math.isfinite(kkt):
@@ -305,7 +306,10 @@ class IpddpSolver:
                 break
             it.mu = mu_new
             it.filt = [self._merit(model, it.J, it.c, it.y, it.mu)]
-            kkt, err = evaluate(it.mu)
+            if derivs is None:
+                kkt, err = model.optimality(it.X, it.U, it.s, it.y, it.mu, K)
+            else:
+                kkt, err = self._kkt_error(derivs, it.s, it.y, it.mu, K)
             done = max(kkt, it.mu) <= tol
         return kkt, err, done
 
@@ -478,14 +482,12 @@ class IpddpSolver:
             done = False
             if cheap:
                 kkt, err = optimality(it.X, it.U, it.s, it.y, it.mu, K)
-                kkt, err, done = self._barrier_updates(model, it, kkt, err,
-                                                       lambda mu: optimality(it.X, it.U, it.s, it.y, mu, K))
+                kkt, err, done = self._barrier_updates(model, it, kkt, err, K, None)
             if not done:
                 derivs = model.derivatives(it.X, it.U)
                 # optimality error from the linearisation (E7); barrier updates on the same derivatives
                 kkt, err = self._kkt_error(derivs, it.s, it.y, it.mu, K)
-                kkt, err, done = self._barrier_updates(model, it, kkt, err,
-                                                       lambda mu: self._kkt_error(derivs, it.s, it.y, mu, K))
+                kkt, err, done = self._barrier_updates(model, it, kkt, err, K, derivs)
             # non-finite barrier or residual: stop (an infinite cost makes mu = |J| / (N nc) infinite,
             # and mu = min(0.2 mu, mu^1.2) would never decrease)
             if not (math.isfinite(it.mu) and math.isfinite(kkt)):
