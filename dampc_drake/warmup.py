@@ -7,9 +7,10 @@ for the wall time of one compile. Instead, when the cache is cold, the pool's tw
 compile one *lane* each (``warm_lane``): disjoint sets of kernels of about equal compile time,
 written to the numba cache (``cache=True``), from which the other worker then loads them at its
 first call. Lane 0 holds the model kernels (``linearize``, ``rollout``, ``step``), the
-backward pass and the solver's and MPC tick's small bookkeeping kernels, lane 1 the fused forward pass, the cost and constraint kernels and the NDOB / L1
-updates of the controllers that use them: the kernels that use numba's matrix product or a row
-assignment, whose BLAS call and shape-error formatting compile once per process.
+backward pass and the solver's and MPC tick's small bookkeeping kernels, lane 1 the fused forward
+pass, the VJP optimality kernel, the cost and constraint kernels and the NDOB and L1 updates of the
+controllers that use them: the kernels that use numba's matrix product or a row assignment, whose
+BLAS call and shape-error formatting compile once per process.
 
 A lane calls each kernel once with arguments built the way the run builds them (the MPC's own
 ``QuadrotorOcp`` and ``QuadrotorKernels``, ``IpddpSolver._backward``, the observers' kernel
@@ -41,9 +42,9 @@ def _lane_dispatchers(lane: int) -> tuple:
         k = ipddp_kernels
         return (quadrotor.linearize, quadrotor.rollout, quadrotor.step, k.backward_pass, k.kkt_residual,
                 k.merit_terms, k.trial_terms, k.into_box, k.all_finite, k.start_duals, k.step_finite,
-                warmstart._shift_iterate, mpc._plan_ok, mpc._state_ok)
+                warmstart._shift_iterate, mpc._plan_ok, mpc._state_ok, k.quad_cost_grad)
     return (ipddp_kernels.quad_forward, ipddp_kernels.quad_cost_derivs, ipddp_kernels.quad_constraints,
-            ipddp_kernels.quad_cost)
+            ipddp_kernels.quad_cost, ipddp_kernels.quad_kkt_residual)
 
 
 def cold_cache() -> bool:
@@ -117,9 +118,14 @@ def warm_lane(lane: int, scenario, controllers) -> None:
         _shift_iterate(U, s, y, gains.K.reshape(N, -1), 0, 0.1)
         _plan_ok(U, X, float(params.u_min), float(params.u_max))
         _usable_state(x0)
+        # the cheap optimality test's cost gradient (QuadrotorKernels.optimality; its VJP is in lane 1)
+        kern.quad_cost_grad(X, U, ocp.p_ref, ocp.v_ref, ocp.u_ref, k.W, ocp.dt, b["gx"], b["gu"], b["gN"])
         return
     gains = tuple(np.zeros(shape) for shape in ((N, 4), (N, 4, 12), (N, nc), (N, nc, 12), (N, nc), (N, nc, 12)))
     k.forward(X, U, s, y, gains, 1.0)
+    # the VJP optimality kernel, called as QuadrotorKernels.optimality calls it (with gains)
+    kern.quad_kkt_residual(X, U, b["gx"], b["gu"], b["gN"], k.obs, k.relax, k.chord, k.umin, k.umax, ocp.d_W, k.dB,
+                           ocp.dt, *k.arr, s, y, 0.1, gains[1], np.zeros(3))
     k.cost(X, U)
     k.constraints(X, U)
     kern.quad_cost_derivs(X, U, ocp.p_ref, ocp.v_ref, ocp.u_ref, k.W, ocp.dt, b["lx"], b["lu"], b["lxx"],
@@ -132,7 +138,7 @@ def warm_lane(lane: int, scenario, controllers) -> None:
         # as systems/ndob_system.NdobSystem._update: the discrete state (writable), two port values
         state = np.concatenate([x0, np.zeros(6)])
         ndob_tick_kernel(state, x0.copy(), ctrl.hover.copy(), 1.0, *obs.kernel_args)
-    if "l1-nmpc" in names:
+    if "l1-nmpc" in names:  # (shares helpers with the NDOB kernel: cheaper in the same lane)
         from dampc_drake.core.control.l1 import L1Augmentation
 
         aug = L1Augmentation(params, scenario.controller_config("l1-nmpc").l1_params())
