@@ -333,7 +333,7 @@ class QuadrotorOcp:
         x0 = np.array(self.x0, float)  # a copy
         if x0.shape != (13,):
             raise ValueError(f"x0 must have shape (13,), got {x0.shape}")
-        if not math.isfinite(x0.dot(x0)) and not np.isfinite(x0).all():  # (the dot overflows only if huge)
+        if not np.isfinite(x0).all():
             raise ValueError(f"x0 must be finite, got {x0}")
         q = x0[3:7]
         nq = math.sqrt(q.dot(q))  # np.linalg.norm of a vector, without its dispatch
