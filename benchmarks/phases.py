@@ -153,29 +153,9 @@ class TimedSolver:
         self.timer = timer
         for name, phase in (("_initial_iterate", "initial"), ("_result", "result")):
             setattr(solver, name, self._wrap(getattr(solver, name), phase))
-        bw = solver._backward
-
-        def backward(*a):
-            t = time.perf_counter()
-            out = bw(*a)
-            dt = time.perf_counter() - t
-            timer.add("backward", dt)
-            timer.last_pass += dt
-            return out
-
-        solver._backward = backward
+        solver._backward = self._wrap_pass(solver._backward, "backward")
         if hasattr(solver, "_kkt_error"):  # the adjoint optimality error (E7 of core.solver.ipddp), if the code has it
-            ke = solver._kkt_error
-
-            def kkt_error(*a):
-                t = time.perf_counter()
-                out = ke(*a)
-                dt = time.perf_counter() - t
-                timer.add("kkt", dt)
-                timer.last_pass += dt
-                return out
-
-            solver._kkt_error = kkt_error
+            solver._kkt_error = self._wrap_pass(solver._kkt_error, "kkt")
         ls = solver._line_search
 
         def line_search(model, it, gains):
@@ -189,6 +169,20 @@ class TimedSolver:
             return out
 
         solver._line_search = line_search
+
+    def _wrap_pass(self, fn, phase):
+        """``fn`` timed into ``phase`` and into the current pass (``Timer.last_pass``)."""
+        timer = self.timer
+
+        def timed(*a):
+            t = time.perf_counter()
+            out = fn(*a)
+            dt = time.perf_counter() - t
+            timer.add(phase, dt)
+            timer.last_pass += dt
+            return out
+
+        return timed
 
     def _wrap(self, fn, phase):
         def w(*a, **k):

@@ -364,6 +364,23 @@ def _mm(A, B, out):
 
 
 
+@njit(cache=True, fastmath=FASTMATH)
+def _normalise_with_output_map(xn, nq, E0, Ep, P):
+    """Normalise the quaternion of the raw RK4 result xn (13,) of norm nq in place and write the
+    tangent output map's quaternion block P = E+(qn) (I - qn qn^T) / nq (3x4) (the other rows of
+    the map are an identity selection); E0, Ep: scratch of ``_tangent_into``."""
+    for i in range(3, 7):
+        xn[i] /= nq
+    _tangent_into(xn[3:7], E0, Ep)
+    for i in range(3):
+        for j in range(4):
+            acc_ = 0.0
+            for l in range(4):
+                nl = (1.0 if l == j else 0.0) - xn[3 + l] * xn[3 + j]
+                acc_ += Ep[i, l] * nl
+            P[i, j] = acc_ / nq
+
+
 @njit(cache=True)
 def _jac_workspace(nu, want_d):
     ncol = 12 + nu + (6 if want_d else 0)
@@ -444,17 +461,7 @@ def _step_jac_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, xn, A, Bu, Bd, want_
         if want_d:
             Bd[:, :] = np.nan
         return
-    for i in range(3, 7):
-        xn[i] /= nq
-    # Output map: rows 3:6 = E+(qn) (I - qn qn^T)/nq ; other rows identity selection.
-    _tangent_into(xn[3:7], E0, Ep)
-    for i in range(3):
-        for j in range(4):
-            acc_ = 0.0
-            for l in range(4):
-                nl = (1.0 if l == j else 0.0) - xn[3 + l] * xn[3 + j]
-                acc_ += Ep[i, l] * nl
-            P[i, j] = acc_ / nq
+    _normalise_with_output_map(xn, nq, E0, Ep, P)
 
     for j in range(ncol):
         for i in range(3):
@@ -532,16 +539,7 @@ def _step_vjp_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, Wv, nv, ATw, BTw, ws
             for i in range(nu):
                 BTw[r, i] = np.nan
         return
-    for i in range(3, 7):
-        xn[i] /= nq
-    _tangent_into(xn[3:7], E0, Ep)
-    for i in range(3):
-        for j in range(4):
-            acc_ = 0.0
-            for l in range(4):
-                nl = (1.0 if l == j else 0.0) - xn[3 + l] * xn[3 + j]
-                acc_ += Ep[i, l] * nl
-            P[i, j] = acc_ / nq
+    _normalise_with_output_map(xn, nq, E0, Ep, P)
     _tangent_into(x[3:7], E0, Ep)  # the input map's quaternion block (E0 at x)
     for r in range(nv):
         w = Wv[r]

@@ -474,6 +474,26 @@ def quad_cost(X, U, p_ref, v_ref, u_ref, W, dt):
 
 
 @njit(cache=True, fastmath=FASTMATH)
+def _velocity_map_into(x, R, rv, Jm):
+    """At the state x (13,): R = R(q) (3x3), rv = R v_B (3,) and Jm = d(R v_B)/d(dtheta, dv) =
+    [-R [v]x | R] (3x6), the world-velocity residual's value and Jacobian of the cost (written out:
+    a BLAS matmul here cost about a microsecond per knot)."""
+    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    R[0, 0] = 1 - 2 * (qy * qy + qz * qz); R[0, 1] = 2 * (qx * qy - qw * qz); R[0, 2] = 2 * (qx * qz + qw * qy)
+    R[1, 0] = 2 * (qx * qy + qw * qz); R[1, 1] = 1 - 2 * (qx * qx + qz * qz); R[1, 2] = 2 * (qy * qz - qw * qx)
+    R[2, 0] = 2 * (qx * qz - qw * qy); R[2, 1] = 2 * (qy * qz + qw * qx); R[2, 2] = 1 - 2 * (qx * qx + qy * qy)
+    v = x[7:10]
+    for i in range(3):
+        rv[i] = R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2]
+    for i in range(3):
+        Jm[i, 0] = -(R[i, 1] * v[2] - R[i, 2] * v[1])
+        Jm[i, 1] = -(R[i, 2] * v[0] - R[i, 0] * v[2])
+        Jm[i, 2] = -(R[i, 0] * v[1] - R[i, 1] * v[0])
+        for j in range(3):
+            Jm[i, 3 + j] = R[i, j]
+
+
+@njit(cache=True, fastmath=FASTMATH)
 def quad_cost_derivs(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, lxx, luu, lux, VxN, VxxN):
     """Gauss-Newton derivatives of the quadrotor cost in tangent coordinates."""
     N = U.shape[0]
@@ -489,20 +509,7 @@ def quad_cost_derivs(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, lxx, luu, lux, Vx
     rv = np.empty(3)
     for k in range(N + 1):
         x = X[k]
-        qw, qx, qy, qz = x[3], x[4], x[5], x[6]
-        R[0, 0] = 1 - 2 * (qy * qy + qz * qz); R[0, 1] = 2 * (qx * qy - qw * qz); R[0, 2] = 2 * (qx * qz + qw * qy)
-        R[1, 0] = 2 * (qx * qy + qw * qz); R[1, 1] = 1 - 2 * (qx * qx + qz * qz); R[1, 2] = 2 * (qy * qz - qw * qx)
-        R[2, 0] = 2 * (qx * qz - qw * qy); R[2, 1] = 2 * (qy * qz + qw * qx); R[2, 2] = 1 - 2 * (qx * qx + qy * qy)
-        v = x[7:10]
-        for i in range(3):  # R v (a BLAS matmul here cost about a microsecond per knot)
-            rv[i] = R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2]
-        # -R [v]x
-        for i in range(3):
-            Jm[i, 0] = -(R[i, 1] * v[2] - R[i, 2] * v[1])
-            Jm[i, 1] = -(R[i, 2] * v[0] - R[i, 0] * v[2])
-            Jm[i, 2] = -(R[i, 0] * v[1] - R[i, 1] * v[0])
-            for j in range(3):
-                Jm[i, 3 + j] = R[i, j]
+        _velocity_map_into(x, R, rv, Jm)
         if k < N:
             sc = 2.0 * dt
             Wp = W[0]
@@ -549,19 +556,7 @@ def quad_cost_grad(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN):
     rv = np.empty(3)
     for k in range(N + 1):
         x = X[k]
-        qw, qx, qy, qz = x[3], x[4], x[5], x[6]
-        R[0, 0] = 1 - 2 * (qy * qy + qz * qz); R[0, 1] = 2 * (qx * qy - qw * qz); R[0, 2] = 2 * (qx * qz + qw * qy)
-        R[1, 0] = 2 * (qx * qy + qw * qz); R[1, 1] = 1 - 2 * (qx * qx + qz * qz); R[1, 2] = 2 * (qy * qz - qw * qx)
-        R[2, 0] = 2 * (qx * qz - qw * qy); R[2, 1] = 2 * (qy * qz + qw * qx); R[2, 2] = 1 - 2 * (qx * qx + qy * qy)
-        v = x[7:10]
-        for i in range(3):
-            rv[i] = R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2]
-        for i in range(3):
-            Jm[i, 0] = -(R[i, 1] * v[2] - R[i, 2] * v[1])
-            Jm[i, 1] = -(R[i, 2] * v[0] - R[i, 0] * v[2])
-            Jm[i, 2] = -(R[i, 0] * v[1] - R[i, 1] * v[0])
-            for j in range(3):
-                Jm[i, 3 + j] = R[i, j]
+        _velocity_map_into(x, R, rv, Jm)
         if k < N:
             sc = 2.0 * dt
             Wp = W[0]

@@ -67,15 +67,23 @@ def attitude_ref_cost(X, q_ref, watt, dt):
 
 
 @njit(cache=True)
+def _attitude_ref_grad_knot(q_ref_k, q_k, watt, dt, lx_k):
+    """Knot k's attitude-reference gradient added to lx_k (12,); returns Jr^-1(att) (3x3)."""
+    att = quat_log(quat_mul(quat_conj(q_ref_k), q_k))
+    Jri = so3_left_jacobian_inv(att).T  # Jr^-1(att)
+    for a in range(3):
+        g = 0.0
+        for i in range(3):
+            g += Jri[i, a] * watt[i] * att[i]
+        lx_k[3 + a] += 2.0 * dt * g
+    return Jri
+
+
+@njit(cache=True)
 def attitude_ref_derivs(X, q_ref, watt, dt, lx, lxx):
     for k in range(X.shape[0] - 1):
-        att = quat_log(quat_mul(quat_conj(q_ref[k]), X[k, 3:7]))
-        Jri = so3_left_jacobian_inv(att).T  # Jr^-1(att)
+        Jri = _attitude_ref_grad_knot(q_ref[k], X[k, 3:7], watt, dt, lx[k])
         for a in range(3):
-            g = 0.0
-            for i in range(3):
-                g += Jri[i, a] * watt[i] * att[i]
-            lx[k, 3 + a] += 2.0 * dt * g
             for b in range(3):
                 h = 0.0
                 for i in range(3):
@@ -87,13 +95,7 @@ def attitude_ref_derivs(X, q_ref, watt, dt, lx, lxx):
 def attitude_ref_grad(X, q_ref, watt, dt, lx):
     """The gradient part of ``attitude_ref_derivs`` alone (added to lx)."""
     for k in range(X.shape[0] - 1):
-        att = quat_log(quat_mul(quat_conj(q_ref[k]), X[k, 3:7]))
-        Jri = so3_left_jacobian_inv(att).T  # Jr^-1(att)
-        for a in range(3):
-            g = 0.0
-            for i in range(3):
-                g += Jri[i, a] * watt[i] * att[i]
-            lx[k, 3 + a] += 2.0 * dt * g
+        _attitude_ref_grad_knot(q_ref[k], X[k, 3:7], watt, dt, lx[k])
 
 
 _NO_GAINS = np.empty((0, 0, 0))
