@@ -99,12 +99,13 @@ def warm_lane(lane: int, scenario, controllers) -> None:
         # the solver's bookkeeping kernels and the MPC tick's checks, with the argument types of
         # core/solver/ipddp.py, core/solver/warmstart.py and core/control/mpc.py (about 3 s of compile)
         from dampc_drake.core.control.mpc import _plan_ok, _usable_state
-        from dampc_drake.core.solver.ipddp import _NO_GAINS, _NO_ROWS
+        from dampc_drake.core.solver.ipddp import _NO_ROWS
         from dampc_drake.core.solver.warmstart import _shift_iterate
 
         c = np.full((N, nc), -0.1)
         err = np.zeros(3)
-        kern.kkt_residual(A, B, derivs.lx, derivs.lu, derivs.VxN, c, derivs.cx, derivs.cu, s, y, 0.1, _NO_GAINS, err)
+        kern.kkt_residual(A, B, derivs.lx, derivs.lu, derivs.VxN, c, derivs.cx, derivs.cu, s, y, 0.1, kern.NO_GAINS,
+                          err)
         kern.kkt_residual(A, B, derivs.lx, derivs.lu, derivs.VxN, c, derivs.cx, derivs.cu, s, y, 0.1, gains.K, err)
         kern.merit_terms(c, y, ocp.n_box)
         kern.trial_terms(s, y, s.copy(), y.copy(), c, 0.01, ocp.n_box)

@@ -15,6 +15,11 @@ from ..model.params import FASTMATH
 from ..model.quadrotor import _step_into, _step_vjp_into, _vjp_workspace, input_matrix
 
 
+#: ``K`` for the kernels that take gains, when there are none (K = 0: the open-loop
+#: parametrisation); read-only by convention
+NO_GAINS = np.empty((0, 0, 0))
+
+
 @njit(cache=True)
 def _state_difference_into(x0, x1, out):
     """``core.model.lie.state_difference`` (x1 ⊖ x0) into out (12,), bit for bit (the quaternion part
@@ -494,16 +499,19 @@ def _velocity_map_into(x, R, rv, Jm):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def quad_cost_derivs(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, lxx, luu, lux, VxN, VxxN):
-    """Gauss-Newton derivatives of the quadrotor cost in tangent coordinates."""
+def _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, lxx, luu, lux, VxxN, hessians):
+    """The gradients lx (N, 12), lu (N, 4), VxN (12,) of the quadrotor cost in tangent
+    coordinates and, with ``hessians``, its Gauss-Newton Hessians lxx, luu, lux, VxxN (else those
+    arguments are not touched)."""
     N = U.shape[0]
     lx[:, :] = 0.0
     lu[:, :] = 0.0
-    lxx[:, :, :] = 0.0
-    luu[:, :, :] = 0.0
-    lux[:, :, :] = 0.0
     VxN[:] = 0.0
-    VxxN[:, :] = 0.0
+    if hessians:
+        lxx[:, :, :] = 0.0
+        luu[:, :, :] = 0.0
+        lux[:, :, :] = 0.0
+        VxxN[:, :] = 0.0
     Jm = np.empty((3, 6))  # d(R v)/d(dtheta, dv)
     R = np.empty((3, 3))
     rv = np.empty(3)
@@ -515,71 +523,53 @@ def quad_cost_derivs(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, lxx, luu, lux, Vx
             Wp = W[0]
             Wv = W[1]
             gx = lx[k]
-            Hx = lxx[k]
         else:
             sc = 2.0
             Wp = W[5]
             Wv = W[6]
             gx = VxN
-            Hx = VxxN
         for i in range(3):
             gx[i] += sc * Wp[i] * (x[i] - p_ref[k, i])
-            Hx[i, i] += sc * Wp[i]
         # velocity residual on tangent indices 3:6 (theta) and 6:9 (v)
         for i in range(3):
             ri = rv[i] - v_ref[k, i]
             for a in range(6):
                 gx[3 + a] += sc * Wv[i] * Jm[i, a] * ri
-                for b in range(6):
-                    Hx[3 + a, 3 + b] += sc * Wv[i] * Jm[i, a] * Jm[i, b]
         if k < N:
             att = quat_log(x[3:7])
             for i in range(3):
                 gx[9 + i] += sc * W[2, i] * x[10 + i]
-                Hx[9 + i, 9 + i] += sc * W[2, i]
                 gx[3 + i] += sc * W[3, i] * att[i]
-                Hx[3 + i, 3 + i] += sc * W[3, i]
             for i in range(4):
                 lu[k, i] = sc * W[4, i] * (U[k, i] - u_ref[k, i])
-                luu[k, i, i] = sc * W[4, i]
+        if hessians:
+            Hx = lxx[k] if k < N else VxxN
+            for i in range(3):
+                Hx[i, i] += sc * Wp[i]
+            for i in range(3):
+                for a in range(6):
+                    for b in range(6):
+                        Hx[3 + a, 3 + b] += sc * Wv[i] * Jm[i, a] * Jm[i, b]
+            if k < N:
+                for i in range(3):
+                    Hx[9 + i, 9 + i] += sc * W[2, i]
+                    Hx[3 + i, 3 + i] += sc * W[3, i]
+                for i in range(4):
+                    luu[k, i, i] = sc * W[4, i]
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def quad_cost_derivs(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, lxx, luu, lux, VxN, VxxN):
+    """Gauss-Newton derivatives of the quadrotor cost in tangent coordinates (``_quad_cost_terms``)."""
+    _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, lxx, luu, lux, VxxN, True)
 
 
 @njit(cache=True, fastmath=FASTMATH)
 def quad_cost_grad(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN):
-    """The gradients lx (N, 12), lu (N, 4), VxN (12,) of ``quad_cost_derivs`` alone (same
-    formulas, no Gauss-Newton Hessians): what the optimality error (E7) needs."""
-    N = U.shape[0]
-    lx[:, :] = 0.0
-    VxN[:] = 0.0
-    Jm = np.empty((3, 6))
-    R = np.empty((3, 3))
-    rv = np.empty(3)
-    for k in range(N + 1):
-        x = X[k]
-        _velocity_map_into(x, R, rv, Jm)
-        if k < N:
-            sc = 2.0 * dt
-            Wp = W[0]
-            Wv = W[1]
-            gx = lx[k]
-        else:
-            sc = 2.0
-            Wp = W[5]
-            Wv = W[6]
-            gx = VxN
-        for i in range(3):
-            gx[i] += sc * Wp[i] * (x[i] - p_ref[k, i])
-        for i in range(3):
-            ri = rv[i] - v_ref[k, i]
-            for a in range(6):
-                gx[3 + a] += sc * Wv[i] * Jm[i, a] * ri
-        if k < N:
-            att = quat_log(x[3:7])
-            for i in range(3):
-                gx[9 + i] += sc * W[2, i] * x[10 + i]
-                gx[3 + i] += sc * W[3, i] * att[i]
-            for i in range(4):
-                lu[k, i] = sc * W[4, i] * (U[k, i] - u_ref[k, i])
+    """The gradients lx (N, 12), lu (N, 4), VxN (12,) of ``quad_cost_derivs`` alone (no
+    Gauss-Newton Hessians): what the optimality error (E7) needs."""
+    none3 = np.empty((0, 0, 0))
+    _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, none3, none3, none3, np.empty((0, 0)), False)
 
 
 @njit(cache=True, fastmath=FASTMATH)
