@@ -112,9 +112,14 @@ class MujocoQuadrotor(LeafSystem):
     def _x_into(self, qpos, qvel, x) -> None:
         """x (13) into ``x`` from MuJoCo's qpos (7) and qvel (6) (module docstring)."""
         free_joint_state_into(qpos, qvel, x)  # origin = CoM: com_from_origin would be the identity
-        if self._com is not None:  # report the CoM frame (module docstring; core/model/state_maps.py)
-            R = quat_to_rot(np.ascontiguousarray(qpos[3:7]))
-            x[:3], x[7:10] = com_from_origin(qpos[:3], R, R.T @ qvel[:3], x[10:13], self._com)
+        if self._com is not None:
+            self._to_com(qpos, qvel, x)
+
+    def _to_com(self, qpos, qvel, x) -> None:
+        """Replace the position and body velocity of ``x`` (the free joint's, at the body origin)
+        by the CoM's, for a CoM offset (module docstring; core/model/state_maps.py)."""
+        R = quat_to_rot(np.ascontiguousarray(qpos[3:7]))
+        x[:3], x[7:10] = com_from_origin(qpos[:3], R, R.T @ qvel[:3], x[10:13], self._com)
 
     @property
     def initial_state(self) -> np.ndarray:
@@ -165,6 +170,6 @@ class MujocoQuadrotor(LeafSystem):
             warn = [(mujoco.mjtWarning(i).name, int(n)) for i, n in enumerate(self._warn) if n]
             raise RuntimeError(f"MuJoCo warning(s) {warn} at t={context.get_time():.6g} with "
                                f"rotor_thrust={u}, disturbance_wrench={d_W}")
-        if self._com is not None:
-            self._x_into(self._qpos, self._qvel, x)
+        if self._com is not None:  # store_step_state wrote the free joint's x
+            self._to_com(self._qpos, self._qvel, x)
         mujoco.mj_getState(m, d, discrete_state.get_mutable_value(self._state_index), _SIG)

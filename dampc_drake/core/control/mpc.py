@@ -68,6 +68,7 @@ Each tick reports whether the fallback was applied and whether a cold restart wa
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -225,9 +226,7 @@ class MpcController:
         self.params = params
         self.model = QuadrotorModel(self.params)
         self.solver = IpddpSolver(settings.solver_options)
-        self.cold_solver = IpddpSolver(IpddpOptions(tol=settings.tol, max_iter=settings.cold_max_iter,
-                                                    time_budget_s=settings.time_budget_s, fail_on_violation=False,
-                                                    final_gains=settings.warm_start == "feedback"))
+        self.cold_solver = IpddpSolver(dataclasses.replace(settings.solver_options, max_iter=settings.cold_max_iter))
         self._fallback = None  # HoverLqr, built at its first use (see ``fallback``)
         # the margin is whatever the settings say: the eq. 45 radius for DA-MPC, 0 for Problem 1
         # unless a caller deliberately gives it one (benchmarks/ablation_tightening.py)
@@ -253,8 +252,9 @@ class MpcController:
     def initial_plan(self, x0, t0: float = 0.0, max_iter: int = 200) -> MpcStep:
         """A converged cold solve from ``x0`` (the plan a vehicle computes before it starts), so
         that the first MPC tick is warm-started like every other one."""
-        cold = IpddpSolver(IpddpOptions(tol=self.settings.tol, max_iter=max_iter,
-                                        final_gains=self.settings.warm_start == "feedback"))
+        # (no time cap, and a violating result is failed: this plan is computed before the start)
+        cold = IpddpSolver(dataclasses.replace(self.settings.solver_options, max_iter=max_iter, time_budget_s=None,
+                                               fail_on_violation=True))
         return self.step(x0, t0, None, solver=cold)
 
     def initial_warm_start(self) -> WarmStart:

@@ -110,7 +110,6 @@ from .ocp import OcpResult
 from .ocp_model import Gains, OcpModel, forward_reference
 
 STATUSES = ("converged", "iteration_cap", "time_cap", "failed")
-_NO_GAINS = np.empty((0, 0, 0))  # kkt_residual without gains: the open-loop parametrisation
 _NO_ROWS = np.empty((0, 0))  # start_duals without a warm start's slacks / duals
 _CHEAP_TEST_KKT = 100.0  # the cheap optimality test follows full steps from kkt <= this x tol (docstring)
 
@@ -268,7 +267,7 @@ class IpddpSolver:
             err = kkt_residual_reference(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K)[0]
             return float(err.max()), err
         err = np.zeros(3)
-        kkt = kern.kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, float(mu), _NO_GAINS if K is None else K, err)
+        kkt = kern.kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, float(mu), kern.NO_GAINS if K is None else K, err)
         return kkt, err
 
     def _backward_regularised(self, derivs, s, y, mu, rho):

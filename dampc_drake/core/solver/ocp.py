@@ -355,20 +355,8 @@ class QuadrotorOcp:
             if np.any(np.abs(nq - 1.0) > 1e-6):
                 raise ValueError(f"q_ref must hold unit quaternions, got norms {nq.min():.6g}..{nq.max():.6g}")
             self.q_ref = np.ascontiguousarray(q / nq[:, None])
-        if self.d_W is None:
-            self.d_W = np.zeros(6)
-        else:
-            d = np.asarray(self.d_W, float)
-            if d.shape != (6,) or not np.isfinite(d).all():
-                raise ValueError(f"d_W must be 6 finite numbers, got {self.d_W!r}")
-            self.d_W = d
-        if self.d_B is None:
-            self.d_B = np.zeros(6)
-        else:
-            dB = np.asarray(self.d_B, float)
-            if dB.shape != (6,) or not np.isfinite(dB).all():
-                raise ValueError(f"d_B must be 6 finite numbers, got {self.d_B!r}")
-            self.d_B = dB
+        self.d_W = self._wrench("d_W", self.d_W)
+        self.d_B = self._wrench("d_B", self.d_B)
         self.obstacles = tuple(self.obstacles)
         for o in self.obstacles:
             if not isinstance(o, ObstacleConstraint):
@@ -385,6 +373,16 @@ class QuadrotorOcp:
             if self.relax.shape != (self.N, len(self.obstacles)) or not np.isfinite(self.relax).all() \
                     or (self.relax < 0).any():
                 raise ValueError(f"relax must be ({self.N}, {len(self.obstacles)}) finite numbers >= 0")
+
+    @staticmethod
+    def _wrench(name, value):
+        """A held wrench (6,): zeros for None, else 6 finite numbers (ValueError naming ``name``)."""
+        if value is None:
+            return np.zeros(6)
+        d = np.asarray(value, float)
+        if d.shape != (6,) or not np.isfinite(d).all():
+            raise ValueError(f"{name} must be 6 finite numbers, got {value!r}")
+        return d
 
     @staticmethod
     def _traj(name, value, n, m):

@@ -98,9 +98,6 @@ def attitude_ref_grad(X, q_ref, watt, dt, lx):
         _attitude_ref_grad_knot(q_ref[k], X[k, 3:7], watt, dt, lx[k])
 
 
-_NO_GAINS = np.empty((0, 0, 0))
-
-
 class QuadrotorKernels:
     """Packed data and scratch buffers of one ``QuadrotorOcp`` (shapes: ``core.solver.ocp_model``)."""
 
@@ -177,7 +174,7 @@ class QuadrotorKernels:
         err = np.zeros(3)
         kkt = kern.quad_kkt_residual(X, U, b["gx"], b["gu"], b["gN"], self.obs, self.relax, self.chord, self.umin,
                                      self.umax, o.d_W, self.dB, o.dt, *self.arr, s, y, float(mu),
-                                     _NO_GAINS if K is None else K, err)
+                                     kern.NO_GAINS if K is None else K, err)
         return kkt, err
 
     def forward(self, X, U, s, y, gains, alpha):
