@@ -253,6 +253,27 @@ def backward_pass(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, r
 
 
 @njit(cache=True, fastmath=FASTMATH)
+def _max_abs(e, v):
+    """The running maximum e of |v| for the optimality error (E7): NaN once a v is not finite."""
+    if abs(v) > e:
+        return abs(v)
+    if not np.isfinite(v):
+        return np.nan
+    return e
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _store_errors(e_u, e_r, e_p, err):
+    """err[0:3] = (e_u, e_r, e_p); returns their maximum, NaN if one is NaN."""
+    err[0] = e_u
+    err[1] = e_r
+    err[2] = e_p
+    if np.isnan(e_u) or np.isnan(e_r) or np.isnan(e_p):
+        return np.nan
+    return max(e_u, max(e_r, e_p))
+
+
+@njit(cache=True, fastmath=FASTMATH)
 def kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err):
     """Optimality error of the iterate from its linearisation alone (E7 of ``core.solver.ipddp``),
     without the backward pass: the backward pass's error (``backward_pass``, err) with the
@@ -298,14 +319,8 @@ def kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err):
             yq = y[t, q]
             rq = sq * yq - mu
             pq = c[t, q] + yq
-            if abs(rq) > e_r:
-                e_r = abs(rq)
-            elif not np.isfinite(rq):
-                e_r = np.nan
-            if abs(pq) > e_p:
-                e_p = abs(pq)
-            elif not np.isfinite(pq):
-                e_p = np.nan
+            e_r = _max_abs(e_r, rq)
+            e_p = _max_abs(e_p, pq)
             w = (sq * pq - rq) / yq
             for i in range(nu):
                 cui = cu[t, q, i]
@@ -316,10 +331,7 @@ def kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err):
                 if cxi != 0.0:
                     nxt[i] += (sq + w) * cxi
         for i in range(nu):  # Qh is Qu here: the reported stationarity residual
-            if abs(Qh[i]) > e_u:
-                e_u = abs(Qh[i])
-            elif not np.isfinite(Qh[i]):
-                e_u = np.nan
+            e_u = _max_abs(e_u, Qh[i])
         if np.isnan(e_u) or np.isnan(e_r) or np.isnan(e_p):
             break
         if fb:
@@ -336,12 +348,7 @@ def kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err):
                     nxt[i] += K[t, a, i] * qa
         for i in range(ndx):
             lam[i] = nxt[i]
-    err[0] = e_u
-    err[1] = e_r
-    err[2] = e_p
-    if np.isnan(e_u) or np.isnan(e_r) or np.isnan(e_p):
-        return np.nan
-    return max(e_u, max(e_r, e_p))
+    return _store_errors(e_u, e_r, e_p, err)
 
 
 # ---------------------------------------------------------------- iterate bookkeeping (any model)
@@ -613,14 +620,8 @@ def quad_kkt_residual(X, U, lx, lu, VxN, obs, relax, chord, umin, umax, dW, dB, 
             yq = y[t, q]
             rq = sq * yq - mu
             pq = cv[q] + yq
-            if abs(rq) > e_r:
-                e_r = abs(rq)
-            elif not np.isfinite(rq):
-                e_r = np.nan
-            if abs(pq) > e_p:
-                e_p = abs(pq)
-            elif not np.isfinite(pq):
-                e_p = np.nan
+            e_r = _max_abs(e_r, rq)
+            e_p = _max_abs(e_p, pq)
             wq[q] = (sq * pq - rq) / yq
         for i in range(12):
             Wv[0, i] = lam[i]
@@ -660,10 +661,7 @@ def quad_kkt_residual(X, U, lx, lu, VxN, obs, relax, chord, umin, umax, dW, dB, 
         for i in range(12):
             nxt[i] += ATw[0, i]
         for i in range(nu):  # Qu: the reported stationarity residual
-            if abs(Qu[i]) > e_u:
-                e_u = abs(Qu[i])
-            elif not np.isfinite(Qu[i]):
-                e_u = np.nan
+            e_u = _max_abs(e_u, Qu[i])
         if np.isnan(e_u) or np.isnan(e_r) or np.isnan(e_p):
             break
         if fb:
@@ -673,12 +671,7 @@ def quad_kkt_residual(X, U, lx, lu, VxN, obs, relax, chord, umin, umax, dW, dB, 
                     nxt[i] += K[t, a, i] * qa
         for i in range(12):
             lam[i] = nxt[i]
-    err[0] = e_u
-    err[1] = e_r
-    err[2] = e_p
-    if np.isnan(e_u) or np.isnan(e_r) or np.isnan(e_p):
-        return np.nan
-    return max(e_u, max(e_r, e_p))
+    return _store_errors(e_u, e_r, e_p, err)
 
 
 @njit(cache=True, fastmath=FASTMATH)
