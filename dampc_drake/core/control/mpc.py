@@ -65,6 +65,17 @@ fallback, with the un-tightened obstacles (grown by the vehicle radius).
 
 Each tick reports whether the fallback was applied and whether a cold restart was done
 (``MpcStep.fallback``, ``MpcStep.cold_restart``); the metrics count them.
+
+Tick. Everything a tick carries to the next is in its ``WarmStart`` (in the Drake Context,
+``systems/mpc_system.py``); the controller object holds only constants built once in its
+constructor: the problem factory ``ocp_factory`` (``core.solver.ocp.QuadrotorOcpFactory``: the static
+fields of the tick's ``QuadrotorOcp`` validated once, the per-tick arrays checked by one compiled
+pass), the knot time offsets, the input box, the model arrays of the one-period prediction and
+read-only zero arrays. A tick's start state and held estimate are checked by one compiled call
+(``_start_ok``), the applied input clipped by one (``_clipped_row``), and the prediction x_pred calls
+the RK4 kernel directly; each gives the numbers of the numpy / ``QuadrotorModel`` calls it
+replaces, bit for bit (``tests/test_ocp_factory.py``), and any argument outside the usual types
+takes the previous, checked path.
 """
 from __future__ import annotations
 
@@ -79,10 +90,13 @@ from .fallback import HoverLqr
 from ..solver.ipddp import IpddpOptions, IpddpSolver, WarmStart
 from ..model.lie import quat_to_rot
 from ..solver.ocp import (INTERSAMPLE_METHOD, RECOVERY_DEAD_TIME, RECOVERY_EPS, ObstacleConstraint, OcpResult,
-                  QuadrotorCostWeights, QuadrotorOcp, relaxation_from_profile, relaxation_profile)
+                  QuadrotorCostWeights, QuadrotorOcp, QuadrotorOcpFactory, relaxation_from_profile,
+                  relaxation_profile)
 from ..model.params import QuadrotorParams
 from ..model.quadrotor import QuadrotorModel
+from ..model.quadrotor import step as _step_kernel
 from ..profiles import PiecewiseConstantReference
+from ..profiles.base import _Profile, _Reference
 from ..solver.warmstart import FeedbackWarmStart, feedback_rollout, feedback_warm_start, shifted_warm_start
 
 MODES = ("vanilla", "da")
@@ -181,6 +195,15 @@ class MpcStep:
     fallback: bool = False  # the input is the closed-loop fallback's (no valid plan)
     cold_restart: bool = False  # this tick solved cold (warm start discarded after an invalid solve)
 
+    @classmethod
+    def _of(cls, u, x_pred, warm, status, iterations, solve_time_s, cost, X, cold_restart) -> "MpcStep":
+        """``MpcStep(...)`` of a tick that applied its plan (fallback False), without the frozen
+        dataclass's per-field ``object.__setattr__`` (the same fields and values)."""
+        st = object.__new__(cls)
+        st.__dict__.update(u=u, x_pred=x_pred, warm=warm, status=status, iterations=iterations,
+                           solve_time_s=solve_time_s, cost=cost, X=X, fallback=False, cold_restart=cold_restart)
+        return st
+
 
 def _usable_state(x: np.ndarray) -> bool:
     """A state the controller can plan (or fall back) from: 13 finite numbers, a quaternion that
@@ -199,6 +222,32 @@ def _state_ok(x):
         if not np.isfinite(x[i]):
             return False
     return math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6]) > 0.5
+
+
+@njit(cache=True)
+def _start_ok(x, d):
+    """``_usable_state(x)`` of a float (13,) x and d (6,) finite, in one compiled call (the check
+    of every tick's start state and held estimate)."""
+    for i in range(d.shape[0]):
+        if not np.isfinite(d[i]):
+            return False
+    return _state_ok(x)
+
+
+@njit(cache=True)
+def _clipped_row(U, lo, hi):
+    """``np.clip(U[0], lo, hi)`` (a new (nu,) array) with numpy's result element by element: lo
+    where u < lo, hi where u > hi, else u itself (so NaN stays NaN and -0.0 at lo = 0.0 stays -0.0;
+    ``tests/test_ocp_factory.py``)."""
+    out = np.empty(U.shape[1])
+    for i in range(U.shape[1]):
+        u = U[0, i]
+        if u < lo:
+            u = lo
+        elif u > hi:
+            u = hi
+        out[i] = u
+    return out
 
 
 @njit(cache=True)
@@ -234,10 +283,24 @@ class MpcController:
         self.hover = np.full(4, self.params.hover_thrust)
         # a set point's reference.value (its scalar path, core/profiles/base.py)
         self._ref_value = reference.value if type(reference) is PiecewiseConstantReference else None
+        # The per-controller constants of the tick (module docstring, "Tick"): the problem factory
+        # (the static OCP fields validated once) and what the tick would otherwise recompute.
+        self.ocp_factory = QuadrotorOcpFactory(settings.N, settings.knot_dt, params, settings.weights,
+                                               self.obstacles, settings.intersample, settings.intersample_method)
         # recovery_profile returned None: no constraint is violated at the start, so the
         # relaxation ``core.solver.ocp.start_relaxation`` would compute is all zeros (a constant, never
         # written: QuadrotorOcp only reads it)
-        self._no_relax = np.zeros((settings.N, len(self.obstacles)))
+        self._no_relax = self.ocp_factory.zero_relax
+        self._knot_times = settings.knot_dt * np.arange(settings.N + 1)  # t + this: the knot times
+        self._u_lo, self._u_hi = float(params.u_min), float(params.u_max)
+        self._has_yaw = bool(getattr(reference, "has_yaw", False))
+        self._model_arrays = self.model.arrays  # (the arrays of QuadrotorModel.step, for the prediction)
+        self._no_d = np.zeros(6)  # the held estimate's check without one (read only)
+        ref_type = type(reference)
+        # a reference whose values / velocities are the base classes' checked wrappers of _values /
+        # _velocities (core/profiles/base.py): the tick calls those directly with its finite knot times
+        self._ref_direct = (isinstance(reference, _Reference) and ref_type.values is _Profile.values
+                            and ref_type.velocities is _Reference.velocities)
 
     @property
     def fallback(self) -> HoverLqr:
@@ -266,11 +329,22 @@ class MpcController:
         return np.clip(u, P.u_min, P.u_max)
 
     def horizon_reference(self, t: float):
-        if not self.settings.preview and type(self.reference) is PiecewiseConstantReference:
+        """(P, V): reference positions and velocities (N+1, 3) at the horizon's knots from t."""
+        P, V = self._horizon(t)
+        return P, (np.zeros((self.settings.N + 1, 3)) if V is None else V)
+
+    def _horizon(self, t: float):
+        """``horizon_reference`` with V None for a zero velocity reference of a held set point."""
+        if self._ref_value is not None and not self.settings.preview:
             # a held set point: the same rows as values() / velocities() of N + 1 equal times
-            return np.tile(self._ref_value(t), (self.settings.N + 1, 1)), np.zeros((self.settings.N + 1, 3))
+            P = np.empty((self.settings.N + 1, 3))
+            P[:] = self._ref_value(t)
+            return P, None
         if self.settings.preview:
-            ts = t + self.settings.knot_dt * np.arange(self.settings.N + 1)
+            ts = t + self._knot_times
+            if self._ref_direct and math.isfinite(t):  # finite knot times: the checks of values() pass
+                ref = self.reference
+                return ref._values(ts), ref._velocities(ts)
         else:  # a set point changes without warning: the MPC must not see it coming
             ts = np.full(self.settings.N + 1, float(t))
         ref = self.reference
@@ -290,10 +364,10 @@ class MpcController:
         """(N+1, 4) reference attitudes at the knots when the reference has a yaw
         (``core.profiles.WaypointReference.attitudes``), else None (the OCP's cost then is the
         paper's; ``core.solver.ocp.QuadrotorOcp.q_ref``)."""
-        if not getattr(self.reference, "has_yaw", False):
+        if not self._has_yaw:
             return None
         S = self.settings
-        ts = t + S.knot_dt * np.arange(S.N + 1) if S.preview else np.full(S.N + 1, float(t))
+        ts = t + self._knot_times if S.preview else np.full(S.N + 1, float(t))
         return np.asarray(self.reference.attitudes(ts), float)
 
     def recovery_profile(self, x_start, t: float, warm: WarmStart | None):
@@ -323,8 +397,10 @@ class MpcController:
         return prof, t0
 
     def build_ocp(self, x_start, t, d_hat_B=None, recovery=None, recovery_t0: float = float("nan")) -> QuadrotorOcp:
+        """The tick's problem (Problem 1 / 2), built by ``ocp_factory`` (``core.solver.ocp.QuadrotorOcpFactory``:
+        the fields of ``QuadrotorOcp(...)`` with these arguments, the static ones validated once)."""
         S = self.settings
-        P, V = self.horizon_reference(t)
+        P, V = self._horizon(t)
         d_W = d_B = None
         if S.mode == "da" and d_hat_B is not None:
             if S.held_frame == "body":  # eq. 37b: the generalised (body-frame) force is held
@@ -332,11 +408,9 @@ class MpcController:
             else:  # world: rotated once with the start attitude, then held in the world frame
                 R = quat_to_rot(np.asarray(x_start[3:7], float))
                 d_W = np.concatenate([R @ d_hat_B[:3], R @ d_hat_B[3:]])
-        return QuadrotorOcp(x0=x_start, p_ref=P, v_ref=V, N=S.N, dt=S.knot_dt, params=self.params,
-                            weights=S.weights, d_W=d_W, obstacles=self.obstacles, d_B=d_B, intersample=S.intersample,
-                            intersample_method=S.intersample_method, q_ref=self.horizon_attitude(t),
-                            relax=self._no_relax if recovery is None else
-                            relaxation_from_profile(recovery, t - recovery_t0, S.N, S.knot_dt, S.intersample))
+        return self.ocp_factory.build(x_start, P, V, d_W=d_W, d_B=d_B, q_ref=self.horizon_attitude(t),
+                                      relax=self._no_relax if recovery is None else
+                                      relaxation_from_profile(recovery, t - recovery_t0, S.N, S.knot_dt, S.intersample))
 
     def fallback_input(self, x, t: float, warm: WarmStart | None = None) -> np.ndarray:
         """The closed-loop fallback (``core.control.fallback.HoverLqr``) towards the last valid plan in
@@ -370,8 +444,7 @@ class MpcController:
         """Whether a solve's plan may be applied (module docstring)."""
         if res.status == "failed":
             return False
-        P = self.params
-        if not _plan_ok(np.asarray(res.U, float), np.asarray(res.X, float), float(P.u_min), float(P.u_max)):
+        if not _plan_ok(np.asarray(res.U, float), np.asarray(res.X, float), self._u_lo, self._u_hi):
             return False
         if res.status == "converged":
             return True
@@ -388,7 +461,12 @@ class MpcController:
         S = self.settings
         x_start = np.asarray(x_start, float)
         x_fb = x_start if x_meas is None else np.asarray(x_meas, float)
-        ok_state = _usable_state(x_start) and (d_hat_B is None or bool(np.all(np.isfinite(d_hat_B))))
+        d = self._no_d if d_hat_B is None else d_hat_B
+        if x_start.shape == (13,) and d.__class__ is np.ndarray and d.dtype == np.float64 and d.shape == (6,) \
+                and d.flags.c_contiguous:  # (the usual tick: one compiled check)
+            ok_state = _start_ok(x_start, d)
+        else:
+            ok_state = _usable_state(x_start) and (d_hat_B is None or bool(np.all(np.isfinite(d_hat_B))))
         if not ok_state:
             fb_ok = _usable_state(x_fb)
             u = self.fallback_input(x_fb, t, warm) if fb_ok else self.safe_input(last_u)
@@ -396,7 +474,7 @@ class MpcController:
                            status="unsafe_state", iterations=0, solve_time_s=0.0, cost=np.nan, fallback=fb_ok)
         recovery, recovery_t0 = self.recovery_profile(x_start, t, warm)
         ocp = self.build_ocp(x_start, t, d_hat_B, recovery, recovery_t0)
-        faulted = S.faulted(t)
+        faulted = bool(S.fault_windows) and S.faulted(t)
         cold = warm is None or warm.s is None or warm.U.shape != (S.N, 4) or warm.s.shape[1] != ocp.nc
         if not cold and S.warm_start == "feedback" and isinstance(warm, FeedbackWarmStart) and warm.K is not None:
             warm = self.closed_loop_warm(ocp, warm)
@@ -418,14 +496,20 @@ class MpcController:
                            warm=self._fallback_warm(warm, recovery, recovery_t0), status="failed",
                            iterations=iterations,
                            solve_time_s=solve_time, cost=res.cost, fallback=True, cold_restart=cold_restart)
-        u = np.clip(res.U[0], self.params.u_min, self.params.u_max)
-        x_pred = self.model.step(x_start, u, S.period, d_W=ocp.d_W, d_B=ocp.d_B)
+        U = res.U
+        if ocp.__class__ is QuadrotorOcp and U.__class__ is np.ndarray and U.dtype == np.float64 and U.ndim == 2 \
+                and U.flags.c_contiguous and x_start.flags.c_contiguous:
+            # np.clip and QuadrotorModel.step without their per-call conversions (the same numbers)
+            u = _clipped_row(U, self._u_lo, self._u_hi)
+            x_pred = _step_kernel(x_start, u, ocp.d_W, ocp.d_B, float(S.period), *self._model_arrays)
+        else:
+            u = np.clip(res.U[0], self.params.u_min, self.params.u_max)
+            x_pred = self.model.step(x_start, u, S.period, d_W=ocp.d_W, d_B=ocp.d_B)
         shift = feedback_warm_start if S.warm_start == "feedback" else shifted_warm_start
         nxt = shift(res, S.period, S.knot_dt, mu_floor=S.mu_floor)
         nxt.plan_X, nxt.plan_t0 = res.X.copy(), float(t)
         nxt.recovery, nxt.recovery_t0 = recovery, recovery_t0
-        return MpcStep(u=u, x_pred=x_pred, warm=nxt, status=res.status, iterations=iterations,
-                       solve_time_s=solve_time, cost=res.cost, X=res.X, cold_restart=cold_restart)
+        return MpcStep._of(u, x_pred, nxt, res.status, iterations, solve_time, res.cost, res.X, cold_restart)
 
     @staticmethod
     def closed_loop_warm(ocp, warm: FeedbackWarmStart) -> WarmStart:

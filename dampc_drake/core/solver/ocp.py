@@ -58,6 +58,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from . import ipddp_kernels as _kern
 from ..model.lie import quat_log, quat_mul, quat_conj, quat_to_rot, state_difference, state_integrate
@@ -350,11 +351,7 @@ class QuadrotorOcp:
         else:
             self.u_ref = self._traj("u_ref", np.full(4, uh) if self.u_ref is None else self.u_ref, self.N, 4)
         if self.q_ref is not None:
-            q = self._traj("q_ref", self.q_ref, self.N + 1, 4)
-            nq = np.linalg.norm(q, axis=1)
-            if np.any(np.abs(nq - 1.0) > 1e-6):
-                raise ValueError(f"q_ref must hold unit quaternions, got norms {nq.min():.6g}..{nq.max():.6g}")
-            self.q_ref = np.ascontiguousarray(q / nq[:, None])
+            self.q_ref = self._unit_quaternions(self.q_ref, self.N)
         self.d_W = self._wrench("d_W", self.d_W)
         self.d_B = self._wrench("d_B", self.d_B)
         self.obstacles = tuple(self.obstacles)
@@ -373,6 +370,15 @@ class QuadrotorOcp:
             if self.relax.shape != (self.N, len(self.obstacles)) or not np.isfinite(self.relax).all() \
                     or (self.relax < 0).any():
                 raise ValueError(f"relax must be ({self.N}, {len(self.obstacles)}) finite numbers >= 0")
+
+    @classmethod
+    def _unit_quaternions(cls, q_ref, N):
+        """q_ref (4,) or (N+1, 4), unit quaternions to 1e-6, renormalised: (N+1, 4)."""
+        q = cls._traj("q_ref", q_ref, N + 1, 4)
+        nq = np.linalg.norm(q, axis=1)
+        if np.any(np.abs(nq - 1.0) > 1e-6):
+            raise ValueError(f"q_ref must hold unit quaternions, got norms {nq.min():.6g}..{nq.max():.6g}")
+        return np.ascontiguousarray(q / nq[:, None])
 
     @staticmethod
     def _wrench(name, value):
@@ -449,9 +455,13 @@ class QuadrotorOcp:
     def _kernels(self):
         k = self.__dict__.get("_kernel_cache")
         if k is None:
-            from .quadrotor_eval import QuadrotorKernels
+            proto = self.__dict__.get("_kernel_proto")  # a QuadrotorOcpFactory's problem (its docstring)
+            if proto is not None:
+                k = proto.for_problem(self)
+            else:
+                from .quadrotor_eval import QuadrotorKernels
 
-            k = QuadrotorKernels(self)
+                k = QuadrotorKernels(self)
             self.__dict__["_kernel_cache"] = k
         return k
 
@@ -518,3 +528,100 @@ class QuadrotorOcp:
 
     def max_violation(self, X, U) -> float:
         return float(max(0.0, np.max(self.constraint_values(X, U))))
+
+
+@njit(cache=True)
+def _tick_data_ok(x0, p, v, d):
+    """x0 (13,), p and v (n, 3) and d (6,) all finite (``QuadrotorOcpFactory.build``'s one
+    compiled check of a tick's arrays)."""
+    for i in range(x0.shape[0]):
+        if not np.isfinite(x0[i]):
+            return False
+    for i in range(d.shape[0]):
+        if not np.isfinite(d[i]):
+            return False
+    for k in range(p.shape[0]):
+        for j in range(3):
+            if not (np.isfinite(p[k, j]) and np.isfinite(v[k, j])):
+                return False
+    return True
+
+
+class QuadrotorOcpFactory:
+    """``QuadrotorOcp`` problems of one controller: the same horizon, vehicle, weights, obstacles and
+    between-knots method, different start states, references, held wrenches and relaxations (the
+    MPC builds one per tick, ``core.control.mpc.MpcController.build_ocp``).
+
+    The static fields are validated once, here, by building a prototype with the full
+    ``QuadrotorOcp.__post_init__``; ``build`` then checks only the per-tick arrays (shapes, and
+    finiteness in one compiled pass, ``_tick_data_ok``), normalises the start quaternion with the
+    same numpy operations as ``__post_init__`` and fills the instance's fields directly, so a
+    problem from ``build`` has the same field values, bit for bit, as ``QuadrotorOcp(...)`` with
+    the same arguments (``tests/test_ocp_factory.py``). Anything ``build`` does not accept as is
+    (a bad shape, a non-finite entry, a start quaternion of norm outside (0.5, 2), both held
+    wrenches, a relaxation other than the factory's zeros) goes through ``QuadrotorOcp(...)``,
+    which validates it (and raises its usual ``ValueError``).
+
+    Shared constants (never written: the kernels and the solver only read problem data): the
+    default input reference ``u_ref``, the zero velocity reference, the zero held wrench, the
+    zero relaxation ``zero_relax`` and the packed kernel data (``core.solver.quadrotor_eval``,
+    ``QuadrotorKernels.for_problem``); every other array of a problem is its own. The factory
+    holds no state that changes from tick to tick.
+    """
+
+    def __init__(self, N: int, dt: float, params: QuadrotorParams, weights: QuadrotorCostWeights,
+                 obstacles: tuple = (), intersample: bool = False, intersample_method: str = INTERSAMPLE_METHOD):
+        nob = len(tuple(obstacles))
+        proto = QuadrotorOcp(x0=np.array([0.0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0]), p_ref=np.zeros(3), N=N, dt=dt,
+                             params=params, weights=weights, obstacles=obstacles, intersample=intersample,
+                             intersample_method=intersample_method, relax=np.zeros((N, nob)) if nob else None)
+        self.N = proto.N
+        self.nc = proto.nc
+        self.zero_relax = proto.relax  # (N, n_obstacles) zeros: no constraint is relaxed
+        self._zeros_v = np.zeros((proto.N + 1, 3))
+        self._zero_d = np.zeros(6)
+        self._static = dict(N=proto.N, dt=proto.dt, params=proto.params, weights=proto.weights, u_ref=proto.u_ref,
+                            obstacles=proto.obstacles, intersample=proto.intersample,
+                            intersample_method=proto.intersample_method, recover=True, q_ref=None)
+        from .quadrotor_eval import QuadrotorKernels
+
+        self._static["_kernel_proto"] = QuadrotorKernels(proto)
+
+    def build(self, x0, p_ref, v_ref=None, d_W=None, d_B=None, q_ref=None, relax=None) -> QuadrotorOcp:
+        """The problem ``QuadrotorOcp(x0=x0, p_ref=p_ref, v_ref=v_ref, d_W=d_W, d_B=d_B, q_ref=q_ref,
+        relax=relax, <the factory's static fields>)``; ``relax`` None or ``zero_relax``: no
+        relaxation. p_ref / v_ref (N+1, 3); v_ref None: zeros."""
+        S = self._static
+        n = S["N"] + 1
+        x = np.array(x0, float)  # a copy
+        p = np.ascontiguousarray(p_ref, dtype=float)
+        v = self._zeros_v if v_ref is None else np.ascontiguousarray(v_ref, dtype=float)
+        d = self._zero_d if d_B is None else d_B
+        if d_W is not None:
+            d = d_W
+        fast = (x.shape == (13,) and p.shape == (n, 3) and v.shape == (n, 3) and (d_W is None or d_B is None)
+                and (relax is None or relax is self.zero_relax))
+        if fast:
+            d = np.asarray(d, dtype=float)
+            fast = d.shape == (6,) and d.flags.c_contiguous and _tick_data_ok(x, p, v, d)
+        if fast:
+            q = x[3:7]
+            nq = math.sqrt(q.dot(q))  # as QuadrotorOcp.__post_init__
+            fast = 0.5 < nq < 2.0
+        if not fast:
+            return QuadrotorOcp(x0=x0, p_ref=p_ref, v_ref=v_ref, d_W=d_W, d_B=d_B, q_ref=q_ref,
+                                relax=self.zero_relax if relax is None else relax, **{
+                                    k: S[k] for k in ("N", "dt", "params", "weights", "obstacles", "intersample",
+                                                      "intersample_method")})
+        q /= nq
+        ocp = object.__new__(QuadrotorOcp)
+        f = ocp.__dict__
+        f.update(S)
+        f["x0"], f["p_ref"], f["v_ref"] = x, p, v
+        zd = self._zero_d
+        f["d_W"] = zd if d_W is None else d
+        f["d_B"] = zd if d_B is None else d
+        f["relax"] = self.zero_relax
+        if q_ref is not None:
+            f["q_ref"] = QuadrotorOcp._unit_quaternions(q_ref, S["N"])
+        return ocp

@@ -116,12 +116,43 @@ class QuadrotorKernels:
         self.dB = np.asarray(ocp.d_B, float)
         P = ocp.params
         self.umin, self.umax = float(P.u_min), float(P.u_max)
-        N, nc = self.N, self.nc
-        self.buf = dict(
-            lx=np.empty((N, 12)), lu=np.empty((N, 4)), lxx=np.empty((N, 12, 12)), luu=np.empty((N, 4, 4)),
-            lux=np.empty((N, 4, 12)), VxN=np.empty(12), VxxN=np.empty((12, 12)),
-            c=np.empty((N, nc)), cx=np.empty((N, nc, 12)), cu=np.empty((N, nc, 4)),
-            gx=np.empty((N, 12)), gu=np.empty((N, 4)), gN=np.empty(12))  # optimality's own (derivatives' stay valid)
+        self.buf = self._buffers(self.N, self.nc)
+
+    @staticmethod
+    def _buffers(N, nc):
+        empty = np.empty
+        return dict(
+            lx=empty((N, 12)), lu=empty((N, 4)), lxx=empty((N, 12, 12)), luu=empty((N, 4, 4)),
+            lux=empty((N, 4, 12)), VxN=empty(12), VxxN=empty((12, 12)),
+            c=empty((N, nc)), cx=empty((N, nc, 12)), cu=empty((N, nc, 4)),
+            gx=empty((N, 12)), gu=empty((N, 4)), gN=empty(12))  # optimality's own (derivatives' stay valid)
+
+    def for_problem(self, ocp) -> "QuadrotorKernels":
+        """The kernels of ``ocp``, a problem of the same ``core.solver.ocp.QuadrotorOcpFactory`` as
+        this one's (same N, vehicle, weights, obstacles and between-knots method): the packed
+        read-only data shared with this object, the problem's own arrays (``relax``, ``d_B``,
+        ``q_ref``) and fresh scratch buffers, so equal to ``QuadrotorKernels(ocp)`` without packing
+        or looking up the constants again (the MPC builds one problem per tick)."""
+        k = object.__new__(QuadrotorKernels)
+        d = k.__dict__
+        d.update(self.__dict__)
+        d["ocp"] = ocp
+        d["relax"] = np.ascontiguousarray(ocp.relax)
+        d["dB"] = np.asarray(ocp.d_B, float)
+        q_ref = ocp.q_ref
+        d["q_ref"] = q_ref
+        if q_ref is not None and self.q_ref is None:  # the attitude term by attitude_ref_* (as __init__)
+            W = self.__dict__.get("_W_qref")
+            if W is None:
+                W = self.W.copy()
+                W[3] = 0.0
+                self.__dict__["_W_qref"] = W
+                self.__dict__["_watt"] = np.ascontiguousarray(self.W[3, :3])
+            d["W"], d["watt"] = W, self.__dict__["_watt"]
+        d.pop("_W_qref", None)
+        d.pop("_watt", None)
+        d["buf"] = self._buffers(self.N, self.nc)
+        return k
 
     def step(self, x, u):
         o = self.ocp

@@ -76,25 +76,44 @@ def _shift_iterate(U, s, y, K, whole, f):
     return Un, sn, yn, Kn, finite
 
 
+@njit(cache=True)
+def _shift_iterate_into(U, s, y, K, whole, f, Un, sn, yn, Kn):
+    """``_shift_iterate`` into the given arrays (allocated by the caller: cheaper than returning
+    four new arrays from compiled code); returns whether K is finite."""
+    _shift_rows_into(U, whole, f, Un)
+    _shift_rows_into(s, whole, f, sn)
+    _shift_rows_into(y, whole, f, yn)
+    return _shift_rows_into(K, whole, f, Kn)
+
+
 _NO_GAINS = np.empty((0, 0))
+_F64 = np.dtype(np.float64)
 
 
 def shifted_warm_start(result: OcpResult, elapsed_s: float, knot_dt: float, mu_floor: float = 1e-6,
                        mu_cap: float | None = None) -> WarmStart:
     """Warm start for the next solve, ``elapsed_s`` after the one that produced ``result``: U, s, y
     and the gains K shifted (``shift_array``; K dropped if not finite), mu floored (and capped)."""
-    if not (np.isfinite(elapsed_s) and elapsed_s >= 0):
+    if not (math.isfinite(elapsed_s) and elapsed_s >= 0):
         raise ValueError(f"elapsed time must be >= 0 [s], got {elapsed_s!r}")
     sh = elapsed_s / knot_dt
     R, K = result, result.K
-    N = R.U.shape[0]
-    arrays = (R.U, R.s, R.y) if K is None else (R.U, R.s, R.y, K)
-    if math.isfinite(sh) and sh < N - 1 and all(a.dtype == np.float64 and a.ndim >= 2 and a.shape[0] == N
-                                                for a in arrays):
+    U0, s0, y0 = R.U, R.s, R.y
+    N = U0.shape[0]
+    f64 = _F64
+    if math.isfinite(sh) and sh < N - 1 and U0.dtype == f64 and s0.dtype == f64 and y0.dtype == f64 \
+            and U0.ndim >= 2 and s0.ndim >= 2 and y0.ndim >= 2 and s0.shape[0] == N and y0.shape[0] == N \
+            and (K is None or (K.dtype == f64 and K.ndim >= 2 and K.shape[0] == N)):
         whole = int(sh)  # = floor(sh), sh >= 0
-        U, s, y, Kn, finite = _shift_iterate(R.U, R.s, R.y, _NO_GAINS if K is None else K.reshape(N, -1), whole,
-                                             float(sh - whole))
-        K = None if K is None or not finite else Kn.reshape(K.shape)
+        empty = np.empty
+        U, s, y = empty(U0.shape), empty(s0.shape), empty(y0.shape)
+        if K is None:
+            _shift_iterate_into(U0, s0, y0, _NO_GAINS, whole, float(sh - whole), U, s, y, _NO_GAINS)
+        else:
+            Kn = empty(K.shape)
+            finite = _shift_iterate_into(U0, s0, y0, K.reshape(N, -1), whole, float(sh - whole), U, s, y,
+                                         Kn.reshape(N, -1))
+            K = Kn if finite else None
     else:  # whole-horizon shifts, other dtypes (raises on a non-finite shift)
         U = shift_array(R.U, sh)
         s = shift_array(R.s, sh) if R.s.size else R.s.copy()
