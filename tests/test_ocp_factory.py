@@ -165,3 +165,23 @@ def test_shifted_warm_start_equals_shift_array():
             else:
                 assert w.K.shape == K.shape and np.array_equal(w.K, shift_array(K.reshape(N, -1), sh).reshape(K.shape))
             assert w.mu == 1e-4
+
+
+def test_start_state_normalisation_equals_numpy_on_random_states():
+    """``_tick_data_ok`` normalises the quaternion with a sequential sum of squares; numpy's
+    ``q.dot(q)`` of ``QuadrotorOcp.__post_init__`` must give the same norm (checked on 20000
+    random states of various scales), so the two start states are equal bit for bit."""
+    from dampc_drake.core.solver.ocp import _tick_data_ok
+
+    rng = np.random.default_rng(7)
+    p = np.zeros((3, 3))
+    d = np.zeros(6)
+    X = rng.normal(size=(20000, 13))
+    X[:, 3:7] *= (rng.uniform(0.51, 1.99, size=20000) / np.linalg.norm(X[:, 3:7], axis=1))[:, None]
+    for x0 in X:
+        x = x0.copy()
+        assert _tick_data_ok(x, p, p, d)
+        want = x0.copy()
+        q = want[3:7]
+        q /= np.sqrt(q.dot(q))
+        assert np.array_equal(x, want)

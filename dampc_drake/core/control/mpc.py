@@ -96,7 +96,7 @@ from ..model.params import QuadrotorParams
 from ..model.quadrotor import QuadrotorModel
 from ..model.quadrotor import step as _step_kernel
 from ..profiles import PiecewiseConstantReference
-from ..profiles.base import _Profile, _Reference
+from ..profiles.base import _Profile, _Reference, _piece_at
 from ..solver.warmstart import FeedbackWarmStart, feedback_rollout, feedback_warm_start, shifted_warm_start
 
 MODES = ("vanilla", "da")
@@ -294,6 +294,7 @@ class MpcController:
         self._knot_times = settings.knot_dt * np.arange(settings.N + 1)  # t + this: the knot times
         self._u_lo, self._u_hi = float(params.u_min), float(params.u_max)
         self._has_yaw = bool(getattr(reference, "has_yaw", False))
+        self._set_points = {}  # piece index -> (N+1, 3) reference rows of a held set point (constants)
         self._model_arrays = self.model.arrays  # (the arrays of QuadrotorModel.step, for the prediction)
         self._no_d = np.zeros(6)  # the held estimate's check without one (read only)
         ref_type = type(reference)
@@ -331,12 +332,21 @@ class MpcController:
     def horizon_reference(self, t: float):
         """(P, V): reference positions and velocities (N+1, 3) at the horizon's knots from t."""
         P, V = self._horizon(t)
-        return P, (np.zeros((self.settings.N + 1, 3)) if V is None else V)
+        return P.copy(), (np.zeros((self.settings.N + 1, 3)) if V is None else V)  # (the caller's own P)
 
     def _horizon(self, t: float):
         """``horizon_reference`` with V None for a zero velocity reference of a held set point."""
         if self._ref_value is not None and not self.settings.preview:
-            # a held set point: the same rows as values() / velocities() of N + 1 equal times
+            # a held set point: the same rows as values() / velocities() of N + 1 equal times, one
+            # constant (N+1, 3) array per piece of the reference (read only: the OCP only reads p_ref)
+            if t.__class__ is float and math.isfinite(t):
+                ref = self.reference
+                i = _piece_at(ref.times, t)  # as PiecewiseConstantReference._value
+                P = self._set_points.get(i)
+                if P is None:
+                    P = self._set_points[i] = np.empty((self.settings.N + 1, 3))
+                    P[:] = np.array(ref.positions[i])
+                return P, None
             P = np.empty((self.settings.N + 1, 3))
             P[:] = self._ref_value(t)
             return P, None

@@ -531,11 +531,15 @@ class QuadrotorOcp:
 
 
 @njit(cache=True)
-def _tick_data_ok(x0, p, v, d):
-    """x0 (13,), p and v (n, 3) and d (6,) all finite (``QuadrotorOcpFactory.build``'s one
-    compiled check of a tick's arrays)."""
-    for i in range(x0.shape[0]):
-        if not np.isfinite(x0[i]):
+def _tick_data_ok(x, p, v, d):
+    """``QuadrotorOcpFactory.build``'s one compiled pass over a tick's arrays: x (13,) (a copy of
+    the start state), p and v (n, 3) and d (6,) all finite and the quaternion x[3:7] of norm in
+    (0.5, 2); then x[3:7] is normalised in place as ``QuadrotorOcp.__post_init__`` does it (the
+    norm as ``math.sqrt(q.dot(q))``: numpy's dot of four numbers is this sequential sum,
+    ``tests/test_ocp_factory.py``; then one division per entry). Returns False (x unchanged)
+    when a check fails."""
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
             return False
     for i in range(d.shape[0]):
         if not np.isfinite(d[i]):
@@ -544,6 +548,11 @@ def _tick_data_ok(x0, p, v, d):
         for j in range(3):
             if not (np.isfinite(p[k, j]) and np.isfinite(v[k, j])):
                 return False
+    nq = math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
+    if not 0.5 < nq < 2.0:
+        return False
+    for i in range(3, 7):
+        x[i] = x[i] / nq
     return True
 
 
@@ -554,8 +563,8 @@ class QuadrotorOcpFactory:
 
     The static fields are validated once, here, by building a prototype with the full
     ``QuadrotorOcp.__post_init__``; ``build`` then checks only the per-tick arrays (shapes, and
-    finiteness in one compiled pass, ``_tick_data_ok``), normalises the start quaternion with the
-    same numpy operations as ``__post_init__`` and fills the instance's fields directly, so a
+    finiteness in one compiled pass, ``_tick_data_ok``, which also normalises the start quaternion
+    with the same arithmetic as ``__post_init__``) and fills the instance's fields directly, so a
     problem from ``build`` has the same field values, bit for bit, as ``QuadrotorOcp(...)`` with
     the same arguments (``tests/test_ocp_factory.py``). Anything ``build`` does not accept as is
     (a bad shape, a non-finite entry, a start quaternion of norm outside (0.5, 2), both held
@@ -576,6 +585,7 @@ class QuadrotorOcpFactory:
                              params=params, weights=weights, obstacles=obstacles, intersample=intersample,
                              intersample_method=intersample_method, relax=np.zeros((N, nob)) if nob else None)
         self.N = proto.N
+        self._n = proto.N + 1
         self.nc = proto.nc
         self.zero_relax = proto.relax  # (N, n_obstacles) zeros: no constraint is relaxed
         self._zeros_v = np.zeros((proto.N + 1, 3))
@@ -592,8 +602,8 @@ class QuadrotorOcpFactory:
         relax=relax, <the factory's static fields>)``; ``relax`` None or ``zero_relax``: no
         relaxation. p_ref / v_ref (N+1, 3); v_ref None: zeros."""
         S = self._static
-        n = S["N"] + 1
-        x = np.array(x0, float)  # a copy
+        n = self._n
+        x = np.array(x0, float)  # a copy (normalised in place by _tick_data_ok)
         p = np.ascontiguousarray(p_ref, dtype=float)
         v = self._zeros_v if v_ref is None else np.ascontiguousarray(v_ref, dtype=float)
         d = self._zero_d if d_B is None else d_B
@@ -604,16 +614,11 @@ class QuadrotorOcpFactory:
         if fast:
             d = np.asarray(d, dtype=float)
             fast = d.shape == (6,) and d.flags.c_contiguous and _tick_data_ok(x, p, v, d)
-        if fast:
-            q = x[3:7]
-            nq = math.sqrt(q.dot(q))  # as QuadrotorOcp.__post_init__
-            fast = 0.5 < nq < 2.0
         if not fast:
             return QuadrotorOcp(x0=x0, p_ref=p_ref, v_ref=v_ref, d_W=d_W, d_B=d_B, q_ref=q_ref,
                                 relax=self.zero_relax if relax is None else relax, **{
                                     k: S[k] for k in ("N", "dt", "params", "weights", "obstacles", "intersample",
                                                       "intersample_method")})
-        q /= nq
         ocp = object.__new__(QuadrotorOcp)
         f = ocp.__dict__
         f.update(S)
