@@ -185,3 +185,59 @@ def test_start_state_normalisation_equals_numpy_on_random_states():
         q = want[3:7]
         q /= np.sqrt(q.dot(q))
         assert np.array_equal(x, want)
+
+
+def test_factory_hands_on_buffers_only_when_nothing_sees_them():
+    """``QuadrotorKernels.for_problem`` reuses the previous problem's scratch buffers only once
+    that problem and every ``Derivatives`` of it are gone (the MPC tick); otherwise fresh ones."""
+    fac = QuadrotorOcpFactory(8, 0.05, P, MpcSettings().weights, OBS[:1])
+    x0 = np.array([0.0, 0, 1, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0])
+    U = np.full((8, 4), P.hover_thrust)
+
+    def lx_of(p):
+        o = fac.build(x0, np.full((9, 3), p))
+        return o, o.derivatives(o.rollout(U), U)
+
+    a, da = lx_of(0.0)
+    keep = da.lx.copy()
+    b, db = lx_of(1.0)  # a and da alive: own buffers
+    assert not np.shares_memory(da.lx, db.lx) and np.array_equal(da.lx, keep)
+    a.release()
+    del a
+    c, dc = lx_of(2.0)  # da still held: not reused
+    assert not np.shares_memory(da.lx, dc.lx) and np.array_equal(da.lx, keep)
+    ptr = dc.lx.__array_interface__["data"][0]
+    c.release()  # (what the MPC tick does with its problem; else the cyclic collector frees it)
+    del c, dc
+    e, de = lx_of(3.0)  # the previous problem and its derivatives are gone: its buffers again
+    assert de.lx.__array_interface__["data"][0] == ptr
+    # and the numbers equal a problem with fresh buffers
+    ref = QuadrotorOcp(x0=x0, p_ref=np.full((9, 3), 3.0), N=8, dt=0.05, params=P, weights=MpcSettings().weights,
+                       obstacles=OBS[:1], relax=np.zeros((8, 1)))
+    dr = ref.derivatives(ref.rollout(U), U)
+    for f in dr._fields:
+        assert np.array_equal(getattr(de, f), getattr(dr, f)), f
+
+
+def test_no_start_violation_decides_as_relaxation_profile():
+    """The compiled all-clear test of the MPC tick against ``relaxation_profile``'s violations
+    (spheres and cylinders with margins, start points near and on their surfaces)."""
+    from dampc_drake.core.solver.ocp import no_start_violation, obstacle_columns, relaxation_profile
+
+    rng = np.random.default_rng(5)
+    for _ in range(400):
+        obs = tuple(ObstacleConstraint(str(rng.choice(["sphere", "cylinder"])), tuple(rng.normal(size=3)),
+                                       float(rng.uniform(0.1, 1.0)), float(rng.uniform(0.0, 0.3)))
+                    for _ in range(int(rng.integers(1, 4))))
+        o = obs[0]
+        x = np.zeros(13)
+        x[3] = 1.0
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        if o.kind == "cylinder":
+            u[2] = 0.0
+        x[:3] = np.array(o.center) + u * (o.radius + o.margin + rng.choice([-1e-3, 0.0, 1e-12, 1e-3, 0.5]))
+        if rng.random() < 0.5:
+            x[:3] = rng.normal(scale=2.0, size=3)
+        clear = not np.any(relaxation_profile(x, obs, 10, 0.05)[:, 0] > 0)
+        assert no_start_violation(x, *obstacle_columns(obs)) == clear

@@ -90,8 +90,8 @@ from .fallback import HoverLqr
 from ..solver.ipddp import IpddpOptions, IpddpSolver, WarmStart
 from ..model.lie import quat_to_rot
 from ..solver.ocp import (INTERSAMPLE_METHOD, RECOVERY_DEAD_TIME, RECOVERY_EPS, ObstacleConstraint, OcpResult,
-                  QuadrotorCostWeights, QuadrotorOcp, QuadrotorOcpFactory, relaxation_from_profile,
-                  relaxation_profile)
+                  QuadrotorCostWeights, QuadrotorOcp, QuadrotorOcpFactory, no_start_violation,
+                  obstacle_columns, relaxation_from_profile, relaxation_profile)
 from ..model.params import QuadrotorParams
 from ..model.quadrotor import QuadrotorModel
 from ..model.quadrotor import step as _step_kernel
@@ -291,8 +291,10 @@ class MpcController:
         # relaxation ``core.solver.ocp.start_relaxation`` would compute is all zeros (a constant, never
         # written: QuadrotorOcp only reads it)
         self._no_relax = self.ocp_factory.zero_relax
+        self._obstacle_columns = obstacle_columns(self.obstacles)
         self._knot_times = settings.knot_dt * np.arange(settings.N + 1)  # t + this: the knot times
         self._u_lo, self._u_hi = float(params.u_min), float(params.u_max)
+        self._period = float(settings.period)
         self._has_yaw = bool(getattr(reference, "has_yaw", False))
         self._set_points = {}  # piece index -> (N+1, 3) reference rows of a held set point (constants)
         self._model_arrays = self.model.arrays  # (the arrays of QuadrotorModel.step, for the prediction)
@@ -389,6 +391,9 @@ class MpcController:
         S = self.settings
         if not self.obstacles:
             return None, float("nan")
+        if x_start.__class__ is np.ndarray and x_start.dtype == np.float64 and x_start.shape == (13,) \
+                and x_start.flags.c_contiguous and no_start_violation(x_start, *self._obstacle_columns):
+            return None, float("nan")  # (the usual tick: relaxation_profile's all-clear in one compiled call)
         active = warm is not None and warm.recovery is not None
         flying = warm is not None and warm.plan_X is not None  # a plan exists: the thrust is already pointed
         fresh = relaxation_profile(x_start, self.obstacles, S.N, S.knot_dt,
@@ -418,7 +423,8 @@ class MpcController:
             else:  # world: rotated once with the start attitude, then held in the world frame
                 R = quat_to_rot(np.asarray(x_start[3:7], float))
                 d_W = np.concatenate([R @ d_hat_B[:3], R @ d_hat_B[3:]])
-        return self.ocp_factory.build(x_start, P, V, d_W=d_W, d_B=d_B, q_ref=self.horizon_attitude(t),
+        return self.ocp_factory.build(x_start, P, V, d_W=d_W, d_B=d_B,
+                                      q_ref=self.horizon_attitude(t) if self._has_yaw else None,
                                       relax=self._no_relax if recovery is None else
                                       relaxation_from_profile(recovery, t - recovery_t0, S.N, S.knot_dt, S.intersample))
 
@@ -472,9 +478,9 @@ class MpcController:
         x_start = np.asarray(x_start, float)
         x_fb = x_start if x_meas is None else np.asarray(x_meas, float)
         d = self._no_d if d_hat_B is None else d_hat_B
-        if x_start.shape == (13,) and d.__class__ is np.ndarray and d.dtype == np.float64 and d.shape == (6,) \
-                and d.flags.c_contiguous:  # (the usual tick: one compiled check)
-            ok_state = _start_ok(x_start, d)
+        if x_start.shape == (13,) and (d is self._no_d or (d.__class__ is np.ndarray and d.dtype == np.float64
+                                                            and d.shape == (6,) and d.flags.c_contiguous)):
+            ok_state = _start_ok(x_start, d)  # (the usual tick: one compiled check)
         else:
             ok_state = _usable_state(x_start) and (d_hat_B is None or bool(np.all(np.isfinite(d_hat_B))))
         if not ok_state:
@@ -485,7 +491,8 @@ class MpcController:
         recovery, recovery_t0 = self.recovery_profile(x_start, t, warm)
         ocp = self.build_ocp(x_start, t, d_hat_B, recovery, recovery_t0)
         faulted = bool(S.fault_windows) and S.faulted(t)
-        cold = warm is None or warm.s is None or warm.U.shape != (S.N, 4) or warm.s.shape[1] != ocp.nc
+        cold = warm is None or warm.s is None or warm.U.shape != (S.N, 4) or warm.s.shape[1] != (
+            self.ocp_factory.nc if ocp.__class__ is QuadrotorOcp else ocp.nc)  # (the factory's problems' nc)
         if not cold and S.warm_start == "feedback" and isinstance(warm, FeedbackWarmStart) and warm.K is not None:
             warm = self.closed_loop_warm(ocp, warm)
         res = self._solve(solver or (self.cold_solver if cold else self.solver), ocp,
@@ -500,6 +507,9 @@ class MpcController:
             iterations += res.iterations
             solve_time += res.solve_time_s
             ok = self.valid(res)
+        release = getattr(ocp, "release", None)  # the problem's kernels (QuadrotorOcp.release): done
+        if release is not None:
+            release()
         if not ok:
             u = self.fallback_input(x_fb, t, warm)
             return MpcStep(u=u, x_pred=self.model.step(x_start, u, S.period, d_W=ocp.d_W, d_B=ocp.d_B),
@@ -511,7 +521,7 @@ class MpcController:
                 and U.flags.c_contiguous and x_start.flags.c_contiguous:
             # np.clip and QuadrotorModel.step without their per-call conversions (the same numbers)
             u = _clipped_row(U, self._u_lo, self._u_hi)
-            x_pred = _step_kernel(x_start, u, ocp.d_W, ocp.d_B, float(S.period), *self._model_arrays)
+            x_pred = _step_kernel(x_start, u, ocp.d_W, ocp.d_B, self._period, *self._model_arrays)
         else:
             u = np.clip(res.U[0], self.params.u_min, self.params.u_max)
             x_pred = self.model.step(x_start, u, S.period, d_W=ocp.d_W, d_B=ocp.d_B)

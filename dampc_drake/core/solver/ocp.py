@@ -51,6 +51,8 @@ Every problem handed to the solver implements ``core.solver.ocp_model.OcpModel``
 so with the numba kernels of ``core.solver.quadrotor_eval`` (the fast path); its ``stage_cost``,
 ``total_cost``, ``constraint_values`` and ``reference_rollout`` are the plain numpy references the
 tests compare the kernels with. Other robots: ``core.solver.generic_ocp.ManifoldOcp``.
+``QuadrotorOcpFactory`` builds the MPC's problem of every tick with the static fields validated
+once (the same field values as ``QuadrotorOcp(...)``, bit for bit).
 """
 from __future__ import annotations
 
@@ -165,6 +167,36 @@ def relaxation_profile(x0, obstacles, N: int, dt: float, dead_time: float = RECO
         T_max = max(RECOVERY_MIN_TIME, (N - 1) * dt - dead_time)  # out before the last segment starts
         out[j] = (v0, amp, float(np.clip(T, RECOVERY_MIN_TIME, T_max)), dead_time)
     return out
+
+
+def obstacle_columns(obstacles):
+    """(centers (n, 3), radii (n,), margins (n,), is_cylinder (n,) as 0 / 1) of ``obstacles``, the
+    arguments of ``no_start_violation``."""
+    n = len(obstacles)
+    C, R, M, cyl = np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros(n)
+    for j, o in enumerate(obstacles):
+        C[j], R[j], M[j], cyl[j] = o.center, o.radius, o.margin, 1.0 if o.kind == "cylinder" else 0.0
+    return C, R, M, cyl
+
+
+@njit(cache=True)
+def no_start_violation(x0, C, R, M, cyl):
+    """True when the start state x0 violates no obstacle, i.e. every violation v0 of
+    ``relaxation_profile`` is <= 0, in one compiled pass (the MPC's test at every tick): v0 =
+    -((|p0 - c| - r) - margin) with the norm of ``ObstacleConstraint.signed_distance``
+    (``np.linalg.norm``: the square root of the sequential sum of squares; a cylinder's over x, y),
+    so the same numbers and decision (``tests/test_ocp_factory.py``)."""
+    for j in range(C.shape[0]):
+        d0 = x0[0] - C[j, 0]
+        d1 = x0[1] - C[j, 1]
+        ss = d0 * d0 + d1 * d1
+        if cyl[j] == 0.0:
+            d2 = x0[2] - C[j, 2]
+            ss = ss + d2 * d2
+        v0 = -((math.sqrt(ss) - R[j]) - M[j])
+        if not v0 <= 0.0:
+            return False
+    return True
 
 
 def relaxation_from_profile(profile: np.ndarray, t_since_anchor: float, N: int, dt: float,
@@ -464,6 +496,14 @@ class QuadrotorOcp:
                 k = QuadrotorKernels(self)
             self.__dict__["_kernel_cache"] = k
         return k
+
+    def release(self) -> None:
+        """Drop the cached compiled evaluation (``_kernels``). The kernels refer to their problem,
+        so the two form a reference cycle that only Python's cyclic garbage collector frees; the
+        MPC calls this when its tick is done with the problem, so that the problem, its kernels
+        and their scratch buffers are freed at once (and the buffers handed on to the next tick's
+        problem, ``QuadrotorKernels.for_problem``). A later evaluation builds the kernels again."""
+        self.__dict__.pop("_kernel_cache", None)
 
     def input_bounds(self):
         lo, hi = np.empty(4), np.empty(4)  # (np.full costs a few times more; read once per solve)

@@ -16,6 +16,7 @@ tightened margin.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -87,6 +88,10 @@ def _shift_iterate_into(U, s, y, K, whole, f, Un, sn, yn, Kn):
 
 
 _NO_GAINS = np.empty((0, 0))
+#: WarmStart's fields with their defaults (all immutable: None / NaN)
+_WARM_DEFAULTS = {f.name: f.default for f in dataclasses.fields(WarmStart) if f.default is not dataclasses.MISSING}
+assert not hasattr(WarmStart, "__post_init__") and all(f.default_factory is dataclasses.MISSING
+                                                       for f in dataclasses.fields(WarmStart))
 _F64 = np.dtype(np.float64)
 
 
@@ -123,7 +128,10 @@ def shifted_warm_start(result: OcpResult, elapsed_s: float, knot_dt: float, mu_f
     mu = max(R.mu, mu_floor)
     if mu_cap is not None:
         mu = min(mu, mu_cap)
-    return WarmStart(U=U, s=s, y=y, mu=mu, K=K)
+    w = object.__new__(WarmStart)  # WarmStart(U=U, s=s, y=y, mu=mu, K=K) without the dataclass __init__
+    w.__dict__.update(_WARM_DEFAULTS)
+    w.__dict__.update(U=U, s=s, y=y, mu=mu, K=K)
+    return w
 
 
 @dataclass
