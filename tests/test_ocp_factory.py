@@ -187,9 +187,10 @@ def test_start_state_normalisation_equals_numpy_on_random_states():
         assert np.array_equal(x, want)
 
 
-def test_factory_hands_on_buffers_only_when_nothing_sees_them():
-    """``QuadrotorKernels.for_problem`` reuses the previous problem's scratch buffers only once
-    that problem and every ``Derivatives`` of it are gone (the MPC tick); otherwise fresh ones."""
+def test_factory_problems_never_share_scratch_buffers():
+    """Problems of one factory alive at the same time (and their ``Derivatives``) keep their own
+    numbers: ``QuadrotorKernels.for_problem`` gives each problem its own scratch buffers, also
+    after ``release``, and the numbers equal a problem built from scratch."""
     fac = QuadrotorOcpFactory(8, 0.05, P, MpcSettings().weights, OBS[:1])
     x0 = np.array([0.0, 0, 1, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0])
     U = np.full((8, 4), P.hover_thrust)
@@ -200,23 +201,17 @@ def test_factory_hands_on_buffers_only_when_nothing_sees_them():
 
     a, da = lx_of(0.0)
     keep = da.lx.copy()
-    b, db = lx_of(1.0)  # a and da alive: own buffers
+    b, db = lx_of(1.0)
     assert not np.shares_memory(da.lx, db.lx) and np.array_equal(da.lx, keep)
     a.release()
-    del a
-    c, dc = lx_of(2.0)  # da still held: not reused
-    assert not np.shares_memory(da.lx, dc.lx) and np.array_equal(da.lx, keep)
-    ptr = dc.lx.__array_interface__["data"][0]
-    c.release()  # (what the MPC tick does with its problem; else the cyclic collector frees it)
-    del c, dc
-    e, de = lx_of(3.0)  # the previous problem and its derivatives are gone: its buffers again
-    assert de.lx.__array_interface__["data"][0] == ptr
-    # and the numbers equal a problem with fresh buffers
-    ref = QuadrotorOcp(x0=x0, p_ref=np.full((9, 3), 3.0), N=8, dt=0.05, params=P, weights=MpcSettings().weights,
+    c, dc = lx_of(2.0)
+    assert not np.shares_memory(da.lx, dc.lx) and not np.shares_memory(db.lx, dc.lx)
+    assert np.array_equal(da.lx, keep)
+    ref = QuadrotorOcp(x0=x0, p_ref=np.full((9, 3), 2.0), N=8, dt=0.05, params=P, weights=MpcSettings().weights,
                        obstacles=OBS[:1], relax=np.zeros((8, 1)))
     dr = ref.derivatives(ref.rollout(U), U)
     for f in dr._fields:
-        assert np.array_equal(getattr(de, f), getattr(dr, f)), f
+        assert np.array_equal(getattr(dc, f), getattr(dr, f)), f
 
 
 def test_no_start_violation_decides_as_relaxation_profile():

@@ -501,8 +501,8 @@ class QuadrotorOcp:
         """Drop the cached compiled evaluation (``_kernels``). The kernels refer to their problem,
         so the two form a reference cycle that only Python's cyclic garbage collector frees; the
         MPC calls this when its tick is done with the problem, so that the problem, its kernels
-        and their scratch buffers are freed at once (and the buffers handed on to the next tick's
-        problem, ``QuadrotorKernels.for_problem``). A later evaluation builds the kernels again."""
+        and their scratch buffers are freed at once, not at the collector's next pass. A later
+        evaluation builds the kernels again."""
         self.__dict__.pop("_kernel_cache", None)
 
     def input_bounds(self):

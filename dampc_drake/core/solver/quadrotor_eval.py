@@ -10,12 +10,11 @@ obstacle tuple) are computed once per distinct value (``packed_constants``) inst
 problem: the MPC builds one problem per tick with the same parameters. The kernels never write
 to them. A problem of a ``core.solver.ocp.QuadrotorOcpFactory`` (the MPC's) gets its kernels from
 the factory's prototype (``QuadrotorKernels.for_problem``: the packed data shared, the previous
-tick's scratch buffers handed on once nothing refers to them).
+tick's scratch buffers fresh).
 """
 from __future__ import annotations
 
 from functools import lru_cache
-from sys import getrefcount
 
 import numpy as np
 from numba import njit
@@ -137,22 +136,12 @@ class QuadrotorKernels:
         ``q_ref``) and fresh scratch buffers, so equal to ``QuadrotorKernels(ocp)`` without packing
         or looking up the constants again (the MPC builds one problem per tick).
 
-        The scratch buffers (``buf``: overwritten by every evaluation before they are read) of the
-        previous problem are handed on when nothing can see them any more: no other reference to
-        the dict (its problem is gone) nor to any of its arrays (no ``Derivatives`` of it is held);
-        otherwise the new problem gets fresh ones. In the MPC loop the previous tick's problem is
-        gone by the next tick, so its buffers are reused instead of 13 arrays being allocated and
-        freed per tick; problems alive at the same time never share buffers
-        (``tests/test_ocp_factory.py``)."""
-        ws = self.__dict__.get("_ws")
-        # references to ws: this object's dict, the local, the argument; to each array: the dict,
-        # the generator's variable, the argument
-        if ws is None or getrefcount(ws) != 3 or not all(getrefcount(a) == 3 for a in ws.values()):
-            ws = self.__dict__["_ws"] = self._buffers(self.N, self.nc)
+        Every problem gets its own scratch buffers (``buf``): two problems alive at once never
+        share them (``tests/test_ocp_factory.py``). Handing the previous tick's buffers on would save
+        the 3.3 us of their allocation (N = 20) but would rest on reference counts, so it is not done."""
         k = object.__new__(QuadrotorKernels)
         d = k.__dict__
         d.update(self.__dict__)
-        del d["_ws"]
         d["ocp"] = ocp
         d["relax"] = np.ascontiguousarray(ocp.relax)
         d["dB"] = np.asarray(ocp.d_B, float)
@@ -168,7 +157,7 @@ class QuadrotorKernels:
             d["W"], d["watt"] = W, self.__dict__["_watt"]
         d.pop("_W_qref", None)
         d.pop("_watt", None)
-        d["buf"] = ws
+        d["buf"] = self._buffers(self.N, self.nc)
         return k
 
     def step(self, x, u):
