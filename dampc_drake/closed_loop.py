@@ -34,9 +34,10 @@ step (no extra delay beyond the zero-order hold).
 Per-tick cost: every port read at the plant rate is a state output port or a Drake primitive, so
 reading it runs no Python: the plant's ``state``, the MPC's outputs, L1's ``rotor_thrust``, the NDOB's
 ``observer_state`` (DA-MPC takes x_n and d_hat from it through a ``Demultiplexer``), the realistic
-loop's IMU, estimate and latency outputs, and a piecewise-constant disturbance
-(``systems.sources.disturbance_source``: a ``TrajectorySource``, the same d(t) bit for bit). The
-Python left per tick is the systems' update events (``benchmarks/closed_loop.py`` splits the cost).
+loop's IMU, estimate and latency outputs, and a piecewise-constant or sinusoidal disturbance
+(``systems.sources.disturbance_source``: a ``TrajectorySource``, the same d(t) bit for bit at the
+plant steps, where the loop reads it). The Python left per tick is the systems' update events
+(``benchmarks/closed_loop.py`` splits the cost).
 
 Logs (VectorLogSink at ``plant_dt``; a publish at t sees the state of physical time t; DA-MPC's
 ``x_nominal`` and ``d_hat_world`` are split from one log of the NDOB's ``observer_state`` port, the
@@ -301,7 +302,7 @@ def build_diagram(scenario, controller: str, tightening: float | None = None, fa
         logs["thrust_applied"] = LogVectorOutput(lag.GetOutputPort("thrust"), b, dtp)
         plant_u = lag.GetInputPort("u_cmd")
         thrust_port = lag.GetOutputPort("thrust")
-    dist = b.AddNamedSystem("disturbance", disturbance_source(scenario.disturbance))
+    dist = b.AddNamedSystem("disturbance", disturbance_source(scenario.disturbance, dtp, float(scenario.duration)))
     b.Connect(dist.get_output_port(0), plant.GetInputPort("disturbance_wrench"))
     # Realistic loop, sensor side: every controller reads the same state estimate.
     measured = plant.GetOutputPort("state")

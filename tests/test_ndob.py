@@ -515,3 +515,31 @@ def test_observer_state_port_is_the_state():
     ctx.SetDiscreteState(0, np.concatenate([x, d]))
     np.testing.assert_array_equal(sys_.GetOutputPort("observer_state").Eval(ctx), np.concatenate([x, d]))
     np.testing.assert_array_equal(sys_.GetOutputPort("disturbance_estimate_world").Eval(ctx), body_to_world(d, x[3:7]))
+
+
+def test_tick_kernel_computes_the_norm_as_numpy():
+    """nq < 0: ndob_tick_kernel computes the quaternion norm itself (quaternion_norm), bit for bit
+    numpy.linalg.norm of x_r[3:7] (what the NdobSystem divided by before, as ``_clean`` does), so
+    the tick gives the same numbers as with the norm passed in."""
+    from dampc_drake.core.estimation.ndob import ndob_tick_kernel, quaternion_norm
+    rng = np.random.default_rng(7)
+    Q = rng.normal(size=(20000, 4))
+    Q[:10000] /= np.linalg.norm(Q[:10000], axis=1)[:, None]  # near-unit, as measured states are
+    Q[:10000] += 1e-9 * rng.normal(size=(10000, 4))
+    Q[-3:] = [[1.0, 0, 0, 0], [0.0, -0.0, 0, 1e-160], [1e154, 3e153, -2e154, 1.0]]
+    x = hover_state((0, 0, 1))
+    bad = 0
+    for q in Q:
+        x[3:7] = q
+        bad += quaternion_norm(x) != np.linalg.norm(x[3:7])
+    assert bad == 0
+    obs = QuadrotorNdob(P, NdobParams())
+    x_r = hover_state((0.01, 0, 1.0))
+    x_r[3:7] = [0.9, 0.1, -0.05, 0.2]
+    x_r[7:] = [0.1, -0.2, 0.05, 0.3, -0.1, 0.2]
+    u = np.full(4, P.hover_thrust) + [0.1, -0.1, 0.2, 0.0]
+    s0 = np.concatenate([hover_state((0, 0, 1)), [0.1, -0.2, 0.3, 0.01, 0.0, -0.02]])
+    s1, s2, x1, x2 = s0.copy(), s0.copy(), x_r.copy(), x_r.copy()
+    assert ndob_tick_kernel(s1, x1, u, float(np.linalg.norm(x_r[3:7])), *obs.kernel_args) == 0
+    assert ndob_tick_kernel(s2, x2, u, -1.0, *obs.kernel_args) == 0
+    assert s1.tobytes() == s2.tobytes() and x1.tobytes() == x2.tobytes()

@@ -395,3 +395,121 @@ def test_piecewise_constant_disturbance_source_is_the_profile_bit_for_bit():
     neg = P.PiecewiseConstantWrench(times=(0.0,), wrenches=((-0.0, 0, 0, 0, 0, 0),))
     assert isinstance(disturbance_source(neg), DisturbanceSource)
     assert isinstance(disturbance_source(P.scenario2_disturbance()), DisturbanceSource)
+
+
+# --- the scratch MjData: skipped copy-in only when it is a no-op --------------------------------
+
+def _plant_alone(com=None):
+    plant = MujocoQuadrotor(PARAMS, DT, com_offset=com)
+    ctx = plant.CreateDefaultContext()
+    plant.GetInputPort("rotor_thrust").FixValue(ctx, U_OPEN)
+    plant.GetInputPort("disturbance_wrench").FixValue(ctx, D_OPEN.value(0.0))
+    return plant, ctx
+
+
+def _step(plant, ctx):
+    """One periodic update of ``plant`` in ``ctx`` (what the Simulator does at a step), in place."""
+    ctx.SetDiscreteState(plant.EvalUniquePeriodicDiscreteUpdate(ctx))
+    ctx.SetTime(ctx.get_time() + DT)
+
+
+@pytest.mark.parametrize("com", [None, (0.01, -0.02, 0.005)])
+def test_interleaved_contexts_step_as_if_alone(com):
+    """Two contexts of one MujocoQuadrotor (one scratch MjData) stepped alternately -- same time,
+    different states -- each give exactly the states of a plant stepping only that context; so
+    does a context whose MuJoCo state was changed by one ulp of one velocity between steps
+    (skipping the copy into the scratch MjData must need bit-for-bit equality, module docstring
+    of core/model/plant_io.py)."""
+    x_a, x_b = _x0(), _x0()
+    x_b[7] += 0.3
+    solo = []
+    for x in (x_a, x_b):
+        plant, ctx = _plant_alone(com)
+        plant.set_initial_state(ctx, x)
+        traj = []
+        for _ in range(20):
+            _step(plant, ctx)
+            traj.append(ctx.get_discrete_state(0).value().copy())
+        solo.append(np.array(traj))
+        assert not np.array_equal(traj[0], traj[-1]), "the plant moved"
+    plant, ctx_a = _plant_alone(com)
+    ctx_b = ctx_a.Clone()
+    plant.set_initial_state(ctx_a, x_a)
+    plant.set_initial_state(ctx_b, x_b)
+    for k in range(20):
+        for ctx, ref in ((ctx_a, solo[0]), (ctx_b, solo[1])):
+            _step(plant, ctx)
+            assert ctx.get_discrete_state(0).value().tobytes() == ref[k].tobytes(), k
+    # one ulp of one qvel entry written into the Context between two steps of it (stepped last,
+    # so the scratch MjData holds its state but for that ulp)
+    _step(plant, ctx_a)
+    s = ctx_a.get_discrete_state(0).value().copy()
+    s[plant._iv + 1] = np.nextafter(s[plant._iv + 1], np.inf)
+    ctx_a.SetDiscreteState(0, s)
+    _step(plant, ctx_a)
+    fresh, ctx_f = _plant_alone(com)
+    ctx_f.SetTime(ctx_a.get_time() - DT)
+    ctx_f.SetDiscreteState(0, s)
+    _step(fresh, ctx_f)
+    assert ctx_a.get_discrete_state(0).value().tobytes() == ctx_f.get_discrete_state(0).value().tobytes()
+    assert ctx_a.get_discrete_state(1).value().tobytes() == ctx_f.get_discrete_state(1).value().tobytes()
+    # set_initial_state (which writes the scratch MjData) between steps
+    plant.set_initial_state(ctx_b, x_a)
+    _step(plant, ctx_b)
+    assert ctx_b.get_discrete_state(0).value().tobytes() == solo[0][0].tobytes()
+    # mj_state_from_x (it builds the state in the scratch MjData) between two steps of one context
+    ref = ctx_f  # of the other plant
+    ref.SetTime(ctx_b.get_time())
+    ref.SetDiscreteState(ctx_b.get_discrete_state())
+    _step(fresh, ref)
+    plant.mj_state_from_x(x_b)
+    _step(plant, ctx_b)
+    assert ctx_b.get_discrete_state(0).value().tobytes() == ref.get_discrete_state(0).value().tobytes()
+
+
+@pytest.mark.parametrize("name", ["scenario2", "scenario3"])
+def test_sampled_sinusoidal_source_is_the_profile_at_the_plant_steps(name):
+    """disturbance_source(profile, dt, T) of a SinusoidalWrench is a C++ TrajectorySource equal,
+    bit for bit, to the profile's own numpy evaluation at every t_k = k dt up to past T, holding
+    d(t_k) in between; driving a plant and a logger at dt it gives the same logs, bit for bit, as
+    the Python DisturbanceSource (the times the closed loop reads it)."""
+    from pydrake.systems.primitives import TrajectorySource
+    from dampc_drake import builtin_scenarios
+    from dampc_drake.systems.sources import disturbance_source
+    sc = builtin_scenarios.get(name)
+    prof = sc.disturbance
+    T = float(sc.duration)
+    src = disturbance_source(prof, DT, T)
+    assert isinstance(src, TrajectorySource)
+    ctx = src.CreateDefaultContext()
+    port = src.get_output_port(0)
+    for k in range(int(round(T / DT)) + 2):
+        t = k * DT
+        ctx.SetTime(t)
+        assert port.Eval(ctx).tobytes() == prof.value(t).tobytes(), (name, t)
+    ctx.SetTime(0.0105)  # between steps: the sample of the step
+    assert port.Eval(ctx).tobytes() == prof.value(0.01).tobytes()
+
+    def run(source):
+        b = DiagramBuilder()
+        plant = b.AddSystem(make_plant("mujoco", PARAMS, DT))
+        u = b.AddSystem(ConstantVectorSource(U_OPEN))
+        s = b.AddSystem(source)
+        b.Connect(u.get_output_port(), plant.GetInputPort("rotor_thrust"))
+        b.Connect(s.get_output_port(0), plant.GetInputPort("disturbance_wrench"))
+        lx = LogVectorOutput(plant.GetOutputPort("state"), b, DT)
+        ld = LogVectorOutput(s.get_output_port(0), b, DT)
+        sim = Simulator(b.Build())
+        set_plant_state(plant, sim.get_mutable_context(), _x0())
+        sim.AdvanceTo(0.7)
+        c = sim.get_context()
+        return [lg.FindLog(c).data().tobytes() for lg in (lx, ld)]
+
+    assert run(disturbance_source(prof, DT, 0.7)) == run(DisturbanceSource(prof))
+    # no period or duration, or a negative zero among the samples: the Python source
+    assert isinstance(disturbance_source(prof), DisturbanceSource)
+    neg = P.SinusoidalWrench(offset=(-0.0, 0, 0, 0, 0, 0), amplitude=(-1.0, 0, 0, 0, 0, 0), omega=(1.0,) * 6)
+    assert np.signbit(neg.value(0.0)[0])  # -0.0 + -1 sin(0) = -0.0
+    assert isinstance(disturbance_source(neg, DT, 1.0), DisturbanceSource)
+    with pytest.raises(ValueError, match="sample_period"):
+        disturbance_source(prof, 0.0, 1.0)

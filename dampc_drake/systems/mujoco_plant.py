@@ -22,8 +22,13 @@ State
 Discrete group 0 is MuJoCo's full integration state ``mj_getState(..., mjSTATE_INTEGRATION)``
 (time, qpos, qvel, act, warm start, ctrl, applied forces), updated by one periodic discrete event
 every ``time_step``: copy the Context state into a scratch ``MjData`` (``mj_setState``), set ``ctrl``
-and ``xfrc_applied`` from the inputs, ``mj_step``, copy back (``mj_getState``). The scratch MjData
-holds nothing between steps, so contexts clone, reset and re-simulate identically.
+and ``xfrc_applied`` from the inputs, ``mj_step``, copy back (``mj_getState``). The Context is the
+only source of the state, so contexts clone, reset and re-simulate identically. The copy in is
+skipped when it would change nothing: ``mj_setState`` only copies each state element, so when
+the scratch MjData still holds, bit for bit, the state this system copied out at its last step
+and the Context's state is that vector (the usual case: one Context stepping on), every element
+would be copied onto itself (``core/model/plant_io.py``: ``prepare_step``; any other state, a
+cloned or reset Context, or a scratch written by :meth:`mj_state_from_x`, is copied in).
 Discrete group 1 is the 13-vector x of that MuJoCo state (:meth:`x_from_mj_state`), written by
 the same update and by :meth:`set_initial_state`; the ``state`` output is that group itself (a
 state output port: reading it runs no Python, which the closed loop does at every plant step
@@ -41,7 +46,7 @@ from pydrake.systems.framework import LeafSystem
 
 from ..core.model.lie import quat_to_rot
 from ..core.model.mjcf import load_model
-from ..core.model.plant_io import load_step_inputs, store_step_state
+from ..core.model.plant_io import finish_step, load_step_inputs, prepare_step
 from ..core.model.state_maps import com_from_origin, free_joint_state_into, origin_from_com
 from ..core.validation import check_input
 from ..core.model.params import ND, NU, NX, QuadrotorParams, check_state, hover_state
@@ -71,6 +76,9 @@ class MujocoQuadrotor(LeafSystem):
         self._nstate = mujoco.mj_stateSize(self.model, _SIG)
         self._iq = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
         self._iv = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME | mujoco.mjtState.mjSTATE_QPOS)
+        # the state last copied out of the scratch MjData and a flag "the scratch still holds it"
+        # (core/model/plant_io.py); clear until the first step
+        self._synced = np.zeros(self._nstate + 1)
         assert self.model.nq == 7 and self.model.nv == 6 and self.model.nu == NU
         x0 = hover_state() if initial_state is None else initial_state
         self._x0 = check_state(x0, "initial_state")
@@ -88,6 +96,7 @@ class MujocoQuadrotor(LeafSystem):
         x = check_state(x, "initial_state")
         q = x[3:7] / np.linalg.norm(x[3:7])
         d = self._data
+        self._synced[-1] = 0.0  # the scratch MjData no longer holds the last stepped state
         mujoco.mj_resetData(self.model, d)
         R = quat_to_rot(q)
         # x is the CoM state; MuJoCo's free joint is at the body origin (core/model/state_maps.py)
@@ -159,17 +168,22 @@ class MujocoQuadrotor(LeafSystem):
                 raise
             d_W = self._zero_wrench
         m, d = self.model, self._data
-        mujoco.mj_setState(m, d, context.get_discrete_state(self._state_index).value(), _SIG)
-        bad = load_step_inputs(u, d_W, self._ctrl, self._xfrc, self._body, self._warn)
+        # Drake hands the update its output already holding the Context's discrete state
+        # (System::CalcDiscreteVariableUpdate copies it in first): s is the state to step from, and
+        # a writable view of where the stepped state goes
+        s = discrete_state.get_mutable_value(self._state_index)
+        bad = prepare_step(u, d_W, s, self._synced, self._ctrl, self._xfrc, self._body, self._warn)
+        if bad == 3:  # the scratch MjData does not hold s (module docstring): copy it in
+            mujoco.mj_setState(m, d, s, _SIG)
+            bad = load_step_inputs(u, d_W, self._ctrl, self._xfrc, self._body, self._warn)
         if bad:  # raises (ValueError naming the port and value)
             check_input("rotor_thrust", u, NU) if bad == 1 else check_input("disturbance_wrench", d_W, ND)
         mujoco.mj_step(m, d)
-        # straight into the update's output vectors (writable views of Drake's storage)
+        mujoco.mj_getState(m, d, s, _SIG)
         x = discrete_state.get_mutable_value(self._x_index)
-        if store_step_state(self._qpos, self._qvel, x, self._warn):
+        if finish_step(self._qpos, self._qvel, x, self._warn, s, self._synced):
             warn = [(mujoco.mjtWarning(i).name, int(n)) for i, n in enumerate(self._warn) if n]
             raise RuntimeError(f"MuJoCo warning(s) {warn} at t={context.get_time():.6g} with "
                                f"rotor_thrust={u}, disturbance_wrench={d_W}")
-        if self._com is not None:  # store_step_state wrote the free joint's x
+        if self._com is not None:  # finish_step wrote the free joint's x
             self._to_com(self._qpos, self._qvel, x)
-        mujoco.mj_getState(m, d, discrete_state.get_mutable_value(self._state_index), _SIG)

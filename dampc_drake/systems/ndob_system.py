@@ -146,16 +146,13 @@ class NdobSystem(_NdobSystemBase):
 
     def _update(self, context, discrete_state):
         # One compiled call per tick (core.estimation.ndob.ndob_tick_kernel): the finiteness checks
-        # of the documented hold, the quaternion normalisation of ``_clean`` and the update, written
-        # in place into the update's output (Drake fills it with the current state first, so a
-        # rejected tick leaves x_n and d_hat as they were); the quaternion's norm is computed here
-        # exactly as numpy.linalg.norm does.
-        s = discrete_state.get_mutable_value(self._state_index)
-        x_r = self._x_port.Eval(context)
-        q = x_r[3:7]
-        if ndob_tick_kernel(s, x_r, self._u_port.Eval(context), math.sqrt(q.dot(q)), *self._kernel_args):
+        # of the documented hold, the quaternion normalisation of ``_clean`` (nq = -1: the norm
+        # computed in the kernel exactly as numpy.linalg.norm does) and the update, written in
+        # place into the update's output (Drake fills it with the current state first, so a
+        # rejected tick leaves x_n and d_hat as they were). None is pydrake's Succeeded.
+        if ndob_tick_kernel(discrete_state.get_mutable_value(self._state_index), self._x_port.Eval(context),
+                            self._u_port.Eval(context), -1.0, *self._kernel_args):
             return EventStatus.DidNothing()  # hold x_n and d_hat (module docstring)
-        return EventStatus.Succeeded()
 
     def _clean(self, x_r):
         x_r = x_r.copy()

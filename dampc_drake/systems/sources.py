@@ -6,8 +6,20 @@ piecewise-constant wrench (the paper's scenario 1) becomes a Drake ``TrajectoryS
 zero-order-hold ``PiecewisePolynomial`` with the same pieces, evaluated in C++ (no Python call at
 every plant step); any other profile a :class:`DisturbanceSource`. Both give the same d(t) bit
 for bit (``tests/test_plants.py``).
+
+Given the plant's step and the run's duration, a :class:`~dampc_drake.core.profiles.SinusoidalWrench`
+(scenarios 2-4) also becomes a ``TrajectorySource``: the zero-order hold of the profile sampled at
+the plant's steps t_k = k dt, i.e. the wrench the plant applies over [t_k, t_{k+1})
+(``systems/mujoco_plant.py`` holds its input over a step). At the t_k themselves -- the only times
+the closed loop reads it: the plant's update and the ``d_true_world`` logger, both periodic at dt
+from 0, which Drake schedules at exactly k * dt -- it is the profile's own numpy evaluation
+``values(t_k)`` (``value`` gives the same bits), bit for bit. C++'s ``Sine`` primitive is not:
+Eigen's vectorised sine differs from numpy's (libm) in the last bit at about a quarter to three
+quarters of the loop's times, so it is not used.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
@@ -41,7 +53,7 @@ class DisturbanceSource(LeafSystem):
         output.SetFromVector(self._profile.value(context.get_time()))
 
 
-def disturbance_source(profile):
+def disturbance_source(profile, sample_period: float | None = None, duration: float | None = None):
     """A system with one output (6), the world wrench d(t) of ``profile``: a ``TrajectorySource``
     for a :class:`~dampc_drake.core.profiles.PiecewiseConstantWrench` (module docstring), else a
     :class:`DisturbanceSource`.
@@ -50,7 +62,17 @@ def disturbance_source(profile):
     t < times[0] evaluates the first segment and t beyond the last break the last one (Drake
     clamps t to the breaks), which an extra break after ``times[-1]`` makes ``wrenches[-1]``.
     A constant polynomial evaluates to its coefficient plus 0.0, which turns a -0.0 into +0.0:
-    a profile with a negative zero keeps the Python source."""
+    a profile with a negative zero keeps the Python source.
+
+    ``sample_period`` dt and ``duration`` T [s] (both or neither): a
+    :class:`~dampc_drake.core.profiles.SinusoidalWrench` becomes the zero-order hold of its samples
+    at t_k = k dt, k = 0 .. ceil(T / dt) + 1 (module docstring): d(t_k) exactly at those times,
+    d(t_k) held between them, and the last sample after them (a run of duration T reads none
+    of those)."""
+    if sample_period is not None and duration is not None and type(profile) is _profiles.SinusoidalWrench:
+        src = _sampled_source(profile, float(sample_period), float(duration))
+        if src is not None:
+            return src
     if type(profile) is not _profiles.PiecewiseConstantWrench:
         return DisturbanceSource(profile)
     W = np.array(profile.wrenches, float)
@@ -58,6 +80,20 @@ def disturbance_source(profile):
         return DisturbanceSource(profile)
     t = np.array(profile.times, float)
     breaks = np.r_[t, t[-1] + max(1.0, abs(t[-1]))]
+    return TrajectorySource(PiecewisePolynomial.ZeroOrderHold(breaks, np.c_[W.T, W[-1]]))
+
+
+def _sampled_source(profile, dt: float, duration: float):
+    """The zero-order hold of ``profile`` at t_k = k dt (see :func:`disturbance_source`), or None
+    (a negative zero among the samples, which the polynomial would turn into +0.0)."""
+    if not (math.isfinite(dt) and dt > 0 and math.isfinite(duration) and duration >= 0):
+        raise ValueError(f"sample_period must be > 0 and duration >= 0 [s], got {dt!r}, {duration!r}")
+    n = int(math.ceil(duration / dt)) + 2  # t_0 .. past T: k dt as Drake's periodic events compute it
+    ts = np.arange(n, dtype=float) * dt
+    W = profile.values(ts)
+    if np.any((W == 0) & np.signbit(W)):
+        return None
+    breaks = np.r_[ts, ts[-1] + dt]
     return TrajectorySource(PiecewisePolynomial.ZeroOrderHold(breaks, np.c_[W.T, W[-1]]))
 
 

@@ -209,20 +209,36 @@ def _divide_quaternion(xr, nq):
 
 
 @njit(cache=True)
+def quaternion_norm(xr):
+    """||x_r[3:7]|| bit for bit as ``numpy.linalg.norm(x_r[3:7])``, which is
+    ``sqrt(0.0 + ddot(q, q))``: BLAS ddot sums four products in index order (OpenBLAS's loop for
+    fewer than 16 elements), each rounded, no fused multiply-add; this function has no fastmath
+    flags, so the compiler keeps that order (``tests/test_ndob.py`` compares it with numpy on
+    random quaternions)."""
+    acc = 0.0
+    for i in range(3, 7):
+        acc += xr[i] * xr[i]
+    return np.sqrt(acc)
+
+
+@njit(cache=True)
 def ndob_tick_kernel(s, xr, u, nq, dt, Kg, kp, m, g, J, Jinv, Bal):
     """The Drake system's observer tick in one call, in place: ``s`` = [x_n (13), d_hat (6)].
 
-    Checks that x_r (13) and u (4) are finite, divides x_r's quaternion by ``nq`` (its norm,
-    computed by the caller as ``numpy.linalg.norm`` does, so the numbers are those of
-    :meth:`QuadrotorNdob.update_unchecked` on the normalised x_r), runs :func:`ndob_update_kernel`
-    and writes the result into ``s``. Returns 0 (updated), 1 (non-finite x_r or u: ``s`` and x_r
-    untouched) or 2 (the step produced non-finite numbers: ``s`` untouched)."""
+    Checks that x_r (13) and u (4) are finite, divides x_r's quaternion by ``nq`` (its norm, so
+    the numbers are those of :meth:`QuadrotorNdob.update_unchecked` on the normalised x_r), runs
+    :func:`ndob_update_kernel` and writes the result into ``s``. ``nq < 0``: the norm is computed
+    here as ``numpy.linalg.norm`` computes it (:func:`quaternion_norm`). Returns 0 (updated), 1
+    (non-finite x_r or u: ``s`` and x_r untouched) or 2 (the step produced non-finite numbers:
+    ``s`` untouched)."""
     for i in range(13):
         if not np.isfinite(xr[i]):
             return 1
     for i in range(4):
         if not np.isfinite(u[i]):
             return 1
+    if nq < 0.0:
+        nq = quaternion_norm(xr)
     _divide_quaternion(xr, nq)
     xn1, d1 = ndob_update_kernel(s[0:13], s[13:19], xr, u, dt, Kg, kp, m, g, J, Jinv, Bal)
     for i in range(13):
