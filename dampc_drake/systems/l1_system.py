@@ -67,9 +67,10 @@ class L1AugmentationSystem(LeafSystem):
 
     def _update(self, context, discrete_state):
         xp, up = self._x_in, self._u_in
-        try:  # the ports fix the sizes (float64): the core update without its checks
-            s_next = self.aug.update_unchecked(context.get_discrete_state(self._index).get_value(),
-                                               xp.Eval(context), up.Eval(context))
+        try:  # the ports fix the sizes (float64): the core update without its checks, from the
+            # update's output, which Drake pre-fills with the Context's state (a read-only view)
+            s_next = self.aug.update_unchecked(discrete_state.get_value(self._index), xp.Eval(context),
+                                               up.Eval(context))
         except RuntimeError:
             if not xp.HasValue(context) or not up.HasValue(context):
                 raise RuntimeError("L1AugmentationSystem: input ports 'plant_state' and 'mpc_input' must be "

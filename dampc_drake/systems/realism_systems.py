@@ -49,7 +49,7 @@ class MocapSensor(LeafSystem):
         return np.concatenate([p, q, [float(seq)]])
 
     def _update(self, context, discrete_state):
-        seq = int(context.get_discrete_state(self._i).get_value()[7]) + 1
+        seq = int(discrete_state.get_value(self._i)[7]) + 1  # pre-filled with the Context's state
         x = np.asarray(self._x_in.Eval(context), float)
         discrete_state.get_mutable_vector(self._i).SetFromVector(self.measure(x, seq))
 
@@ -80,7 +80,7 @@ class ImuSensor(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(self.dt, float(offset), self._update)
 
     def _update(self, context, discrete_state):
-        s = np.array(context.get_discrete_state(self._i).get_value())
+        s = np.array(discrete_state.get_value(self._i))  # pre-filled with the Context's state
         x = np.asarray(self._x_in.Eval(context), float)
         tick = int(s[25]) + 1
         n = est.normals(self.seed, est.STREAM_IMU, tick, 12)
@@ -121,7 +121,7 @@ class StateEstimatorSystem(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(estimator.dt, float(offset), self._update)
 
     def _update(self, context, discrete_state):
-        s = context.get_discrete_state(self._i).get_value()
+        s = discrete_state.get_value(self._i)  # pre-filled with the Context's state (read-only)
         imu = self._imu_in.Eval(context)
         pose = self._pose_in.Eval(context)
         s1 = self.estimator.update(s, imu[0:3], imu[3:6], pose[0:3], pose[3:7], pose[7])
@@ -203,7 +203,8 @@ class RotorLag(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(self.dt, float(offset), self._update)
 
     def _update(self, context, discrete_state):
-        rotor_lag_into(context.get_discrete_state(self._i).get_value(), self._u_in.Eval(context), self.alpha,
+        # T and out are the same (pre-filled) vector: rotor_lag_into reads T[i] before writing out[i]
+        rotor_lag_into(discrete_state.get_value(self._i), self._u_in.Eval(context), self.alpha,
                        self.u_min, self.u_max, discrete_state.get_mutable_value(self._i))
 
 
