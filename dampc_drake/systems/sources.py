@@ -13,9 +13,9 @@ the plant's steps t_k = k dt, i.e. the wrench the plant applies over [t_k, t_{k+
 (``systems/mujoco_plant.py`` holds its input over a step). At the t_k themselves -- the only times
 the closed loop reads it: the plant's update and the ``d_true_world`` logger, both periodic at dt
 from 0, which Drake schedules at exactly k * dt -- it is the profile's own numpy evaluation
-``values(t_k)`` (``value`` gives the same bits), bit for bit. C++'s ``Sine`` primitive is not:
-Eigen's vectorised sine differs from numpy's (libm) in the last bit at about a quarter to three
-quarters of the loop's times, so it is not used.
+``values(t_k)`` (``value`` gives the same bits), bit for bit. Drake's C++ ``Sine`` primitive
+is not: its sine differs from numpy's (libm's here) by up to 2.8e-16 at 81 % (scenario 2) and
+74 % (scenarios 3-4) of the loop's 1 ms times over 20 s, so it is not used.
 """
 from __future__ import annotations
 
