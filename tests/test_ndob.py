@@ -529,9 +529,10 @@ def test_tick_kernel_computes_the_norm_as_numpy():
     Q[-3:] = [[1.0, 0, 0, 0], [0.0, -0.0, 0, 1e-160], [1e154, 3e153, -2e154, 1.0]]
     x = hover_state((0, 0, 1))
     bad = 0
-    for q in Q:
-        x[3:7] = q
-        bad += quaternion_norm(x) != np.linalg.norm(x[3:7])
+    with np.errstate(over="ignore"):  # the 1e154 row overflows to inf in both
+        for q in Q:
+            x[3:7] = q
+            bad += quaternion_norm(x) != np.linalg.norm(x[3:7])
     assert bad == 0
     obs = QuadrotorNdob(P, NdobParams())
     x_r = hover_state((0.01, 0, 1.0))

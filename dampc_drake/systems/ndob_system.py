@@ -41,8 +41,6 @@ generalized forces) and ``nominal_state`` (nq + nv)).
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
