@@ -513,3 +513,14 @@ def test_sampled_sinusoidal_source_is_the_profile_at_the_plant_steps(name):
     assert isinstance(disturbance_source(neg, DT, 1.0), DisturbanceSource)
     with pytest.raises(ValueError, match="sample_period"):
         disturbance_source(prof, 0.0, 1.0)
+
+
+def test_sampled_source_keeps_python_past_max_samples():
+    """A run longer than ``sources.MAX_SAMPLES`` plant steps keeps the Python source (the table's
+    memory grows with the duration, about 1.6 kB per sample); one just inside it is tabulated."""
+    from pydrake.systems.primitives import TrajectorySource
+    from dampc_drake.systems import sources
+    prof = P.SinusoidalWrench(amplitude=(1.0, 0, 0, 0, 0, 0), omega=(2.0,) * 6)
+    inside = (sources.MAX_SAMPLES - 2) * DT
+    assert isinstance(sources.disturbance_source(prof, DT, inside), TrajectorySource)
+    assert isinstance(sources.disturbance_source(prof, DT, inside + 2 * DT), DisturbanceSource)

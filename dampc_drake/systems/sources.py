@@ -68,7 +68,7 @@ def disturbance_source(profile, sample_period: float | None = None, duration: fl
     :class:`~dampc_drake.core.profiles.SinusoidalWrench` becomes the zero-order hold of its samples
     at t_k = k dt, k = 0 .. ceil(T / dt) + 1 (module docstring): d(t_k) exactly at those times,
     d(t_k) held between them, and the last sample after them (a run of duration T reads none
-    of those)."""
+    of those). Past :data:`MAX_SAMPLES` samples the Python source is kept."""
     if sample_period is not None and duration is not None and type(profile) is _profiles.SinusoidalWrench:
         src = _sampled_source(profile, float(sample_period), float(duration))
         if src is not None:
@@ -83,12 +83,21 @@ def disturbance_source(profile, sample_period: float | None = None, duration: fl
     return TrajectorySource(PiecewisePolynomial.ZeroOrderHold(breaks, np.c_[W.T, W[-1]]))
 
 
+MAX_SAMPLES = 100_000
+"""Most samples :func:`disturbance_source` tabulates (100 s at 1 kHz). The table costs about
+1.6 kB and 2 us to build per sample (20 000 samples: 32 MB, 40 ms, measured); a longer run keeps
+the Python source, whose memory does not grow with the duration."""
+
+
 def _sampled_source(profile, dt: float, duration: float):
     """The zero-order hold of ``profile`` at t_k = k dt (see :func:`disturbance_source`), or None
-    (a negative zero among the samples, which the polynomial would turn into +0.0)."""
+    (a negative zero among the samples, which the polynomial would turn into +0.0, or more than
+    :data:`MAX_SAMPLES` samples)."""
     if not (math.isfinite(dt) and dt > 0 and math.isfinite(duration) and duration >= 0):
         raise ValueError(f"sample_period must be > 0 and duration >= 0 [s], got {dt!r}, {duration!r}")
     n = int(math.ceil(duration / dt)) + 2  # t_0 .. past T: k dt as Drake's periodic events compute it
+    if n > MAX_SAMPLES:
+        return None
     ts = np.arange(n, dtype=float) * dt
     W = profile.values(ts)
     if np.any((W == 0) & np.signbit(W)):
