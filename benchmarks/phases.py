@@ -31,7 +31,10 @@ directory and imported as a separate package) in the same process, interleaved w
 tree's, and report the ratios and the largest difference of the plans between the two codes
 (the closed loops are the same up to round-off when the numerics are unchanged).
 
-Usage: python benchmarks/phases.py [--steps S] [--rounds R] [--baseline REV] [--json PATH]
+``--clock cpu``: every timing in this thread's CPU time instead of wall time (the same code
+paths; on a loaded host the wall-time medians include the waits for a core, the CPU times do not).
+
+Usage: python benchmarks/phases.py [--steps S] [--rounds R] [--baseline REV] [--clock wall|cpu] [--json PATH]
 """
 from __future__ import annotations
 
@@ -61,6 +64,9 @@ N, DT, MPC_DT, SUBSTEPS = 20, 0.05, 0.01, 10
 X0, P_REF = (1.0, 0.0, 1.0), (0.0, 0.0, 0.5)
 SPHERE = ("sphere", (0.5, 0.0, 0.75), 0.2)
 MU_FLOOR = 1e-4
+# the clock of every timing: wall time (default), or with ``--clock cpu`` this thread's CPU time
+# (``time.thread_time``: on a shared host the preemptions by other processes drop out of the A/B)
+CLOCK = time.perf_counter
 PHASES = ("shift", "build", "initial", "linearise", "kkt", "backward", "forward", "ls_cost", "ls_other", "result",
           "overhead")
 
@@ -121,9 +127,9 @@ class TimedModel:
         return getattr(self._m, name)
 
     def _timed(self, phase, fn, *a):
-        t = time.perf_counter()
+        t = CLOCK()
         out = fn(*a)
-        dt = time.perf_counter() - t
+        dt = CLOCK() - t
         self._timer.add(phase, dt)
         return out, dt
 
@@ -161,9 +167,9 @@ class TimedSolver:
         def line_search(model, it, gains):
             model._in_ls = True
             f0, c0 = timer.t["forward"], timer.t["ls_cost"]
-            t = time.perf_counter()
+            t = CLOCK()
             out = ls(model, it, gains)
-            dt = time.perf_counter() - t
+            dt = CLOCK() - t
             model._in_ls = False
             timer.add("ls_other", dt - (timer.t["forward"] - f0) - (timer.t["ls_cost"] - c0))
             return out
@@ -175,9 +181,9 @@ class TimedSolver:
         timer = self.timer
 
         def timed(*a):
-            t = time.perf_counter()
+            t = CLOCK()
             out = fn(*a)
-            dt = time.perf_counter() - t
+            dt = CLOCK() - t
             timer.add(phase, dt)
             timer.last_pass += dt
             return out
@@ -186,9 +192,9 @@ class TimedSolver:
 
     def _wrap(self, fn, phase):
         def w(*a, **k):
-            t = time.perf_counter()
+            t = CLOCK()
             out = fn(*a, **k)
-            self.timer.add(phase, time.perf_counter() - t)
+            self.timer.add(phase, CLOCK() - t)
             return out
         return w
 
@@ -213,15 +219,15 @@ def closed_loop(code: Code, name: str, steps: int, instrumented: bool):
             before = dict(timer.t)
             calls0 = dict(timer.calls)
             timer.last_pass = 0.0
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         ws = code.warmstart.shifted_warm_start(res, MPC_DT, DT, mu_floor=MU_FLOOR)
-        t1 = time.perf_counter()
+        t1 = CLOCK()
         ocp = make(x)
-        t2 = time.perf_counter()
+        t2 = CLOCK()
         if instrumented:
             ocp = TimedModel(ocp, timer)
         res = warm.solve(ocp, warm=ws)
-        t3 = time.perf_counter()
+        t3 = CLOCK()
         times[i], its[i], plans[i] = t3 - t0, res.iterations, res.U
         if instrumented:
             d = {k: timer.t[k] - before[k] for k in timer.t}
@@ -265,8 +271,12 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds (default 3)")
     ap.add_argument("--baseline", default=None, help="git revision to compare with, in the same process")
     ap.add_argument("--instances", nargs="+", default=["B4", "B4-obs"], choices=["B4", "B4-obs"])
+    ap.add_argument("--clock", choices=["wall", "cpu"], default="wall",
+                    help="wall: time.perf_counter (default); cpu: time.thread_time (this thread's CPU time)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
+    global CLOCK
+    CLOCK = time.thread_time if args.clock == "cpu" else time.perf_counter
     if args.steps < 2 or args.rounds < 1:
         ap.error("--steps must be >= 2 and --rounds >= 1")
     started = _meta.start()
@@ -305,7 +315,8 @@ def main(argv=None) -> int:
             row["p95_ratio_current_over_baseline"] = (row[codes[1].label]["step_ms"]["p95"]
                                                       / row[codes[0].label]["step_ms"]["p95"])
         out["instances"][name] = row
-    out["_meta"] = _meta.run_meta(started, steps=args.steps, rounds=args.rounds, baseline=args.baseline)
+    out["_meta"] = _meta.run_meta(started, steps=args.steps, rounds=args.rounds, baseline=args.baseline,
+                                 clock=args.clock)
     for name, row in out["instances"].items():
         print(f"== {name}")
         for c in codes:
@@ -322,7 +333,7 @@ def main(argv=None) -> int:
         if len(codes) == 2:
             print(f"  ratio current/baseline: median {row['median_ratio_current_over_baseline']:.3f}, p95 "
                   f"{row['p95_ratio_current_over_baseline']:.3f}; max plan difference {row['max_plan_difference']:.2e}")
-    print("load average (1/5/15 min):", out["_meta"].get("loadavg_start"), "->", out["_meta"]["loadavg_end"])
+    print(f"clock: {args.clock}; load average (1/5/15 min):", out["_meta"].get("loadavg_start"), "->", out["_meta"]["loadavg_end"])
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2) + "\n")

@@ -209,7 +209,8 @@ class _Iterate:
 
     X (N+1, nx), U (N, nu), s / y / c (N, nc), J cost, mu barrier, rho regularisation,
     filt list of (phi, theta), best = (max c, X, U, s, y) of the least-violating accepted iterate,
-    c_max = max c (0 without constraints).
+    c_max = max c (0 without constraints); nc, nb: the model's ``nc`` and ``n_box``, read once per
+    solve (a model may compute them as properties, as ``core.solver.ocp.QuadrotorOcp`` does).
     """
 
     X: np.ndarray
@@ -224,6 +225,8 @@ class _Iterate:
     best: tuple = ()
     dual_reset: bool = False
     c_max: float = 0.0
+    nc: int = 0
+    nb: int = 0
 
 
 class IpddpSolver:
@@ -300,7 +303,7 @@ class IpddpSolver:
         tol = self.options.tol
         done = max(kkt, it.mu) <= tol
         while not done and math.isfinite(kkt):
-            mu_new = self._barrier_update(it.mu, kkt, model.nc)
+            mu_new = self._barrier_update(it.mu, kkt, it.nc)
             if mu_new is None:
                 break
             it.mu = mu_new
@@ -337,11 +340,11 @@ class IpddpSolver:
         model's closed-loop ``forward`` rollout, then fraction-to-boundary s, y >= (1 - tau) s_old,
         y_old (tau = max(0.99, 1 - mu)), a finite cost and ``_filter_accepts``.
 
-        Returns: (accepted, alpha, trial) with trial = (Xn, Un, sn, yn, cn, Jn, phin, thetan) or
-        None.
+        Returns: (accepted, alpha, trial) with trial = (Xn, Un, sn, yn, cn, Jn, phin, thetan, cmax)
+        (cmax = max cn, 0 without constraints) or None.
         """
         opt = self.options
-        nc, nb = model.nc, model.n_box
+        nc, nb = it.nc, it.nb
         forward = (lambda *a: forward_reference(model, *a)) if opt.reference else model.forward
         keep = 1.0 - max(0.99, 1.0 - it.mu)  # 1 - tau
         alpha = 1.0
@@ -350,9 +353,9 @@ class IpddpSolver:
             alpha *= 0.5
             if not okf:
                 continue
-            logsum = thetan = 0.0
-            if nc:  # fraction to boundary, and the merit's barrier and infeasibility terms
-                okb, logsum, thetan = kern.trial_terms(it.s, it.y, sn, yn, cn, keep, nb)
+            logsum = thetan = cmax = 0.0
+            if nc:  # fraction to boundary, the merit's barrier and infeasibility terms, max cn
+                okb, logsum, thetan, cmax = kern.trial_terms(it.s, it.y, sn, yn, cn, keep, nb)
                 if not okb:
                     continue
             Jn = float(model.cost(Xn, Un))
@@ -361,18 +364,18 @@ class IpddpSolver:
             phin = Jn - it.mu * logsum if nc else Jn
             if not self._filter_accepts(phin, thetan, it.filt, nc > nb):
                 continue
-            return True, 2.0 * alpha, (Xn, Un, sn, yn, cn, Jn, phin, thetan)
+            return True, 2.0 * alpha, (Xn, Un, sn, yn, cn, Jn, phin, thetan, cmax)
         return False, 0.0, None
 
     def _accept(self, model, it: _Iterate, trial) -> None:
         """Take the trial step: update the iterate, the least-violating record, the filter
         (dominated entries removed) and shrink rho by 10 (to 0 below 10 rho_min)."""
-        Xn, Un, sn, yn, cn, Jn, phin, thetan = trial
+        Xn, Un, sn, yn, cn, Jn, phin, thetan, cmax = trial
         it.X, it.U, it.s, it.y, it.c, it.J = Xn, Un, sn, yn, cn, Jn
-        viol = it.c_max = float(it.c.max()) if it.c.size else 0.0
+        viol = it.c_max = cmax  # max cn (``kern.trial_terms``; 0 without constraints)
         if viol < it.best[0]:
             it.best = (viol, it.X, it.U, it.s, it.y)
-        if model.nc > model.n_box:
+        if it.nc > it.nb:
             it.filt = [(fp, ft) for fp, ft in it.filt if not (fp >= phin and ft >= thetan)]
             it.filt.append((phin, thetan))
         else:
@@ -442,7 +445,7 @@ class IpddpSolver:
                 "initial cost or constraints are not finite"
         c_max = c_max if nc else 0.0
         viol0 = max(0.0, c_max)
-        it = _Iterate(X, U, s, y, c, J, mu, opt.rho0, c_max=c_max)
+        it = _Iterate(X, U, s, y, c, J, mu, opt.rho0, c_max=c_max, nc=nc, nb=nb)
         it.filt = [self._merit(model, J, c, y, mu)]
         it.best = (c_max, X, U, s, y)
         return it, viol0, ""
@@ -458,7 +461,6 @@ class IpddpSolver:
         t_start = time.perf_counter()
         opt = self.options
         model = ocp
-        nc = model.nc
         it, viol0, msg0 = self._initial_iterate(model, U0, warm)
         if msg0:
             return self._result("failed", model, it.X, it.U, it.s, it.y, 0.0, 0, np.inf, t_start, msg0)

@@ -374,14 +374,25 @@ def merit_terms(c, y, n_box):
 @njit(cache=True)
 def trial_terms(s, y, sn, yn, cn, keep, n_box):
     """Line-search trial (E6): fraction to boundary sn >= keep s and yn >= keep y (keep = 1 - tau),
-    then ``merit_terms(cn, yn, n_box)``. Returns (ok, logsum, theta); ok False on a violated bound."""
+    then ``merit_terms(cn, yn, n_box)`` and the largest constraint value max cn (NaN if an entry
+    is NaN, as ``np.max``; the iterate's ``c_max`` if the trial is accepted, without a numpy
+    reduction in ``IpddpSolver._accept``). Returns (ok, logsum, theta, cmax); ok False on a
+    violated bound."""
     N, nc = y.shape
     for k in range(N):
         for q in range(nc):
             if yn[k, q] < keep * y[k, q] or sn[k, q] < keep * s[k, q]:
-                return False, 0.0, 0.0
+                return False, 0.0, 0.0, 0.0
     logsum, theta = merit_terms(cn, yn, n_box)
-    return True, logsum, theta
+    cmax = -np.inf
+    for k in range(N):
+        for q in range(nc):
+            v = cn[k, q]
+            if v > cmax:
+                cmax = v
+            elif np.isnan(v):
+                return True, logsum, theta, np.nan
+    return True, logsum, theta, cmax
 
 
 @njit(cache=True)

@@ -180,8 +180,10 @@ class QuadrotorKernels:
     def forward(self, X, U, s, y, gains, alpha):
         o = self.ocp
         k, K, ks, Ks, ky, Ky = gains
-        Xn = np.empty_like(X); Un = np.empty_like(U); sn = np.empty_like(s); yn = np.empty_like(y)
-        cn = np.empty_like(s)
+        # (np.empty of the shapes: C-ordered float64 like the kernels' outputs, and about half the
+        # cost of np.empty_like per array)
+        Xn = np.empty(X.shape); Un = np.empty(U.shape); sn = np.empty(s.shape); yn = np.empty(y.shape)
+        cn = np.empty(s.shape)
         ok = kern.quad_forward(o.x0, X, U, s, y, k, K, ks, Ks, ky, Ky, alpha, self.n_box, self.obs,
                                self.relax, self.chord, self.umin, self.umax, o.d_W, self.dB, o.dt, *self.arr,
                                Xn, Un, sn, yn, cn)
