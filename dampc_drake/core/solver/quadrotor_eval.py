@@ -27,6 +27,10 @@ from ..model.quadrotor import step_jac as _step_jac_kernel
 from ..model.lie import quat_conj, quat_log, quat_mul, so3_left_jacobian_inv
 
 
+#: A, B for ``quad_constraints`` without Jacobians (not read then); read-only by convention
+_NO_JACOBIANS = np.empty((0, 0, 0))
+
+
 @lru_cache(maxsize=64)
 def _params_arrays(params):
     return model_arrays(params)
@@ -145,7 +149,7 @@ class QuadrotorKernels:
 
     def constraints(self, X, U):
         c = np.empty((self.N, self.nc))
-        kern.quad_constraints(X, U, np.empty((0, 0, 0)), np.empty((0, 0, 0)), self.obs, self.relax, self.chord,
+        kern.quad_constraints(X, U, _NO_JACOBIANS, _NO_JACOBIANS, self.obs, self.relax, self.chord,
                               self.umin, self.umax, c, self.buf["cx"], self.buf["cu"], False)
         return c
 
