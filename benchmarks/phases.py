@@ -33,6 +33,10 @@ tree's, and report the ratios and the largest difference of the plans between th
 
 ``--clock cpu``: every timing in this thread's CPU time instead of wall time (the same code
 paths; on a loaded host the wall-time medians include the waits for a core, the CPU times do not).
+A ``time.thread_time`` call costs about 1 us (a system call) against 0.1 us for ``perf_counter``,
+so the instrumented sums grow by about 1 us per timed call; the clean step's two reads by 1 us.
+Same code on both sides (``--baseline HEAD``, 3 rounds, this host under load) gave median ratios
+of 0.93-1.01: differences under about 5 % are not resolved by one run.
 
 Usage: python benchmarks/phases.py [--steps S] [--rounds R] [--baseline REV] [--clock wall|cpu] [--json PATH]
 """
