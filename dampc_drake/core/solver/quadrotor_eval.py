@@ -29,6 +29,10 @@ from ..model.quadrotor import step_jac as _step_jac_kernel
 from ..model.lie import quat_conj, quat_log, quat_mul, so3_left_jacobian_inv
 
 
+#: A, B for ``quad_constraints`` without Jacobians (not read then); read-only by convention
+_NO_JACOBIANS = np.empty((0, 0, 0))
+
+
 @lru_cache(maxsize=64)
 def _params_arrays(params):
     return model_arrays(params)
@@ -182,7 +186,7 @@ class QuadrotorKernels:
 
     def constraints(self, X, U):
         c = np.empty((self.N, self.nc))
-        kern.quad_constraints(X, U, np.empty((0, 0, 0)), np.empty((0, 0, 0)), self.obs, self.relax, self.chord,
+        kern.quad_constraints(X, U, _NO_JACOBIANS, _NO_JACOBIANS, self.obs, self.relax, self.chord,
                               self.umin, self.umax, c, self.buf["cx"], self.buf["cu"], False)
         return c
 
@@ -217,8 +221,10 @@ class QuadrotorKernels:
     def forward(self, X, U, s, y, gains, alpha):
         o = self.ocp
         k, K, ks, Ks, ky, Ky = gains
-        Xn = np.empty_like(X); Un = np.empty_like(U); sn = np.empty_like(s); yn = np.empty_like(y)
-        cn = np.empty_like(s)
+        # (np.empty of the shapes: C-ordered float64 like the kernels' outputs, and about half the
+        # cost of np.empty_like per array)
+        Xn = np.empty(X.shape); Un = np.empty(U.shape); sn = np.empty(s.shape); yn = np.empty(y.shape)
+        cn = np.empty(s.shape)
         ok = kern.quad_forward(o.x0, X, U, s, y, k, K, ks, Ks, ky, Ky, alpha, self.n_box, self.obs,
                                self.relax, self.chord, self.umin, self.umax, o.d_W, self.dB, o.dt, *self.arr,
                                Xn, Un, sn, yn, cn)
