@@ -69,10 +69,17 @@ class Progress:
 
 
 def default_simulate_fn():
-    """``dampc_drake.closed_loop.simulate`` (imported lazily: it pulls in Drake)."""
+    """``closed_loop.simulate``, as ``_closed_loop_simulate``: a module-level function that imports
+    ``dampc_drake.closed_loop`` (and with it Drake) at its first call, so the process that only
+    hands the runs to its pool workers (``_simulate_all``) never imports Drake for them."""
+    return _closed_loop_simulate
+
+
+def _closed_loop_simulate(scenario, controller, progress_cb=None):
+    """``dampc_drake.closed_loop.simulate(scenario, controller, progress_cb)``, imported at the call."""
     from dampc_drake.closed_loop import simulate
 
-    return simulate
+    return simulate(scenario, controller, progress_cb)
 
 
 def one_line(exc: BaseException) -> str:
@@ -82,11 +89,17 @@ def one_line(exc: BaseException) -> str:
     return line if len(line) <= 200 else line[:197] + "..."
 
 
+METRICS_KEY = "_metrics"  # the entry of a ``_run_one`` result that holds its metrics (not a log array)
+
+
 def _run_one(simulate_fn, scenario: Scenario, controller: str, progress: bool) -> dict:
     """Worker: one controller's closed-loop run (also run in a child process).
 
-    Returns the normalised log, or ``{"failed": one-line cause}`` when the simulation raised
-    (``SystemExit`` included: Drake reports some internal failures that way).
+    Returns the normalised log plus, under ``METRICS_KEY``, its ``compute_metrics`` (computed here,
+    in parallel with the other workers' runs, instead of one after the other in the parent; None
+    when it raised: the parent then computes them and raises as before), or
+    ``{"failed": one-line cause}`` when the simulation raised (``SystemExit`` included: Drake
+    reports some internal failures that way).
     """
     lifecycle.silence_mujoco_log()
     try:
@@ -100,9 +113,13 @@ def _run_one(simulate_fn, scenario: Scenario, controller: str, progress: bool) -
             log["wall_time_s"] = wall
         log = normalize_log(log)
         cb(float(log["t"][-1]), done=True)
-        return log
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - a failure is a result
         return {"failed": one_line(exc)}
+    try:
+        log[METRICS_KEY] = compute_metrics(scenario, log)
+    except Exception:  # noqa: BLE001 - not a failed run: run_scenario recomputes and raises
+        log[METRICS_KEY] = None
+    return log
 
 
 @dataclass(frozen=True)
@@ -149,9 +166,11 @@ def prepare_out_dir(out_dir) -> Path:
 
 
 def _uses_default_simulation(simulate_fn) -> bool:
-    """``simulate_fn`` is ``closed_loop.simulate`` (None: the default), whose kernels ``warmup`` knows."""
-    return simulate_fn is None or (getattr(simulate_fn, "__module__", None) == "dampc_drake.closed_loop"
-                                   and getattr(simulate_fn, "__name__", None) == "simulate")
+    """``simulate_fn`` is ``closed_loop.simulate`` (None or ``_closed_loop_simulate``: the default),
+    whose kernels ``warmup`` knows."""
+    return simulate_fn is None or simulate_fn is _closed_loop_simulate or (
+        getattr(simulate_fn, "__module__", None) == "dampc_drake.closed_loop"
+        and getattr(simulate_fn, "__name__", None) == "simulate")
 
 
 def _warm_up(pool, workers, scenario, controllers, simulate_fn, progress) -> bool:
@@ -361,8 +380,9 @@ def run_scenario(
             if "failed" in raw[c]:
                 failures[c] = raw[c]["failed"]
                 continue
+            computed = raw[c].pop(METRICS_KEY, None)
             logs[c] = raw[c]
-            metrics[c] = compute_metrics(scenario, logs[c])
+            metrics[c] = computed if computed is not None else compute_metrics(scenario, logs[c])
             if metrics[c]["solver_failed_over_limit"]:
                 failures[c] = (f"{metrics[c]['solver_failed_count']} of {metrics[c]['solver_solves']} MPC solves "
                                f"failed (limit {SOLVER_FAILED_FRACTION_LIMIT:.0%})")

@@ -7,10 +7,15 @@ for the wall time of one compile. Instead, when the cache is cold, the pool's tw
 compile one *lane* each (``warm_lane``): disjoint sets of kernels of about equal compile time,
 written to the numba cache (``cache=True``), from which the other worker then loads them at its
 first call. Lane 0 holds the model kernels (``linearize``, ``rollout``, ``step``), the
-backward pass and the solver's and MPC tick's small bookkeeping kernels, lane 1 the fused forward
-pass, the VJP optimality kernel, the cost and constraint kernels and the NDOB and L1 updates of the
-controllers that use them: the kernels that use numba's matrix product or a row assignment, whose
-BLAS call and shape-error formatting compile once per process.
+backward pass, both cost-derivative kernels (they share the velocity map and ``quat_log``), the
+solver's and MPC tick's small bookkeeping kernels and the reference plant's step helpers
+(``core/model/plant_io.py``, ``core/model/state_maps.py``), lane 1 the fused forward pass, the VJP
+optimality kernel, the cost and constraint kernels, the NDOB and L1 updates of the controllers
+that use them and the metrics' ``lie.state_difference`` (``metrics.py``): the kernels that use
+numba's matrix product or an array-to-slice assignment, whose BLAS call and shape-error
+formatting (about 1 s each) compile once per process. Every kernel the closed loop of a
+quadrotor scenario calls from Python is in a lane, so no worker compiles one of them at the start
+of its runs.
 
 A lane calls each kernel once with arguments built the way the run builds them (the MPC's own
 ``QuadrotorOcp`` and ``QuadrotorKernels``, ``IpddpSolver._backward``, the observers' kernel
@@ -39,12 +44,18 @@ def _lane_dispatchers(lane: int) -> tuple:
         from dampc_drake.core.control import mpc
         from dampc_drake.core.solver import warmstart
 
+        from dampc_drake.core.model import lie, plant_io, state_maps
+
         k = ipddp_kernels
         return (quadrotor.linearize, quadrotor.rollout, quadrotor.step, k.backward_pass, k.kkt_residual,
                 k.merit_terms, k.trial_terms, k.into_box, k.all_finite, k.start_duals, k.step_finite,
-                warmstart._shift_iterate, mpc._plan_ok, mpc._state_ok, k.quad_cost_grad)
-    return (ipddp_kernels.quad_forward, ipddp_kernels.quad_cost_derivs, ipddp_kernels.quad_constraints,
-            ipddp_kernels.quad_cost, ipddp_kernels.quad_kkt_residual)
+                warmstart._shift_iterate, mpc._plan_ok, mpc._state_ok, k.quad_cost_grad, k.quad_cost_derivs,
+                lie.quat_to_rot, state_maps.free_joint_state_into, plant_io.load_step_inputs,
+                plant_io.store_step_state)
+    from dampc_drake.core.model import lie
+
+    return (ipddp_kernels.quad_forward, ipddp_kernels.quad_constraints, ipddp_kernels.quad_cost,
+            ipddp_kernels.quad_kkt_residual, lie.state_difference)
 
 
 def cold_cache() -> bool:
@@ -121,6 +132,9 @@ def warm_lane(lane: int, scenario, controllers) -> None:
         _usable_state(x0)
         # the cheap optimality test's cost gradient (QuadrotorKernels.optimality; its VJP is in lane 1)
         kern.quad_cost_grad(X, U, ocp.p_ref, ocp.v_ref, ocp.u_ref, k.W, ocp.dt, b["gx"], b["gu"], b["gN"])
+        kern.quad_cost_derivs(X, U, ocp.p_ref, ocp.v_ref, ocp.u_ref, k.W, ocp.dt, b["lx"], b["lu"], b["lxx"],
+                              b["luu"], b["lux"], b["VxN"], b["VxxN"])  # as QuadrotorKernels.derivatives
+        _plant_step(scenario, params, x0, ctrl.hover)
         return
     gains = tuple(np.zeros(shape) for shape in ((N, 4), (N, 4, 12), (N, nc), (N, nc, 12), (N, nc), (N, nc, 12)))
     k.forward(X, U, s, y, gains, 1.0)
@@ -129,8 +143,9 @@ def warm_lane(lane: int, scenario, controllers) -> None:
                            ocp.dt, *k.arr, s, y, 0.1, gains[1], np.zeros(3))
     k.cost(X, U)
     k.constraints(X, U)
-    kern.quad_cost_derivs(X, U, ocp.p_ref, ocp.v_ref, ocp.u_ref, k.W, ocp.dt, b["lx"], b["lu"], b["lxx"],
-                          b["luu"], b["lux"], b["VxN"], b["VxxN"])  # as QuadrotorKernels.derivatives
+    from dampc_drake.core.model.lie import state_difference
+
+    state_difference(x0.copy(), x0.copy())  # as metrics.py: two contiguous rows of the logs
     names = set(controllers)
     if any(registry.get(c).mpc_mode == "da" for c in names):
         from dampc_drake.core.estimation.ndob import QuadrotorNdob, ndob_tick_kernel
@@ -146,6 +161,19 @@ def warm_lane(lane: int, scenario, controllers) -> None:
         s0 = aug.initial(x0)
         s0.flags.writeable = False  # systems/l1_system reads Drake's discrete state: a read-only view
         aug.update(s0, x0.copy(), ctrl.hover.copy())
+
+
+def _plant_step(scenario, params, x0, hover) -> None:
+    """One discrete update of the scenario's reference plant (``systems/plants.make_plant``, as
+    ``closed_loop`` builds it), so its compiled step helpers get the argument types of the run
+    (MuJoCo's views of ``MjData``, Drake's state vectors)."""
+    from dampc_drake.systems.plants import make_plant
+
+    plant = make_plant(scenario.plant, params, scenario.plant_dt, initial_state=x0)
+    context = plant.CreateDefaultContext()
+    plant.GetInputPort("rotor_thrust").FixValue(context, hover)
+    plant.GetInputPort("disturbance_wrench").FixValue(context, np.zeros(6))
+    plant.EvalUniquePeriodicDiscreteUpdate(context)
 
 
 def try_warm_lane(lane: int, scenario, controllers) -> str | None:
