@@ -130,7 +130,7 @@ class L1Params:
         return replace(self, **changes)
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def _l1_update(s, x, u_mpc, Ts, m, g, J, Jinv, A4, A4inv, ev, ew, kv, kw, aT, aM,
                u_min, u_max, compensate):
     """One L1 update; returns the new state (the output rotor thrusts are s_new[16:20])."""

@@ -192,7 +192,7 @@ def _usable_state(x: np.ndarray) -> bool:
     return bool(np.all(np.isfinite(x))) and np.linalg.norm(x[3:7]) > 0.5
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def _state_ok(x):
     """``_usable_state`` of a float (13,) x in one compiled call (run at every MPC tick)."""
     for i in range(x.shape[0]):
@@ -201,7 +201,7 @@ def _state_ok(x):
     return math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6]) > 0.5
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def _plan_ok(U, X, u_lo, u_hi):
     """The plan checks of ``MpcController.valid`` in one compiled call: X and U finite, U inside
     [u_lo, u_hi] to 1e-9 (every tick's solve goes through them)."""

@@ -132,7 +132,7 @@ IQ, IBG, IX, IP, IGY, ISEQ = slice(0, 4), slice(4, 7), slice(7, 16), slice(16, 2
 EST_SIZE = 29
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def _estimator_kernel(s, gyro, accel, mp, mq, new_capture, seq, dt, g, F, Qd, r_p, k_q, k_i, T_cap):
     out = s.copy()
     q = s[0:4].copy()
@@ -180,7 +180,7 @@ def _estimator_kernel(s, gyro, accel, mp, mq, new_capture, seq, dt, g, F, Qd, r_
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def _estimate_kernel(s, gyro):
     x = np.empty(13)
     q = s[0:4]

@@ -19,12 +19,12 @@ from numba import njit
 _EPS = 1e-9
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def hat(w):
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def quat_mul(a, b):
     return np.array([
         a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
@@ -34,12 +34,12 @@ def quat_mul(a, b):
     ])
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def quat_conj(q):
     return np.array([q[0], -q[1], -q[2], -q[3]])
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def quat_to_rot(q):
     """Rotation matrix of q (formula valid for unit q; polynomial in q)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -50,7 +50,7 @@ def quat_to_rot(q):
     ])
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def rot_to_quat(R):
     tr = R[0, 0] + R[1, 1] + R[2, 2]
     q = np.empty(4)
@@ -83,7 +83,7 @@ def rot_to_quat(R):
     return q / np.linalg.norm(q)
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def quat_exp(w):
     """Exp: rotation vector -> unit quaternion."""
     th = np.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
@@ -98,7 +98,7 @@ def quat_exp(w):
     return q
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def quat_log(q):
     """Log: unit quaternion -> rotation vector in [-pi, pi] (shortest)."""
     w = q[0]
@@ -112,17 +112,17 @@ def quat_log(q):
     return 2.0 * np.arctan2(n, w) * v / n
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def so3_exp(w):
     return quat_to_rot(quat_exp(w))
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def so3_log(R):
     return quat_log(rot_to_quat(R))
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def so3_left_jacobian_inv(phi):
     """Inverse left Jacobian of SO(3) (used by the SE(3) log)."""
     th = np.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2)
@@ -133,7 +133,7 @@ def so3_left_jacobian_inv(phi):
     return np.eye(3) - 0.5 * P + a * (P @ P)
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def so3_left_jacobian(phi):
     th = np.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2)
     P = hat(phi)
@@ -142,7 +142,7 @@ def so3_left_jacobian(phi):
     return (np.eye(3) + (1 - np.cos(th)) / th ** 2 * P + (th - np.sin(th)) / th ** 3 * (P @ P))
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def se3_log(R, p):
     """log of g = (R, p) as a twist (v, w) (6,)."""
     w = so3_log(R)
@@ -153,7 +153,7 @@ def se3_log(R, p):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def se3_exp(xi):
     """exp of a twist (v, w) -> (R, p)."""
     w = xi[3:]
@@ -162,7 +162,7 @@ def se3_exp(xi):
     return R, p
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def config_error(p1, q1, p0, q0):
     """SE(3) right difference e = log(g0^-1 g1) (6,), twist order (v, w).
 
@@ -179,7 +179,7 @@ def config_error(p1, q1, p0, q0):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def state_integrate(x, dx):
     """x ⊕ dx for the quadrotor state: p + dp, q ⊗ Exp(dtheta), v + dv, w + dw."""
     out = np.empty(13)
@@ -189,7 +189,7 @@ def state_integrate(x, dx):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def state_difference(x0, x1):
     """x1 ⊖ x0 (12,): p1 - p0, Log(q0^-1 q1), v1 - v0, w1 - w0."""
     out = np.empty(12)

@@ -11,7 +11,7 @@ from numba import njit
 from .state_maps import free_joint_state_into
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def load_step_inputs(u, d_W, ctrl, xfrc, body, warn) -> int:
     """Write the step's inputs: ``ctrl = u``, ``xfrc`` (nbody, 6) zero except row ``body`` = d_W,
     the warning counters ``warn`` zero. Returns 0, or 1 / 2 (nothing written) if u / d_W has a
@@ -32,7 +32,7 @@ def load_step_inputs(u, d_W, ctrl, xfrc, body, warn) -> int:
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def store_step_state(qpos, qvel, x, warn) -> bool:
     """x (13) into ``x`` from the stepped qpos / qvel of a free joint at the CoM
     (``state_maps.free_joint_state_into``); True if any warning counter is nonzero."""

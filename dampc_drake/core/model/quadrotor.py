@@ -30,7 +30,7 @@ def model_arrays(params: QuadrotorParams):
             params.allocation.copy())
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _write_dRv(F, r0, c0, qw, qx, qy, qz, vx, vy, vz, conj, scale):
     """F[r0:r0+3, c0:c0+4] = scale * d(R(q) v)/dq, or d(R(q)^T v)/dq when conj is True."""
     s = -1.0 if conj else 1.0
@@ -58,7 +58,7 @@ def _write_dRv(F, r0, c0, qw, qx, qy, qz, vx, vy, vz, conj, scale):
     F[r0 + 2, c0 + 2] += scale * s * (-2.0 * qw * vx)
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _rot(q, R):
     w, x, y, z = q[0], q[1], q[2], q[3]
     R[0, 0] = 1 - 2 * (y * y + z * z)
@@ -72,7 +72,7 @@ def _rot(q, R):
     R[2, 2] = 1 - 2 * (x * x + y * y)
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _cont_r(x, u, dW, dB, m, g, J, Jinv, Bal, xd):
     """x_dot into xd (13,); returns R(q) as 9 scalars (row major). No allocation."""
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
@@ -128,7 +128,7 @@ def _cont_r(x, u, dW, dB, m, g, J, Jinv, Bal, xd):
     return r00, r01, r02, r10, r11, r12, r20, r21, r22
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _cont(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd):
     """x_dot into xd (13,); R (3x3) is scratch and holds R(q) on return."""
     r = _cont_r(x, u, dW, dB, m, g, J, Jinv, Bal, xd)
@@ -137,7 +137,7 @@ def _cont(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd):
     R[2, 0] = r[6]; R[2, 1] = r[7]; R[2, 2] = r[8]
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd, F, D, tmp34, zero):
     """x_dot into xd, d/dx into F (13x13), d/d(dW) into D (13x6). The entries written are the same
     at every call (the sparsity pattern of eq. 46), so with ``zero`` False the others are left
@@ -198,7 +198,7 @@ def _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd, F, D, tmp34, zero):
             D[10 + i, 3 + j] = Jinv[i, 0] * R[j, 0] + Jinv[i, 1] * R[j, 1] + Jinv[i, 2] * R[j, 2]
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _cont_vjp(x, Gk, nv, dW, m, g, J, Jinv, T, Out):
     """Out[r] (13,) = F^T Gk[r] for r < nv, F = d x_dot / dx (13x13) of ``_cont_jac`` at x, without
     forming F: its blocks transposed one by one (the three 3x4 quaternion blocks d(R v)/dq of
@@ -262,7 +262,7 @@ def _cont_vjp(x, Gk, nv, dW, m, g, J, Jinv, T, Out):
         out[12] += jw1 * h0 - jw0 * h1
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def continuous(x, u, dW, dB, m, g, J, Jinv, Bal):
     """x_dot (13,) of eq. 46."""
     xd = np.empty(13)
@@ -270,7 +270,7 @@ def continuous(x, u, dW, dB, m, g, J, Jinv, Bal):
     return xd
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def input_matrix(m, Jinv, Bal):
     """d x_dot / du (13x4): constant for this model."""
     G = np.zeros((13, Bal.shape[1]))
@@ -284,7 +284,7 @@ def input_matrix(m, Jinv, Bal):
     return G
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def continuous_jac(x, u, dW, dB, m, g, J, Jinv, Bal):
     """(x_dot, dxdot/dx (13x13), dxdot/du (13x4), dxdot/ddW (13x6))."""
     xd = np.empty(13)
@@ -294,7 +294,7 @@ def continuous_jac(x, u, dW, dB, m, g, J, Jinv, Bal):
     return xd, F, input_matrix(m, Jinv, Bal), D
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _step_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, out, w):
     """RK4 into out; w: (5, 13) scratch. No allocation."""
     k1 = w[0]; k2 = w[1]; k3 = w[2]; k4 = w[3]; xs = w[4]
@@ -319,7 +319,7 @@ def _step_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, out, w):
             out[i] = np.nan
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def step(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
     """One RK4 step of dt, quaternion renormalised."""
     out = np.empty(13)
@@ -327,7 +327,7 @@ def step(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def tangent_maps(q):
     """E = d(q ⊗ Exp(dθ))/dθ (4x3) and its left inverse E+ (3x4) at unit q."""
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
@@ -335,7 +335,7 @@ def tangent_maps(q):
     return E, 4.0 * E.T
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _tangent_into(q, E, Ep):
     """``tangent_maps`` into E (4x3) and Ep (3x4) (same arithmetic, no allocation)."""
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
@@ -348,7 +348,7 @@ def _tangent_into(q, E, Ep):
             Ep[j, i] = 4.0 * E[i, j]
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _mm(A, B, out):
     n, k = A.shape
     p = B.shape[1]
@@ -364,7 +364,7 @@ def _mm(A, B, out):
 
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _normalise_with_output_map(xn, nq, E0, Ep, P):
     """Normalise the quaternion of the raw RK4 result xn (13,) of norm nq in place and write the
     tangent output map's quaternion block P = E+(qn) (I - qn qn^T) / nq (3x4) (the other rows of
@@ -381,7 +381,7 @@ def _normalise_with_output_map(xn, nq, E0, Ep, P):
             P[i, j] = acc_ / nq
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def _jac_workspace(nu, want_d):
     ncol = 12 + nu + (6 if want_d else 0)
     Ein = np.zeros((13, 12))  # the tangent input map; its quaternion block is written per knot
@@ -394,7 +394,7 @@ def _jac_workspace(nu, want_d):
             np.empty((3, 4)), np.empty((4, 3)), np.empty((3, 4)), Ein, np.empty((12, ncol)))
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _step_jac_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, xn, A, Bu, Bd, want_d, ws):
     """Exact Jacobians of the RK4 step in tangent coordinates, written into A (12x12), Bu (12x4),
     Bd (12x6, only if want_d). ``ws`` is scratch from ``_jac_workspace`` (reused across knots; no
@@ -479,7 +479,7 @@ def _step_jac_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, xn, A, Bu, Bd, want_
                 Bd[i, j] = out[i, 12 + nu + j]
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def step_jac(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
     """x_next (13,), A (12x12), Bu (12x4), Bd (12x6): exact Jacobians of ``step`` in tangent coords."""
     G = input_matrix(m, Jinv, Bal)
@@ -491,7 +491,7 @@ def step_jac(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
     return xn, A, Bu, Bd
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def _vjp_workspace(nu, nv):
     """Scratch of ``_step_vjp_into`` for up to nv vectors: T (3, 3, 4), stage rates K (4x13), stage
     states Xs (4x13), next state, E0, Ep, P, adjoints bar_x, bar_k, sum bar_k, mu, F^T bar_k (nv, 13)."""
@@ -500,7 +500,7 @@ def _vjp_workspace(nu, nv):
             np.empty((nv, 13)), np.empty((nv, 13)))
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _step_vjp_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, Wv, nv, ATw, BTw, ws):
     """Reverse-mode vector-Jacobian products of the RK4 step (``_step_into``) in tangent
     coordinates, without forming A, B: for each of the first ``nv`` rows w of Wv (., 12), the row
@@ -581,7 +581,7 @@ def _step_vjp_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, Wv, nv, ATw, BTw, ws
             BTw[r, j] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def step_vjp(x, u, dW, dB, dt, m, g, J, Jinv, Bal, w):
     """(A^T w (12,), B^T w (nu,)) of ``step`` in tangent coordinates (``_step_vjp_into``), w (12,)."""
     nu = Bal.shape[1]
@@ -594,7 +594,7 @@ def step_vjp(x, u, dW, dB, dt, m, g, J, Jinv, Bal, w):
     return ATw[0], BTw[0]
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def rollout(x0, U, dW, dB, dt, m, g, J, Jinv, Bal):
     N = U.shape[0]
     X = np.empty((N + 1, 13))
@@ -606,7 +606,7 @@ def rollout(x0, U, dW, dB, dt, m, g, J, Jinv, Bal):
     return X
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def linearize(X, U, dW, dB, dt, m, g, J, Jinv, Bal):
     """Batched Jacobians over the horizon: A (N,12,12), B (N,12,4)."""
     N = U.shape[0]

@@ -20,7 +20,7 @@ from ..model.quadrotor import _step_into, _step_vjp_into, _vjp_workspace, input_
 NO_GAINS = np.empty((0, 0, 0))
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def _state_difference_into(x0, x1, out):
     """``core.model.lie.state_difference`` (x1 ⊖ x0) into out (12,), bit for bit (the quaternion part
     through the same ``lie`` functions; a scalar rewrite of them rounded differently), with fewer
@@ -35,7 +35,7 @@ def _state_difference_into(x0, x1, out):
         out[6 + i] = x1[7 + i] - x0[7 + i]
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _chol_solve_inplace(H, b_mat, n, L):
     """Cholesky of H (n x n) into L; solve H X = b_mat in place. Returns False if not PD."""
     for i in range(n):
@@ -64,7 +64,7 @@ def _chol_solve_inplace(H, b_mat, n, L):
     return True
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def backward_pass(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, reg,
                   k_out, K_out, ks_out, Ks_out, ky_out, Ky_out, dV, err):
     """Primal-dual IP-DDP backward pass (Pavlov et al. 2021, Sec. III-B; infeasible form).
@@ -252,7 +252,7 @@ def backward_pass(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, r
     return True
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _max_abs(e, v):
     """The running maximum e of |v| for the optimality error (E7): NaN once a v is not finite."""
     if abs(v) > e:
@@ -262,7 +262,7 @@ def _max_abs(e, v):
     return e
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _store_errors(e_u, e_r, e_p, err):
     """err[0:3] = (e_u, e_r, e_p); returns their maximum, NaN if one is NaN."""
     err[0] = e_u
@@ -273,7 +273,7 @@ def _store_errors(e_u, e_r, e_p, err):
     return max(e_u, max(e_r, e_p))
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err):
     """Optimality error of the iterate from its linearisation alone (E7 of ``core.solver.ipddp``),
     without the backward pass: the backward pass's error (``backward_pass``, err) with the
@@ -356,7 +356,7 @@ def kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err):
 # about a microsecond of dispatch; the arrays are N x nc, a few hundred numbers). No fastmath: the
 # finiteness tests must survive, and the sums are plain sequential loops, used for every merit
 # value the filter compares (``merit_terms``, ``trial_terms``).
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def merit_terms(c, y, n_box):
     """(sum log y over all rows, sum |c + y| over the slack rows n_box..nc) of y, c (N, nc): the
     barrier term and the infeasibility theta of the merit (``IpddpSolver._merit``)."""
@@ -371,7 +371,7 @@ def merit_terms(c, y, n_box):
     return logsum, theta
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def trial_terms(s, y, sn, yn, cn, keep, n_box):
     """Line-search trial (E6): fraction to boundary sn >= keep s and yn >= keep y (keep = 1 - tau),
     then ``merit_terms(cn, yn, n_box)``. Returns (ok, logsum, theta); ok False on a violated bound."""
@@ -384,7 +384,7 @@ def trial_terms(s, y, sn, yn, cn, keep, n_box):
     return True, logsum, theta
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def all_finite(Z):
     """Every entry of the 2-D array Z is finite."""
     for i in range(Z.shape[0]):
@@ -394,7 +394,7 @@ def all_finite(Z):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def step_finite(dV, k, ks, ky):
     """The backward pass's expected decrease dV (2,) and feedforward steps k (N, nu), ks, ky (N, nc)
     are all finite (the solver's guard against an overflowing step)."""
@@ -403,7 +403,7 @@ def step_finite(dV, k, ks, ky):
     return all_finite(k) and all_finite(ks) and all_finite(ky)
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def into_box(U, lo, hi):
     """U (N, nu) clipped in place strictly inside the box, into [lo + m, hi - m] with the margin
     m = 1e-6 max(1, hi - lo) per input (as ``np.clip(U, lo + m, hi - m)``); returns False if U is
@@ -419,7 +419,7 @@ def into_box(U, lo, hi):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def start_duals(c, wy, ws, n_box, y0, mu, s0, central, y, s):
     """Slacks and duals of the first iterate (``IpddpSolver._initial_iterate``) into y, s (N, nc):
     y = max(-c, y0), the slack rows from the warm start wy (max(wy, 1e-8)) when wy has c's shape,
@@ -456,7 +456,7 @@ def start_duals(c, wy, ws, n_box, y0, mu, s0, central, y, s):
 
 
 # ---------------------------------------------------------------- quadrotor kernels
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def quad_cost(X, U, p_ref, v_ref, u_ref, W, dt):
     """Total cost of a quadrotor trajectory (same formula as ``QuadrotorOcp.total_cost``)."""
     N = U.shape[0]
@@ -485,7 +485,7 @@ def quad_cost(X, U, p_ref, v_ref, u_ref, W, dt):
     return J
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _velocity_map_into(x, R, rv, Jm):
     """At the state x (13,): R = R(q) (3x3), rv = R v_B (3,) and Jm = d(R v_B)/d(dtheta, dv) =
     [-R [v]x | R] (3x6), the world-velocity residual's value and Jacobian of the cost (written out:
@@ -505,7 +505,7 @@ def _velocity_map_into(x, R, rv, Jm):
             Jm[i, 3 + j] = R[i, j]
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, lxx, luu, lux, VxxN, hessians):
     """The gradients lx (N, 12), lu (N, 4), VxN (12,) of the quadrotor cost in tangent
     coordinates and, with ``hessians``, its Gauss-Newton Hessians lxx, luu, lux, VxxN (else those
@@ -565,13 +565,13 @@ def _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, lxx, luu, lu
                     luu[k, i, i] = sc * W[4, i]
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def quad_cost_derivs(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, lxx, luu, lux, VxN, VxxN):
     """Gauss-Newton derivatives of the quadrotor cost in tangent coordinates (``_quad_cost_terms``)."""
     _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, lxx, luu, lux, VxxN, True)
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def quad_cost_grad(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN):
     """The gradients lx (N, 12), lu (N, 4), VxN (12,) of ``quad_cost_derivs`` alone (no
     Gauss-Newton Hessians): what the optimality error (E7) needs."""
@@ -579,7 +579,7 @@ def quad_cost_grad(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN):
     _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, none3, none3, none3, np.empty((0, 0)), False)
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def quad_kkt_residual(X, U, lx, lu, VxN, obs, relax, chord, umin, umax, dW, dB, dt, m, g, J, Jinv, Bal,
                       s, y, mu, K, err):
     """``kkt_residual`` (E7 of ``core.solver.ipddp``) of the quadrotor problem without its
@@ -674,7 +674,7 @@ def quad_kkt_residual(X, U, lx, lu, VxN, obs, relax, chord, umin, umax, dW, dB, 
     return _store_errors(e_u, e_r, e_p, err)
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _obstacle_offset(p, ob):
     """Offset (d0, d1, d2) of position p from obstacle ob (packed by ``obstacle_array``) and its norm;
     a cylinder (ob[4] = 1) ignores z."""
@@ -684,7 +684,7 @@ def _obstacle_offset(p, ob):
     return d0, d1, d2, np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _segment_offset(pa, pb, ob):
     """Offset (d0, d1, d2) from obstacle ob to the closest point of the segment [pa, pb], its norm
     and the segment parameter lam in [0, 1] of that point (cylinder, ob[4] = 1: in the xy plane).
@@ -710,7 +710,7 @@ def _segment_offset(pa, pb, ob):
     return d0, d1, d2, np.sqrt(d0 * d0 + d1 * d1 + d2 * d2), lam
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _point_offset(pa, pb, ob, lam):
     """Offset (d0, d1, d2) from obstacle ob to the point (1 - lam) pa + lam pb, its norm and lam
     (the gradient is (1 - lam) n on pa and lam n on pb, n the unit offset)."""
@@ -721,7 +721,7 @@ def _point_offset(pa, pb, ob, lam):
     return d0, d1, d2, n, lam
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _row_offset(pa, pb, ob, kind):
     """Obstacle row of kind 0 (the knot pb), 1 (the closest point of the segment [pa, pb]) or 2
     (the segment's midpoint): offset, its norm and the segment parameter of the point."""
@@ -730,7 +730,7 @@ def _row_offset(pa, pb, ob, kind):
     return _point_offset(pa, pb, ob, 0.5 if kind == 2 else 1.0)
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _stage_values(p_prev, p_next, u, obs, relax, chord, umin, umax, out):
     """One stage's constraint values into out (nc,): boxes [u - umax, umin - u], then per obstacle
     (radius + margin - relax) - distance, for the rows of ``chord`` (``core.solver.ocp.INTERSAMPLE_MODES``):
@@ -747,7 +747,7 @@ def _stage_values(p_prev, p_next, u, obs, relax, chord, umin, umax, out):
             out[2 * nu + nob + j] = obs[j, 3] - relax[j] - _row_offset(p_prev, p_next, obs[j], 2)[3]
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def quad_constraints(X, U, A, B, obs, relax, chord, umin, umax, c, cx, cu, with_jac):
     """Stage constraints: boxes on u_k (rows 0..2nu-1), obstacles (rows 2nu..) on p_{k+1}, on the
     segment [p_k, p_{k+1}] or on both p_{k+1} and the segment's midpoint (``chord`` 0 / 1 / 2, see
@@ -785,7 +785,7 @@ def quad_constraints(X, U, A, B, obs, relax, chord, umin, umax, c, cx, cu, with_
                     cu[k, row, a] = lam * (h0 * B[k, 0, a] + h1 * B[k, 1, a] + h2 * B[k, 2, a])
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def quad_forward(x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, n_box, obs, relax, chord, umin, umax,
                  dW, dB, dt, m, g, J, Jinv, Bal, Xn, Un, sn, yn, cn):
     """Forward pass at step alpha: new trajectory, duals, slacks and constraint values.
