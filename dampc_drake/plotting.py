@@ -360,12 +360,16 @@ STEMS = {fig_position_xz: "fig7_position_xz", fig_total_thrust: "fig8_total_thru
          fig_bound: "fig10c_bound", fig_scene_3d: "fig1_scene_3d"}
 
 
-def make_figures(scenario, logs: dict, out_dir) -> list:
-    """Write all applicable figures for ``logs`` (controller -> normalised log); return the paths."""
+def make_figures(scenario, logs: dict, out_dir, stems=None) -> list:
+    """Write all applicable figures for ``logs`` (controller -> normalised log); return the paths.
+    ``stems``: only the figures of these file stems (``STEMS`` values; None: all), so that
+    ``runner.run_scenario`` can draw them in several worker processes at once."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for fn, stem in STEMS.items():
+        if stems is not None and stem not in stems:
+            continue
         if fn in (fig_xz_tube, fig_scene_3d) and not scenario.obstacles:
             continue
         fig = fn(scenario, logs)

@@ -22,6 +22,7 @@ in two halves, one each (``dampc_drake/warmup.py``), and say so in one stderr li
 from __future__ import annotations
 
 import concurrent.futures as cf
+from concurrent.futures.process import BrokenProcessPool
 import json
 import multiprocessing
 import os
@@ -199,14 +200,19 @@ def _warm_up(pool, workers, scenario, controllers, simulate_fn, progress) -> boo
     return alive
 
 
-def _simulate_all(scenario, controllers, simulate_fn, jobs, progress) -> dict:
+def _simulate_all(scenario, controllers, simulate_fn, jobs, progress, finish=None):
+    """The ``_run_one`` results (controller -> dict), or ``finish(results, submit)`` when given:
+    called while the pool still runs, ``submit`` its ``submit`` (None without a pool), so that the
+    post-processing can hand work to the idle workers (``_draw_figures``) and an interrupt stops
+    those tasks like the runs."""
     if jobs <= 1 or len(controllers) == 1:
         if progress and _uses_default_simulation(simulate_fn):
             from dampc_drake import warmup
 
             if warmup.cold_cache():  # compiled here at the first calls, one process: no lanes
                 print(warmup.MESSAGE, file=sys.stderr, flush=True)
-        return {c: _run_one(simulate_fn, scenario, c, progress) for c in controllers}
+        out = {c: _run_one(simulate_fn, scenario, c, progress) for c in controllers}
+        return out if finish is None else finish(out, None)
     ctx = multiprocessing.get_context("spawn")
     workers = min(jobs, len(controllers))
     pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=lifecycle.die_with_parent)
@@ -221,13 +227,56 @@ def _simulate_all(scenario, controllers, simulate_fn, jobs, progress) -> dict:
                 out[c] = f.result()
             except Exception as exc:  # noqa: BLE001 - a worker died (BrokenProcessPool, ...)
                 out[c] = {"failed": one_line(exc)}
+        if finish is not None:
+            out = finish(out, pool.submit)
         pool.shutdown(wait=True)
         return out
     except BaseException:  # interrupted: do not wait for running simulations
-        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        for proc in procs:
             proc.terminate()
+        for proc in procs:  # gone before the caller removes the output folder a figure task writes into
+            proc.join(timeout=5.0)
         pool.shutdown(wait=False, cancel_futures=True)
         raise
+
+
+FIGURE_SHARES = 2  # pool tasks the figures are split into (each draws every FIGURE_SHARES-th of plotting.STEMS)
+
+
+def _figures_task(scenario, logs: dict, out_dir, share: int, shares: int) -> list:
+    """Worker: the figures ``share::shares`` of ``plotting.STEMS`` (``make_figures``), as
+    ``(index in STEMS, paths)`` pairs, so the parent lists them in ``make_figures``' order."""
+    from dampc_drake import plotting
+
+    stems = list(plotting.STEMS.values())
+    return [(i, plotting.make_figures(scenario, logs, out_dir, stems=(stems[i],)))
+            for i in range(share, len(stems), shares)]
+
+
+def _submit_figures(submit, scenario, logs, out_dir) -> list:
+    """Start drawing the figures of ``logs`` in the pool (``_figures_task``): the futures, or []
+    without a pool (``_collect_figures`` then draws them here)."""
+    if submit is None:
+        return []
+    try:
+        return [submit(_figures_task, scenario, logs, out_dir, k, FIGURE_SHARES) for k in range(FIGURE_SHARES)]
+    except Exception:  # noqa: BLE001 - a broken pool (a worker died): drawn here instead
+        return []
+
+
+def _collect_figures(futures, scenario, logs, out_dir) -> list:
+    """The figure paths in ``plotting.make_figures``' order: from the pool's ``futures``, or drawn
+    here (``make_figures``) when there are none. Raises what drawing a figure raised."""
+    if not futures:
+        from dampc_drake.plotting import make_figures
+
+        return make_figures(scenario, logs, out_dir)
+    try:
+        parts = [part for f in futures for part in f.result()]
+    except BrokenProcessPool:  # a worker died (not a figure failure): drawn here instead
+        return _collect_figures([], scenario, logs, out_dir)
+    return [path for _, paths in sorted(parts, key=lambda part: part[0]) for path in paths]
 
 
 def _json_default(o):
@@ -374,35 +423,38 @@ def run_scenario(
     if live is not None:
         simulate_fn, jobs = live.simulate, 1
     try:
-        raw = _simulate_all(scenario, controllers, simulate_fn, jobs, progress)
-        logs, metrics, failures = {}, {}, {}
-        for c in controllers:
-            if "failed" in raw[c]:
-                failures[c] = raw[c]["failed"]
-                continue
-            computed = raw[c].pop(METRICS_KEY, None)
-            logs[c] = raw[c]
-            metrics[c] = computed if computed is not None else compute_metrics(scenario, logs[c])
-            if metrics[c]["solver_failed_over_limit"]:
-                failures[c] = (f"{metrics[c]['solver_failed_count']} of {metrics[c]['solver_solves']} MPC solves "
-                               f"failed (limit {SOLVER_FAILED_FRACTION_LIMIT:.0%})")
-        scen_json = json.dumps(scenario.to_dict())
-        files = []
-        for c, log in logs.items():
-            path = tmp / f"{c}.npz"
-            np.savez_compressed(path, **log, controller=c, scenario_json=scen_json)
-            files.append(path)
-        figures = []
-        if logs:
-            from dampc_drake.plotting import make_figures
+        def finish(raw, submit):
+            # in the pool's lifetime (``_simulate_all``): the figures are drawn by the idle workers
+            # while this process writes the logs and the replays
+            logs, metrics, failures = {}, {}, {}
+            for c in controllers:
+                if "failed" in raw[c]:
+                    failures[c] = raw[c]["failed"]
+                    continue
+                computed = raw[c].pop(METRICS_KEY, None)
+                logs[c] = raw[c]
+                metrics[c] = computed if computed is not None else compute_metrics(scenario, logs[c])
+                if metrics[c]["solver_failed_over_limit"]:
+                    failures[c] = (f"{metrics[c]['solver_failed_count']} of {metrics[c]['solver_solves']} MPC "
+                                   f"solves failed (limit {SOLVER_FAILED_FRACTION_LIMIT:.0%})")
+            drawing = _submit_figures(submit, scenario, logs, tmp) if logs else []
+            scen_json = json.dumps(scenario.to_dict())
+            files = []
+            for c, log in logs.items():
+                path = tmp / f"{c}.npz"
+                np.savez_compressed(path, **log, controller=c, scenario_json=scen_json)
+                files.append(path)
+            replays = _write_replays(scenario, logs, tmp) if replay and logs else []
+            figures = []
+            if logs:
+                try:
+                    figures = _collect_figures(drawing, scenario, logs, tmp)
+                except Exception as exc:  # noqa: BLE001 - the metrics are still written; the run failed
+                    failures["figures"] = one_line(exc)
+            return logs, metrics, failures, files + figures + replays, figures
 
-            try:
-                figures = make_figures(scenario, logs, tmp)
-            except Exception as exc:  # noqa: BLE001 - the metrics are still written; the run failed
-                failures["figures"] = one_line(exc)
-        files += figures
-        if replay and logs:
-            files += _write_replays(scenario, logs, tmp)
+        logs, metrics, failures, files, figures = _simulate_all(scenario, controllers, simulate_fn, jobs, progress,
+                                                                finish)
         if live is not None:
             files += live.write_pages(tmp, logs)
         doc = {"scenario": scenario.to_dict(), "controllers": metrics,
