@@ -42,9 +42,8 @@ def _lane_dispatchers(lane: int) -> tuple:
 
     if lane == 0:
         from dampc_drake.core.control import mpc
-        from dampc_drake.core.solver import warmstart
-
         from dampc_drake.core.model import lie, plant_io, state_maps
+        from dampc_drake.core.solver import warmstart
 
         k = ipddp_kernels
         return (quadrotor.linearize, quadrotor.rollout, quadrotor.step, k.backward_pass, k.kkt_residual,
