@@ -43,7 +43,7 @@ def shift_array(Z: np.ndarray, shift_knots: float) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def _shift_rows_into(Z, whole, f, out):
     """``shift_array`` of a 2-D float array Z by ``whole + f`` knots (0 <= f < 1, whole < N - 1) into
     out, in one compiled loop (the same arithmetic, so the same numbers); returns whether Z is
@@ -62,25 +62,11 @@ def _shift_rows_into(Z, whole, f, out):
     return finite
 
 
-@njit(cache=True)
-def _shift_iterate(U, s, y, K, whole, f):
-    """The four arrays of a warm start (U, s, y, K flattened to (N, nu ndx)) shifted in one call;
-    also whether K is finite."""
-    Un = np.empty(U.shape)
-    sn = np.empty(s.shape)
-    yn = np.empty(y.shape)
-    Kn = np.empty(K.shape)
-    _shift_rows_into(U, whole, f, Un)
-    _shift_rows_into(s, whole, f, sn)
-    _shift_rows_into(y, whole, f, yn)
-    finite = _shift_rows_into(K, whole, f, Kn)
-    return Un, sn, yn, Kn, finite
-
-
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def _shift_iterate_into(U, s, y, K, whole, f, Un, sn, yn, Kn):
-    """``_shift_iterate`` into the given arrays (allocated by the caller: cheaper than returning
-    four new arrays from compiled code); returns whether K is finite."""
+    """The four arrays of a warm start (U, s, y, K flattened to (N, nu ndx)) shifted in one call
+    into Un, sn, yn, Kn (allocated by the caller: cheaper than returning four new arrays from
+    compiled code); returns whether K is finite."""
     _shift_rows_into(U, whole, f, Un)
     _shift_rows_into(s, whole, f, sn)
     _shift_rows_into(y, whole, f, yn)
