@@ -161,6 +161,7 @@ class QuadrotorKernels:
             d["W"], d["watt"] = W, self.__dict__["_watt"]
         d.pop("_W_qref", None)
         d.pop("_watt", None)
+        d.pop("_fargs", None)  # the fused drivers' arguments are the problem's own (``_fused_args``)
         d["buf"] = self._buffers(self.N, self.nc)
         return k
 
@@ -218,6 +219,58 @@ class QuadrotorKernels:
                                      kern.NO_GAINS if K is None else K, err)
         return kkt, err
 
+    # ---------------- the fused drivers (``IpddpSolver.solve``'s common path; ``OcpModel`` optional method
+    # ``fused_steps`` of ``core.solver.ocp_model``)
+    def _fused_args(self):
+        """(cost, constraint, dynamics) argument tuples of the fused drivers, built once per problem:
+        the same objects the methods above pass (q_ref / watt: empty arrays without an attitude
+        reference, the drivers then skip the attitude terms)."""
+        a = self.__dict__.get("_fargs")
+        if a is None:
+            o = self.ocp
+            if self.q_ref is None:
+                q_ref, watt = np.empty((0, 4)), np.empty(3)
+            else:
+                q_ref, watt = self.q_ref, self.watt
+            cost = (o.p_ref, o.v_ref, o.u_ref, self.W, o.dt, q_ref, watt)
+            con = (self.obs, self.relax, self.chord, self.umin, self.umax)
+            dyn = (o.d_W, self.dB) + tuple(self.arr)
+            lo, hi = o.input_bounds()
+            a = self.__dict__["_fargs"] = (cost, con, dyn, o.x0, lo, hi)
+        return a
+
+    def start(self, U, wy, ws, y0, mu, s0, central):
+        """``fused_start`` on U (N, 4), a fresh array the call may clip in place. mu: the barrier
+        given (warm start or ``mu0``), or NaN for J / (N nc). Returns its tuple."""
+        cost, con, dyn, x0, lo, hi = self._fused_args()
+        b = self.buf
+        return fused_start(U, lo, hi, x0, *cost, *con, *dyn, self.n_box, b["cx"], b["cu"], wy, ws, y0, mu, s0,
+                           central)
+
+    def linearize_kkt(self, X, U, s, y, mu, K):
+        """``derivatives(X, U)`` and ``kkt_residual`` on them (K None: K = 0) in one call:
+        returns (derivs ``Derivatives``, kkt, err (3,)), equal to the two separately."""
+        cost, con, dyn, _, _, _ = self._fused_args()
+        b = self.buf
+        err = np.zeros(3)
+        A, B, kkt = fused_linearize_kkt(X, U, *cost, *con, *dyn, b["lx"], b["lu"], b["lxx"], b["luu"], b["lux"],
+                                        b["VxN"], b["VxxN"], b["c"], b["cx"], b["cu"], s, y, float(mu),
+                                        kern.NO_GAINS if K is None else K, err)
+        return Derivatives(A, B, b["lx"], b["lu"], b["lxx"], b["luu"], b["lux"], b["VxN"], b["VxxN"],
+                           b["c"], b["cx"], b["cu"]), kkt, err
+
+    def optimality_fused(self, X, U, s, y, mu, K):
+        """``optimality`` in one compiled call (same results)."""
+        cost, con, dyn, _, _, _ = self._fused_args()
+        b = self.buf
+        return fused_optimality(X, U, *cost, b["gx"], b["gu"], b["gN"], *con, *dyn, s, y, float(mu),
+                                kern.NO_GAINS if K is None else K)
+
+    def backward_full_step(self, derivs, X, U, s, y, mu, rho, keep):
+        """``fused_step``: backward pass at rho, then the full step's trial. Returns its tuple."""
+        cost, con, dyn, x0, _, _ = self._fused_args()
+        return fused_step(*derivs, s, y, float(mu), float(rho), x0, X, U, keep, self.n_box, *cost, *con, *dyn)
+
     def forward(self, X, U, s, y, gains, alpha):
         o = self.ocp
         k, K, ks, Ks, ky, Ky = gains
@@ -229,3 +282,122 @@ class QuadrotorKernels:
                                self.relax, self.chord, self.umin, self.umax, o.d_W, self.dB, o.dt, *self.arr,
                                Xn, Un, sn, yn, cn)
         return ok, Xn, Un, sn, yn, cn
+
+
+# ---------------------------------------------------------------- fused drivers (the solver's common path)
+# Each driver calls the existing kernels above (and of ``ipddp_kernels``) in the order and with the
+# arguments the Python path of ``core.solver.ipddp.IpddpSolver`` uses, in one compiled call instead of
+# four to six (every numba dispatch from Python costs about 0.1-0.3 us per argument; the quadrotor's
+# kernels take 20-33). Plain drivers (no fastmath): the kernels keep their own flags, and the
+# arithmetic done here (the barrier guess of ``_initial_iterate``) is the Python expression's, in IEEE
+# double, so the results are bit-identical to the Python path (``tests/test_fused_steps.py``).
+@njit(cache=True)
+def fused_start(U, lo, hi, x0, p_ref, v_ref, u_ref, W, dt, q_ref, watt, obs, relax, chord, umin, umax,
+                dW, dB, m, g, Jm, Jinv, Bal, n_box, cx, cu, wy, ws, y0, mu_in, s0, central):
+    """The initial iterate of ``IpddpSolver._initial_iterate`` for the quadrotor: U (N, 4, a fresh
+    copy) pushed into the box (``into_box``), ``rollout``, ``all_finite``, ``cost``,
+    ``constraints``, the barrier (mu_in, or J / (N nc) floored at 1e-8 when mu_in is NaN),
+    ``start_duals`` and ``merit_terms``. Returns (code, X, J, c, y, s, mu, cmax, logsum, theta):
+    code 0 ok, 1 non-finite rollout or cost / constraints (the caller redoes the Python path),
+    3 non-finite U."""
+    N = U.shape[0]
+    nc = cx.shape[1]
+    c = np.empty((N, nc))
+    y = np.empty((N, nc))
+    s = np.empty((N, nc))
+    if n_box:
+        finite = kern.into_box(U, lo, hi)
+    else:
+        finite = kern.all_finite(U)
+    if not finite:
+        return 3, U, 0.0, c, y, s, 0.0, 0.0, 0.0, 0.0
+    X = _rollout_kernel(x0, U, dW, dB, dt, m, g, Jm, Jinv, Bal)
+    if not kern.all_finite(X):
+        return 1, X, 0.0, c, y, s, 0.0, 0.0, 0.0, 0.0
+    J = kern.quad_cost(X, U, p_ref, v_ref, u_ref, W, dt)
+    if q_ref.shape[0] > 0:
+        J += attitude_ref_cost(X, q_ref, watt, dt)
+    kern.quad_constraints(X, U, _NO_JACOBIANS, _NO_JACOBIANS, obs, relax, chord, umin, umax, c, cx, cu, False)
+    if not np.isnan(mu_in):
+        mu = mu_in
+    elif nc:
+        mu = max(abs(J) / max(N * max(nc, 1), 1), 1e-8)
+    else:
+        mu = 0.0
+    ok, cmax = kern.start_duals(c, wy, ws, n_box, y0, mu, s0, central, y, s)
+    if not (ok and np.isfinite(J)):
+        return 1, X, J, c, y, s, mu, 0.0, 0.0, 0.0
+    logsum = theta = 0.0
+    if nc:
+        logsum, theta = kern.merit_terms(c, y, n_box)
+    return 0, X, J, c, y, s, mu, cmax, logsum, theta
+
+
+@njit(cache=True)
+def fused_linearize_kkt(X, U, p_ref, v_ref, u_ref, W, dt, q_ref, watt, obs, relax, chord, umin, umax,
+                        dW, dB, m, g, Jm, Jinv, Bal, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, K, err):
+    """``QuadrotorKernels.derivatives`` followed by ``kkt_residual`` (E7) on them (the start of an
+    iteration of ``IpddpSolver.solve``). Returns (A, B, kkt); the other derivatives are written into
+    the buffers passed, err (3,) as ``kkt_residual``."""
+    A, B = _linearize_kernel(X, U, dW, dB, dt, m, g, Jm, Jinv, Bal)
+    kern.quad_cost_derivs(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, lxx, luu, lux, VxN, VxxN)
+    if q_ref.shape[0] > 0:
+        attitude_ref_derivs(X, q_ref, watt, dt, lx, lxx)
+    kern.quad_constraints(X, U, A, B, obs, relax, chord, umin, umax, c, cx, cu, True)
+    kkt = kern.kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err)
+    return A, B, kkt
+
+
+@njit(cache=True)
+def fused_optimality(X, U, p_ref, v_ref, u_ref, W, dt, q_ref, watt, gx, gu, gN, obs, relax, chord, umin, umax,
+                     dW, dB, m, g, Jm, Jinv, Bal, s, y, mu, K):
+    """``QuadrotorKernels.optimality`` in one call: returns (kkt, err (3,))."""
+    kern.quad_cost_grad(X, U, p_ref, v_ref, u_ref, W, dt, gx, gu, gN)
+    if q_ref.shape[0] > 0:
+        attitude_ref_grad(X, q_ref, watt, dt, gx)
+    err = np.zeros(3)
+    kkt = kern.quad_kkt_residual(X, U, gx, gu, gN, obs, relax, chord, umin, umax, dW, dB, dt, m, g, Jm, Jinv, Bal,
+                                 s, y, mu, K, err)
+    return kkt, err
+
+
+@njit(cache=True)
+def fused_step(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, rho, x0, X, U, keep, n_box,
+               p_ref, v_ref, u_ref, W, dt, q_ref, watt, obs, relax, chord, umin, umax, dW, dB, m, g, Jm, Jinv, Bal):
+    """One backward pass (E1-E5) at rho (``IpddpSolver._backward``), ``step_finite``, and the first
+    trial of the line search (E6, alpha = 1: ``quad_forward``, ``trial_terms``, ``cost``).
+
+    Returns (code, (k, K, ks, Ks, ky, Ky), dV, (Xn, Un, sn, yn, cn), Jn, logsum, theta, cmax):
+    code 0 Cholesky failed at rho, 1 non-finite step, 2 trial computed (the filter is the caller's),
+    3 the full step is not admissible (non-finite rollout, fraction to boundary or cost)."""
+    N, ndx, nu = B.shape
+    nc = c.shape[1]
+    k = np.empty((N, nu)); K = np.empty((N, nu, ndx))
+    ks = np.empty((N, nc)); Ks = np.empty((N, nc, ndx))
+    ky = np.empty((N, nc)); Ky = np.empty((N, nc, ndx))
+    dV = np.zeros(2); err = np.zeros(3)
+    Xn = np.empty(X.shape); Un = np.empty(U.shape); sn = np.empty(s.shape); yn = np.empty(y.shape)
+    cn = np.empty(s.shape)
+    gains = (k, K, ks, Ks, ky, Ky)
+    trial = (Xn, Un, sn, yn, cn)
+    ok = kern.backward_pass(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, rho,
+                            k, K, ks, Ks, ky, Ky, dV, err)
+    if not ok:
+        return 0, gains, dV, trial, 0.0, 0.0, 0.0, 0.0
+    if not kern.step_finite(dV, k, ks, ky):
+        return 1, gains, dV, trial, 0.0, 0.0, 0.0, 0.0
+    okf = kern.quad_forward(x0, X, U, s, y, k, K, ks, Ks, ky, Ky, 1.0, n_box, obs, relax, chord, umin, umax,
+                            dW, dB, dt, m, g, Jm, Jinv, Bal, Xn, Un, sn, yn, cn)
+    if not okf:
+        return 3, gains, dV, trial, 0.0, 0.0, 0.0, 0.0
+    logsum = theta = cmax = 0.0
+    if nc:
+        okb, logsum, theta, cmax = kern.trial_terms(s, y, sn, yn, cn, keep, n_box)
+        if not okb:
+            return 3, gains, dV, trial, 0.0, 0.0, 0.0, 0.0
+    Jn = kern.quad_cost(Xn, Un, p_ref, v_ref, u_ref, W, dt)
+    if q_ref.shape[0] > 0:
+        Jn += attitude_ref_cost(Xn, q_ref, watt, dt)
+    if not np.isfinite(Jn):
+        return 3, gains, dV, trial, 0.0, 0.0, 0.0, 0.0
+    return 2, gains, dV, trial, Jn, logsum, theta, cmax
