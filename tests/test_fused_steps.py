@@ -1,8 +1,12 @@
 """The solver's fused quadrotor steps (``core.solver.ipddp``, "Fused steps"; the drivers of
 ``core.solver.quadrotor_eval``) give bit for bit the iterates, statuses, iteration counts, callback
 values and results of the Python path (the same model with ``fused_steps`` hidden), on cold solves,
-an obstacle problem, an attitude reference, the warm MPC loop of B4-obs, and in the cases that fall
-back to the Python path (a failed Cholesky, a rejected full step, a non-finite initial rollout)."""
+an obstacle problem, the warm MPC loop of B4-obs, and in the cases that fall
+back to the Python path (a failed Cholesky, a rejected full step, a non-finite initial rollout; an
+attitude reference keeps the Python path). Not tested here (it needs two processes with empty numba
+caches, about a minute of compiling each): that the drivers' first compile leaves the kernels of
+the Python path as a Python-only process compiles them (``core.solver.quadrotor_eval``, drivers'
+comment; checked by hand against the base commit with ``benchmarks/phases.py``)."""
 import numpy as np
 import pytest
 
@@ -36,6 +40,8 @@ class _Recording:
         if name != "fused_steps":
             return getattr(self._m, name)
         kern, log = self._m.fused_steps(), self._log
+        if kern is None:
+            return lambda: None
 
         class _K:
             def __getattr__(self, n):
@@ -88,9 +94,10 @@ def test_fused_cold_solves_bit_identical(name):
 def test_fused_attitude_reference_bit_identical():
     q = np.array([np.cos(0.3), 0.0, np.sin(0.1), np.sin(0.3)])
     ocp = problem("B1").ocp(q_ref=q / np.linalg.norm(q))
-    a, b, ia, ib, _ = _both(ocp)
+    a, b, ia, ib, log = _both(ocp)
     _assert_identical(a, b, "q_ref")
     assert ia == ib and a.status == "converged"
+    assert ocp.fused_steps() is None and not log  # the attitude terms keep the Python path
 
 
 def test_fused_rejected_full_steps_fall_back_to_the_line_search():

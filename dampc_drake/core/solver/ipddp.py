@@ -69,6 +69,21 @@ of the full test up to round-off (the two agree to about 1e-15 relative, ``tests
 so the iterates are unchanged; not with ``final_gains`` (the converged solve then linearises for
 its backward pass anyway) or ``reference``.
 
+Fused steps. A model may provide the optional ``OcpModel.fused_steps()`` (``core.solver.ocp_model``):
+an object whose compiled drivers do, each in one call, what the common path of a solve calls the
+model and ``ipddp_kernels`` for four to six times (``core.solver.quadrotor_eval``, the quadrotor's):
+``start`` (``_initial_iterate``: box, rollout, cost, constraints, barrier, duals, merit),
+``linearize_kkt`` (``derivatives`` + ``_kkt_error``), ``backward_full_step`` (``_backward`` at the
+current rho, the step's finiteness and the line search's first trial alpha = 1: forward pass,
+fraction to boundary, merit terms, cost; the filter stays here) and ``optimality_fused``. Each
+driver calls the same kernels in the same order with the same arguments, so iterates, statuses and
+callback values are bit-identical to the path without it (``tests/test_fused_steps.py``); anything
+unusual goes back to that path: a failed Cholesky (the rho loop goes on from the next rho), a full
+step that is not admissible or that the filter rejects (the line search goes on at alpha = 1/2), a
+non-finite initial rollout, cost or constraints (``_initial_iterate`` redoes the start). Not with
+``reference``. On B4 (``benchmarks/phases.py``) this removes about a quarter of a warm step's
+Python dispatch.
+
 Regularisation: ``Q̂uu + rho I`` (additive, so it does not vanish when ``Quu`` is singular,
 unlike the reference MATLAB code's scaling); rho grows by 10x on a failed Cholesky or a failed
 line search and shrinks by 10x after a success; at ``rho_max`` the solve stops with status

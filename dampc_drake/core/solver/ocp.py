@@ -551,8 +551,9 @@ class QuadrotorOcp:
     def fused_steps(self):
         """The optional ``OcpModel.fused_steps`` (``core.solver.ocp_model``): the compiled evaluation
         (``core.solver.quadrotor_eval.QuadrotorKernels``), whose fused drivers the solver calls on its
-        common path (``core.solver.ipddp``, "Fused steps")."""
-        return self._kernels()
+        common path (``core.solver.ipddp``, "Fused steps"), or None with an attitude reference
+        ``q_ref`` (the Python path; ``QuadrotorKernels.fused``)."""
+        return self._kernels().fused()
 
     def constraint_values(self, X, U) -> np.ndarray:
         """c (N, nc): box rows [u - u_hi, u_lo - u], then one row per obstacle on x_{k+1}."""

@@ -223,29 +223,33 @@ class QuadrotorKernels:
     # ``fused_steps`` of ``core.solver.ocp_model``)
     def _fused_args(self):
         """(cost, constraint, dynamics) argument tuples of the fused drivers, built once per problem:
-        the same objects the methods above pass (q_ref / watt: empty arrays without an attitude
-        reference, the drivers then skip the attitude terms)."""
+        the same objects the methods above pass (problems without ``q_ref`` only, ``fused``)."""
         a = self.__dict__.get("_fargs")
         if a is None:
             o = self.ocp
-            if self.q_ref is None:
-                q_ref, watt = np.empty((0, 4)), np.empty(3)
-            else:
-                q_ref, watt = self.q_ref, self.watt
-            cost = (o.p_ref, o.v_ref, o.u_ref, self.W, o.dt, q_ref, watt)
+            cost = (o.p_ref, o.v_ref, o.u_ref, self.W, o.dt)
             con = (self.obs, self.relax, self.chord, self.umin, self.umax)
             dyn = (o.d_W, self.dB) + tuple(self.arr)
             lo, hi = o.input_bounds()
             a = self.__dict__["_fargs"] = (cost, con, dyn, o.x0, lo, hi)
         return a
 
+    def fused(self):
+        """This object if its fused drivers apply (no attitude reference ``q_ref``), else None (the
+        solver's Python path). The attitude terms are left out of the drivers on purpose: compiling
+        ``attitude_ref_*`` inside a driver compiles ``core.model.lie`` helpers with argument types
+        of its own, and a kernel compiled afterwards (``quad_forward``) then reuses those and
+        rounds differently from the Python path (found by hashing kernel outputs after each
+        driver's first compile)."""
+        return self if self.q_ref is None else None
+
     def start(self, U, wy, ws, y0, mu, s0, central):
         """``fused_start`` on U (N, 4), a fresh array the call may clip in place. mu: the barrier
         given (warm start or ``mu0``), or NaN for J / (N nc). Returns its tuple."""
         cost, con, dyn, x0, lo, hi = self._fused_args()
         b = self.buf
-        return fused_start(U, lo, hi, x0, *cost, *con, *dyn, self.n_box, b["cx"], b["cu"], wy, ws, y0, mu, s0,
-                           central)
+        return fused_start(U, lo, hi, x0, *cost, *con, *dyn, self.n_box, b["cx"], b["cu"], _NO_JACOBIANS, wy, ws,
+                           y0, mu, s0, central)
 
     def linearize_kkt(self, X, U, s, y, mu, K):
         """``derivatives(X, U)`` and ``kkt_residual`` on them (K None: K = 0) in one call:
@@ -291,9 +295,14 @@ class QuadrotorKernels:
 # kernels take 20-33). Plain drivers (no fastmath): the kernels keep their own flags, and the
 # arithmetic done here (the barrier guess of ``_initial_iterate``) is the Python expression's, in IEEE
 # double, so the results are bit-identical to the Python path (``tests/test_fused_steps.py``).
+# Every kernel must be called here with the argument TYPES of the Python path: a constant argument
+# (``True``) would be typed ``Literal[bool]`` and a global array read-only, which compiles another
+# specialisation of the kernel (its branches folded, other rounding under its fastmath flags) that
+# the Python calls then reuse as well, changing the Python path's bits too. Hence ``with_jac`` is a
+# run-time boolean and the empty Jacobians an argument.
 @njit(cache=True)
-def fused_start(U, lo, hi, x0, p_ref, v_ref, u_ref, W, dt, q_ref, watt, obs, relax, chord, umin, umax,
-                dW, dB, m, g, Jm, Jinv, Bal, n_box, cx, cu, wy, ws, y0, mu_in, s0, central):
+def fused_start(U, lo, hi, x0, p_ref, v_ref, u_ref, W, dt, obs, relax, chord, umin, umax,
+                dW, dB, m, g, Jm, Jinv, Bal, n_box, cx, cu, no_jac, wy, ws, y0, mu_in, s0, central):
     """The initial iterate of ``IpddpSolver._initial_iterate`` for the quadrotor: U (N, 4, a fresh
     copy) pushed into the box (``into_box``), ``rollout``, ``all_finite``, ``cost``,
     ``constraints``, the barrier (mu_in, or J / (N nc) floored at 1e-8 when mu_in is NaN),
@@ -315,9 +324,7 @@ def fused_start(U, lo, hi, x0, p_ref, v_ref, u_ref, W, dt, q_ref, watt, obs, rel
     if not kern.all_finite(X):
         return 1, X, 0.0, c, y, s, 0.0, 0.0, 0.0, 0.0
     J = kern.quad_cost(X, U, p_ref, v_ref, u_ref, W, dt)
-    if q_ref.shape[0] > 0:
-        J += attitude_ref_cost(X, q_ref, watt, dt)
-    kern.quad_constraints(X, U, _NO_JACOBIANS, _NO_JACOBIANS, obs, relax, chord, umin, umax, c, cx, cu, False)
+    kern.quad_constraints(X, U, no_jac, no_jac, obs, relax, chord, umin, umax, c, cx, cu, n_box < 0)  # False, not a literal
     if not np.isnan(mu_in):
         mu = mu_in
     elif nc:
@@ -334,27 +341,23 @@ def fused_start(U, lo, hi, x0, p_ref, v_ref, u_ref, W, dt, q_ref, watt, obs, rel
 
 
 @njit(cache=True)
-def fused_linearize_kkt(X, U, p_ref, v_ref, u_ref, W, dt, q_ref, watt, obs, relax, chord, umin, umax,
+def fused_linearize_kkt(X, U, p_ref, v_ref, u_ref, W, dt, obs, relax, chord, umin, umax,
                         dW, dB, m, g, Jm, Jinv, Bal, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, K, err):
     """``QuadrotorKernels.derivatives`` followed by ``kkt_residual`` (E7) on them (the start of an
     iteration of ``IpddpSolver.solve``). Returns (A, B, kkt); the other derivatives are written into
     the buffers passed, err (3,) as ``kkt_residual``."""
     A, B = _linearize_kernel(X, U, dW, dB, dt, m, g, Jm, Jinv, Bal)
     kern.quad_cost_derivs(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, lxx, luu, lux, VxN, VxxN)
-    if q_ref.shape[0] > 0:
-        attitude_ref_derivs(X, q_ref, watt, dt, lx, lxx)
-    kern.quad_constraints(X, U, A, B, obs, relax, chord, umin, umax, c, cx, cu, True)
+    kern.quad_constraints(X, U, A, B, obs, relax, chord, umin, umax, c, cx, cu, chord >= -(1 << 62))  # True, not a literal
     kkt = kern.kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err)
     return A, B, kkt
 
 
 @njit(cache=True)
-def fused_optimality(X, U, p_ref, v_ref, u_ref, W, dt, q_ref, watt, gx, gu, gN, obs, relax, chord, umin, umax,
+def fused_optimality(X, U, p_ref, v_ref, u_ref, W, dt, gx, gu, gN, obs, relax, chord, umin, umax,
                      dW, dB, m, g, Jm, Jinv, Bal, s, y, mu, K):
     """``QuadrotorKernels.optimality`` in one call: returns (kkt, err (3,))."""
     kern.quad_cost_grad(X, U, p_ref, v_ref, u_ref, W, dt, gx, gu, gN)
-    if q_ref.shape[0] > 0:
-        attitude_ref_grad(X, q_ref, watt, dt, gx)
     err = np.zeros(3)
     kkt = kern.quad_kkt_residual(X, U, gx, gu, gN, obs, relax, chord, umin, umax, dW, dB, dt, m, g, Jm, Jinv, Bal,
                                  s, y, mu, K, err)
@@ -363,7 +366,7 @@ def fused_optimality(X, U, p_ref, v_ref, u_ref, W, dt, q_ref, watt, gx, gu, gN, 
 
 @njit(cache=True)
 def fused_step(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, rho, x0, X, U, keep, n_box,
-               p_ref, v_ref, u_ref, W, dt, q_ref, watt, obs, relax, chord, umin, umax, dW, dB, m, g, Jm, Jinv, Bal):
+               p_ref, v_ref, u_ref, W, dt, obs, relax, chord, umin, umax, dW, dB, m, g, Jm, Jinv, Bal):
     """One backward pass (E1-E5) at rho (``IpddpSolver._backward``), ``step_finite``, and the first
     trial of the line search (E6, alpha = 1: ``quad_forward``, ``trial_terms``, ``cost``).
 
@@ -396,8 +399,6 @@ def fused_step(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, rho,
         if not okb:
             return 3, gains, dV, trial, 0.0, 0.0, 0.0, 0.0
     Jn = kern.quad_cost(Xn, Un, p_ref, v_ref, u_ref, W, dt)
-    if q_ref.shape[0] > 0:
-        Jn += attitude_ref_cost(Xn, q_ref, watt, dt)
     if not np.isfinite(Jn):
         return 3, gains, dV, trial, 0.0, 0.0, 0.0, 0.0
     return 2, gains, dV, trial, Jn, logsum, theta, cmax
