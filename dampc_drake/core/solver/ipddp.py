@@ -81,8 +81,9 @@ callback values are bit-identical to the path without it (``tests/test_fused_ste
 unusual goes back to that path: a failed Cholesky (the rho loop goes on from the next rho), a full
 step that is not admissible or that the filter rejects (the line search goes on at alpha = 1/2), a
 non-finite initial rollout, cost or constraints (``_initial_iterate`` redoes the start). Not with
-``reference``. On B4 (``benchmarks/phases.py``) this removes about a quarter of a warm step's
-Python dispatch.
+``reference``, nor for a quadrotor with an attitude reference (``QuadrotorKernels.fused``). On B4
+(``benchmarks/phases.py --clock cpu``) the warm step's median went from 0.405 to 0.366 ms (B4-obs
+0.464 to 0.436 ms), the plans unchanged to the bit.
 
 Regularisation: ``Q̂uu + rho I`` (additive, so it does not vanish when ``Quu`` is singular,
 unlike the reference MATLAB code's scaling); rho grows by 10x on a failed Cholesky or a failed
