@@ -300,7 +300,7 @@ class QuadrotorKernels:
 # specialisation of the kernel (its branches folded, other rounding under its fastmath flags) that
 # the Python calls then reuse as well, changing the Python path's bits too. Hence ``with_jac`` is a
 # run-time boolean and the empty Jacobians an argument.
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def fused_start(U, lo, hi, x0, p_ref, v_ref, u_ref, W, dt, obs, relax, chord, umin, umax,
                 dW, dB, m, g, Jm, Jinv, Bal, n_box, cx, cu, no_jac, wy, ws, y0, mu_in, s0, central):
     """The initial iterate of ``IpddpSolver._initial_iterate`` for the quadrotor: U (N, 4, a fresh
@@ -340,7 +340,7 @@ def fused_start(U, lo, hi, x0, p_ref, v_ref, u_ref, W, dt, obs, relax, chord, um
     return 0, X, J, c, y, s, mu, cmax, logsum, theta
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def fused_linearize_kkt(X, U, p_ref, v_ref, u_ref, W, dt, obs, relax, chord, umin, umax,
                         dW, dB, m, g, Jm, Jinv, Bal, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, K, err):
     """``QuadrotorKernels.derivatives`` followed by ``kkt_residual`` (E7) on them (the start of an
@@ -353,7 +353,7 @@ def fused_linearize_kkt(X, U, p_ref, v_ref, u_ref, W, dt, obs, relax, chord, umi
     return A, B, kkt
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def fused_optimality(X, U, p_ref, v_ref, u_ref, W, dt, gx, gu, gN, obs, relax, chord, umin, umax,
                      dW, dB, m, g, Jm, Jinv, Bal, s, y, mu, K):
     """``QuadrotorKernels.optimality`` in one call: returns (kkt, err (3,))."""
@@ -364,7 +364,7 @@ def fused_optimality(X, U, p_ref, v_ref, u_ref, W, dt, gx, gu, gN, obs, relax, c
     return kkt, err
 
 
-@njit(cache=True)
+@njit(cache=True, no_cfunc_wrapper=True)
 def fused_step(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, rho, x0, X, U, keep, n_box,
                p_ref, v_ref, u_ref, W, dt, obs, relax, chord, umin, umax, dW, dB, m, g, Jm, Jinv, Bal):
     """One backward pass (E1-E5) at rho (``IpddpSolver._backward``), ``step_finite``, and the first
