@@ -153,34 +153,6 @@ class TimedModel:
     def cost(self, X, U):
         return self._timed("ls_cost", self._m.cost, X, U)[0] if self._in_ls else self._m.cost(X, U)
 
-    def fused_steps(self):
-        """The model's fused drivers (codes that have them, ``core.solver.ipddp`` "Fused steps"), timed:
-        ``linearize_kkt`` in "linearise" (it includes E7), ``optimality_fused`` in "kkt",
-        ``backward_full_step`` in "backward" (it includes the first trial's forward pass and cost);
-        ``start`` in "initial" through ``_initial_fused``."""
-        kern, outer = self._m.fused_steps(), self
-
-        class _Timed:
-            def __getattr__(self, name):
-                return getattr(kern, name)
-
-            def linearize_kkt(self, *a):
-                out, dt = outer._timed("linearise", kern.linearize_kkt, *a)
-                outer._timer.last_pass = dt
-                return out
-
-            def optimality_fused(self, *a):
-                out, dt = outer._timed("kkt", kern.optimality_fused, *a)
-                outer._timer.last_pass = dt
-                return out
-
-            def backward_full_step(self, *a):
-                out, dt = outer._timed("backward", kern.backward_full_step, *a)
-                outer._timer.last_pass += dt
-                return out
-
-        return _Timed()
-
 
 class TimedSolver:
     """Wraps an ``IpddpSolver`` instance's named steps with timers (instance attributes, so the
@@ -189,19 +161,18 @@ class TimedSolver:
     def __init__(self, solver, timer: Timer):
         self.s = solver
         self.timer = timer
-        for name, phase in (("_initial_iterate", "initial"), ("_initial_fused", "initial"), ("_result", "result")):
-            if hasattr(solver, name):
-                setattr(solver, name, self._wrap(getattr(solver, name), phase))
+        for name, phase in (("_initial_iterate", "initial"), ("_result", "result")):
+            setattr(solver, name, self._wrap(getattr(solver, name), phase))
         solver._backward = self._wrap_pass(solver._backward, "backward")
         if hasattr(solver, "_kkt_error"):  # the adjoint optimality error (E7 of core.solver.ipddp), if the code has it
             solver._kkt_error = self._wrap_pass(solver._kkt_error, "kkt")
         ls = solver._line_search
 
-        def line_search(model, it, gains, *first):
+        def line_search(model, it, gains):
             model._in_ls = True
             f0, c0 = timer.t["forward"], timer.t["ls_cost"]
             t = CLOCK()
-            out = ls(model, it, gains, *first)
+            out = ls(model, it, gains)
             dt = CLOCK() - t
             model._in_ls = False
             timer.add("ls_other", dt - (timer.t["forward"] - f0) - (timer.t["ls_cost"] - c0))

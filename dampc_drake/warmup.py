@@ -13,9 +13,7 @@ solver's and MPC tick's small bookkeeping kernels and the reference plant's step
 optimality kernel, the cost and constraint kernels, the NDOB and L1 updates of the controllers
 that use them and the metrics' ``lie.state_difference`` (``metrics.py``): the kernels that use
 numba's matrix product or an array-to-slice assignment, whose BLAS call and shape-error
-formatting (about 1 s each) compile once per process. The solver's fused drivers
-(``core/solver/quadrotor_eval.py``, ``QuadrotorOcp.fused_steps``) come last in each lane, two per
-lane (about 6 s and 5 s of compile), when the other lane has cached their callees. Every kernel the closed loop of a
+formatting (about 1 s each) compile once per process. Every kernel the closed loop of a
 quadrotor scenario calls from Python is in a lane, so no worker compiles one of them at the start
 of its runs.
 
@@ -40,7 +38,7 @@ MESSAGE = "dampc: compiling kernels, first run only ..."
 def _lane_dispatchers(lane: int) -> tuple:
     """The kernels ``warm_lane(lane)`` compiles at top level (what ``cold_cache`` looks up)."""
     from dampc_drake.core.model import quadrotor
-    from dampc_drake.core.solver import ipddp_kernels, quadrotor_eval
+    from dampc_drake.core.solver import ipddp_kernels
 
     if lane == 0:
         from dampc_drake.core.control import mpc
@@ -143,10 +141,6 @@ def warm_lane(lane: int, scenario, controllers) -> None:
         kern.quad_cost_derivs(X, U, ocp.p_ref, ocp.v_ref, ocp.u_ref, k.W, ocp.dt, b["lx"], b["lu"], b["lxx"],
                               b["luu"], b["lux"], b["VxN"], b["VxxN"])  # as QuadrotorKernels.derivatives
         _plant_step(scenario, params, x0, ctrl.hover)
-        # the solver's fused drivers (QuadrotorOcp.fused_steps) last: their callees of lane 1 (cost,
-        # constraints) are in the cache by then
-        k.start(U.copy(), _NO_ROWS, _NO_ROWS, float(opt.y0), 0.1, float(opt.s0), bool(opt.central_start))
-        k.linearize_kkt(X, U, s, y, 0.1, None)
         return
     gains = tuple(np.zeros(shape) for shape in ((N, 4), (N, 4, 12), (N, nc), (N, nc, 12), (N, nc), (N, nc, 12)))
     k.forward(X, U, s, y, gains, 1.0)
@@ -173,14 +167,6 @@ def warm_lane(lane: int, scenario, controllers) -> None:
         s0 = aug.initial(x0)
         s0.flags.writeable = False  # systems/l1_system reads Drake's discrete state: a read-only view
         aug.update(s0, x0.copy(), ctrl.hover.copy())
-    # the solver's fused drivers (QuadrotorOcp.fused_steps) last: their callees of lane 0 (backward
-    # pass, bookkeeping, cost gradient) are in the cache by then
-    from dampc_drake.core.solver.ocp_model import Derivatives
-
-    derivs = Derivatives(np.zeros((N, 12, 12)), np.zeros((N, 12, 4)), *(np.zeros_like(b[key]) for key in
-                         ("lx", "lu", "lxx", "luu", "lux", "VxN", "VxxN", "c", "cx", "cu")))
-    k.backward_full_step(derivs, X, U, s, y, 0.1, 1e-6, 0.01)
-    k.optimality_fused(X, U, s, y, 0.1, None)
 
 
 def _plant_step(scenario, params, x0, hover) -> None:

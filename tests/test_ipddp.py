@@ -694,15 +694,13 @@ def test_optimality_at_a_converged_iterate_and_non_finite():
 
 class _Counting:
     """Proxy of an OcpModel counting ``derivatives`` / ``optimality`` calls; ``hide`` removes
-    ``optimality`` (the solver then runs as without the method). ``fused_steps`` is always hidden:
-    the fused drivers would evaluate the model without the counted calls (their equality with this
-    path: ``tests/test_fused_steps.py``)."""
+    ``optimality`` (the solver then runs as without the method)."""
 
     def __init__(self, model, counts, hide=False):
         self._m, self._counts, self._hide = model, counts, hide
 
     def __getattr__(self, name):
-        if (name == "optimality" and self._hide) or name == "fused_steps":
+        if name == "optimality" and self._hide:
             raise AttributeError(name)
         attr = getattr(self._m, name)
         if name in ("derivatives", "optimality"):

@@ -69,22 +69,6 @@ of the full test up to round-off (the two agree to about 1e-15 relative, ``tests
 so the iterates are unchanged; not with ``final_gains`` (the converged solve then linearises for
 its backward pass anyway) or ``reference``.
 
-Fused steps. A model may provide the optional ``OcpModel.fused_steps()`` (``core.solver.ocp_model``):
-an object whose compiled drivers do, each in one call, what the common path of a solve calls the
-model and ``ipddp_kernels`` for four to six times (``core.solver.quadrotor_eval``, the quadrotor's):
-``start`` (``_initial_iterate``: box, rollout, cost, constraints, barrier, duals, merit),
-``linearize_kkt`` (``derivatives`` + ``_kkt_error``), ``backward_full_step`` (``_backward`` at the
-current rho, the step's finiteness and the line search's first trial alpha = 1: forward pass,
-fraction to boundary, merit terms, cost; the filter stays here) and ``optimality_fused``. Each
-driver calls the same kernels in the same order with the same arguments, so iterates, statuses and
-callback values are bit-identical to the path without it (``tests/test_fused_steps.py``); anything
-unusual goes back to that path: a failed Cholesky (the rho loop goes on from the next rho), a full
-step that is not admissible or that the filter rejects (the line search goes on at alpha = 1/2), a
-non-finite initial rollout, cost or constraints (``_initial_iterate`` redoes the start). Not with
-``reference``, nor for a quadrotor with an attitude reference (``QuadrotorKernels.fused``). On B4
-(``benchmarks/phases.py --clock cpu``) the warm step's median went from 0.405 to 0.366 ms (B4-obs
-0.464 to 0.436 ms), the plans unchanged to the bit.
-
 Regularisation: ``Q̂uu + rho I`` (additive, so it does not vanish when ``Quu`` is singular,
 unlike the reference MATLAB code's scaling); rho grows by 10x on a failed Cholesky or a failed
 line search and shrinks by 10x after a success; at ``rho_max`` the solve stops with status
@@ -311,12 +295,11 @@ class IpddpSolver:
             return max(tol / 10.0, min(0.2 * mu, mu ** 1.2))
         return None
 
-    def _barrier_updates(self, model, it: _Iterate, kkt: float, err, K, derivs, optimality=None):
+    def _barrier_updates(self, model, it: _Iterate, kkt: float, err, K, derivs):
         """The convergence test ``max(kkt, mu) <= tol`` of the error (kkt, err) and, while it fails
         and ``_barrier_update`` applies, the barrier update (filter reset and seeded with the
         iterate) and the error E7 re-evaluated at the new mu with the gains K: from ``derivs``
-        (``_kkt_error``), or by ``optimality`` (the model's, ``model.optimality`` if None) when
-        derivs is None. Returns (kkt, err, done)."""
+        (``_kkt_error``), or by ``model.optimality`` when derivs is None. Returns (kkt, err, done)."""
         tol = self.options.tol
         done = max(kkt, it.mu) <= tol
         while not done and math.isfinite(kkt):
@@ -326,7 +309,7 @@ class IpddpSolver:
             it.mu = mu_new
             it.filt = [self._merit(model, it.J, it.c, it.y, it.mu)]
             if derivs is None:
-                kkt, err = (optimality or model.optimality)(it.X, it.U, it.s, it.y, it.mu, K)
+                kkt, err = model.optimality(it.X, it.U, it.s, it.y, it.mu, K)
             else:
                 kkt, err = self._kkt_error(derivs, it.s, it.y, it.mu, K)
             done = max(kkt, it.mu) <= tol
@@ -352,15 +335,10 @@ class IpddpSolver:
             return phin - filt[0][0] <= 1e-12 * max(1.0, abs(phin))
         return True
 
-    def _line_search(self, model, it: _Iterate, gains: Gains, first=None):
+    def _line_search(self, model, it: _Iterate, gains: Gains):
         """Backtracking line search (E6): alpha = 1, 1/2, ... (``n_alpha`` trials), each trial the
         model's closed-loop ``forward`` rollout, then fraction-to-boundary s, y >= (1 - tau) s_old,
         y_old (tau = max(0.99, 1 - mu)), a finite cost and ``_filter_accepts``.
-
-        first: the alpha = 1 trial already evaluated by the model's fused step ("Fused steps" in
-        the module docstring), (code, (Xn, Un, sn, yn, cn), Jn, logsum, thetan, cmax) with code 2
-        when it passed every test but the filter's, 3 when it failed one; the search then starts at
-        alpha = 1/2 unless the filter accepts it.
 
         Returns: (accepted, alpha, trial) with trial = (Xn, Un, sn, yn, cn, Jn, phin, thetan, cmax)
         (cmax = max cn, 0 without constraints) or None.
@@ -370,16 +348,7 @@ class IpddpSolver:
         forward = (lambda *a: forward_reference(model, *a)) if opt.reference else model.forward
         keep = 1.0 - max(0.99, 1.0 - it.mu)  # 1 - tau
         alpha = 1.0
-        n_alpha = opt.n_alpha
-        if first is not None:
-            code, (Xn, Un, sn, yn, cn), Jn, logsum, thetan, cmax = first
-            if code == 2:
-                phin = Jn - it.mu * logsum if nc else Jn
-                if self._filter_accepts(phin, thetan, it.filt, nc > nb):
-                    return True, 1.0, (Xn, Un, sn, yn, cn, Jn, phin, thetan, cmax)
-            alpha = 0.5
-            n_alpha -= 1
-        for _ in range(n_alpha):
+        for _ in range(opt.n_alpha):
             okf, Xn, Un, sn, yn, cn = forward(it.X, it.U, it.s, it.y, gains, alpha)
             alpha *= 0.5
             if not okf:
@@ -481,38 +450,6 @@ class IpddpSolver:
         it.best = (c_max, X, U, s, y)
         return it, viol0, ""
 
-    def _initial_fused(self, model, fused, U0, warm):
-        """``_initial_iterate`` by the model's fused ``start`` (one compiled call; "Fused steps" in
-        the module docstring), with the same results; on a non-finite rollout, cost or constraints
-        it returns ``_initial_iterate``'s own answer (recomputed on the Python path)."""
-        opt = self.options
-        N, nu, nc, nb = model.N, model.nu, model.nc, model.n_box
-        U_in = warm.U if warm is not None else U0
-        if U_in is None:
-            U_in = model.initial_guess()
-        U = np.array(U_in, dtype=float)
-        if U.shape != (N, nu):
-            raise ValueError(f"initial input guess must have shape ({N}, {nu}), got {U.shape}")
-        if warm is not None and warm.mu is not None:
-            mu = float(warm.mu)
-        elif opt.mu0 is not None:
-            mu = float(opt.mu0)
-        else:
-            mu = math.nan  # J / (N nc), by the driver
-        wy = warm.y if warm is not None and warm.y is not None else _NO_ROWS
-        ws = warm.s if warm is not None and warm.s is not None else _NO_ROWS
-        code, X, J, c, y, s, mu, c_max, logsum, theta = fused.start(U, wy, ws, float(opt.y0), mu, float(opt.s0),
-                                                                     bool(opt.central_start))
-        if code == 3:
-            raise ValueError("initial input guess must be finite")
-        if code:
-            return self._initial_iterate(model, U0, warm)
-        c_max = c_max if nc else 0.0
-        it = _Iterate(X, U, s, y, c, J, mu, opt.rho0, c_max=c_max, nc=nc, nb=nb)
-        it.filt = [(J - mu * logsum, theta) if nc else (J, 0.0)]
-        it.best = (c_max, X, U, s, y)
-        return it, max(0.0, c_max), ""
-
     # ------------------------------------------------------------------ solve
     def solve(self, ocp: OcpModel, U0=None, warm: WarmStart | None = None) -> OcpResult:
         """Solve ``ocp`` (any ``core.solver.ocp_model.OcpModel``) from an initial input guess ``U0``
@@ -524,13 +461,7 @@ class IpddpSolver:
         t_start = time.perf_counter()
         opt = self.options
         model = ocp
-        # the model's fused drivers (optional ``OcpModel.fused_steps``; module docstring, "Fused steps")
-        fused_steps = None if opt.reference else getattr(model, "fused_steps", None)
-        fused = None if fused_steps is None else fused_steps()
-        if fused is not None:
-            it, viol0, msg0 = self._initial_fused(model, fused, U0, warm)
-        else:
-            it, viol0, msg0 = self._initial_iterate(model, U0, warm)
+        it, viol0, msg0 = self._initial_iterate(model, U0, warm)
         if msg0:
             return self._result("failed", model, it.X, it.U, it.s, it.y, 0.0, 0, np.inf, t_start, msg0)
         status, msg = "iteration_cap", ""
@@ -543,8 +474,6 @@ class IpddpSolver:
         # the model's optimality error without the linearisation (optional ``OcpModel.optimality``),
         # tried first right after an accepted step (module docstring, "Cheap optimality test")
         optimality = None if (opt.reference or opt.final_gains) else getattr(model, "optimality", None)
-        if optimality is not None and fused is not None:
-            optimality = fused.optimality_fused
         cheap = False
         while n_iter < opt.max_iter:
             if opt.time_budget_s is not None and time.perf_counter() - t_start > opt.time_budget_s:
@@ -554,47 +483,25 @@ class IpddpSolver:
             done = False
             if cheap:
                 kkt, err = optimality(it.X, it.U, it.s, it.y, it.mu, K)
-                kkt, err, done = self._barrier_updates(model, it, kkt, err, K, None, optimality)
+                kkt, err, done = self._barrier_updates(model, it, kkt, err, K, None)
             if not done:
+                derivs = model.derivatives(it.X, it.U)
                 # optimality error from the linearisation (E7); barrier updates on the same derivatives
-                if fused is not None:
-                    derivs, kkt, err = fused.linearize_kkt(it.X, it.U, it.s, it.y, it.mu, K)
-                else:
-                    derivs = model.derivatives(it.X, it.U)
-                    kkt, err = self._kkt_error(derivs, it.s, it.y, it.mu, K)
+                kkt, err = self._kkt_error(derivs, it.s, it.y, it.mu, K)
                 kkt, err, done = self._barrier_updates(model, it, kkt, err, K, derivs)
             # non-finite barrier or residual: stop (an infinite cost makes mu = |J| / (N nc) infinite,
             # and mu = min(0.2 mu, mu^1.2) would never decrease)
             if not (math.isfinite(it.mu) and math.isfinite(kkt)):
                 status, msg = "failed", "non-finite barrier, residual or step"
                 break
-            first = None  # the full step's trial, when the fused step evaluated it
             if not done or opt.final_gains:  # backward pass (E1-E5) with the final mu
-                code = 0
-                if fused is not None and not done and opt.n_alpha >= 1:
-                    # backward pass at rho and the full step's trial in one call; on a failed
-                    # Cholesky the rho loop goes on in Python from the next rho
-                    keep = 1.0 - max(0.99, 1.0 - it.mu)
-                    code, g, dV, trial_arrays, Jn, logsum, thetan, cmax = fused.backward_full_step(
-                        derivs, it.X, it.U, it.s, it.y, it.mu, it.rho, keep)
-                if code:
-                    ok, gains_try, finite = True, Gains(*g), code != 1
-                    first = (code, trial_arrays, Jn, logsum, thetan, cmax)
-                else:
-                    rho = it.rho
-                    if fused is not None and not done and opt.n_alpha >= 1:  # rho failed already
-                        rho = max(rho * 10.0, 1e-6)
-                    if rho > opt.rho_max:
-                        ok, it.rho = False, rho
-                    else:
-                        ok, gains_try, dV, _, it.rho = self._backward_regularised(derivs, it.s, it.y, it.mu, rho)
-                    finite = ok and kern.step_finite(dV, gains_try.k, gains_try.ks, gains_try.ky)
+                ok, gains_try, dV, _, it.rho = self._backward_regularised(derivs, it.s, it.y, it.mu, it.rho)
                 if not ok:
                     status, msg = "failed", "regularisation cap reached in the backward pass"
                     break
                 gains = gains_try
                 K = gains.K
-                if not finite:
+                if not kern.step_finite(dV, gains.k, gains.ks, gains.ky):
                     status, msg = "failed", "non-finite barrier, residual or step"
                     break
             if done:
@@ -602,7 +509,7 @@ class IpddpSolver:
                 n_iter -= 1  # this iteration only verified optimality
                 break
             J_before, rho_used = it.J, it.rho
-            accepted, alpha, trial = self._line_search(model, it, gains, first)
+            accepted, alpha, trial = self._line_search(model, it, gains)
             if self.callback is not None:
                 self.callback(IterationInfo(n_iter, float(J_before), float(it.mu), kkt, tuple(float(e) for e in err),
                                             alpha, rho_used, accepted))

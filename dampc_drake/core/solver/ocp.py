@@ -548,13 +548,6 @@ class QuadrotorOcp:
     def forward(self, X, U, s, y, gains, alpha):
         return self._kernels().forward(X, U, s, y, gains, alpha)
 
-    def fused_steps(self):
-        """The optional ``OcpModel.fused_steps`` (``core.solver.ocp_model``): the compiled evaluation
-        (``core.solver.quadrotor_eval.QuadrotorKernels``), whose fused drivers the solver calls on its
-        common path (``core.solver.ipddp``, "Fused steps"), or None with an attitude reference
-        ``q_ref`` (the Python path; ``QuadrotorKernels.fused``)."""
-        return self._kernels().fused()
-
     def constraint_values(self, X, U) -> np.ndarray:
         """c (N, nc): box rows [u - u_hi, u_lo - u], then one row per obstacle on x_{k+1}."""
         P = self.params

@@ -125,13 +125,7 @@ class OcpModel(Protocol):
 #         ("Cheap optimality test" in ``core.solver.ipddp``). Implemented by
 #         ``core.solver.ocp.QuadrotorOcp`` (``core.solver.quadrotor_eval.QuadrotorKernels.optimality``)."""
 #
-#     def fused_steps(self):
-#         """An object with the compiled drivers ``start``, ``linearize_kkt``, ``backward_full_step``
-#         and ``optimality_fused`` of the solver's common path, each equal bit for bit to the calls
-#         it replaces ("Fused steps" in ``core.solver.ipddp``), or None (the solver's Python path). Implemented by
-#         ``core.solver.ocp.QuadrotorOcp`` (``core.solver.quadrotor_eval.QuadrotorKernels``)."""
-#
-# They are not Protocol members: ``isinstance(model, OcpModel)`` must keep holding for models without them.
+# It is not a Protocol member: ``isinstance(model, OcpModel)`` must keep holding for models without it.
 
 
 def forward_reference(model: OcpModel, X, U, s, y, gains, alpha: float):
