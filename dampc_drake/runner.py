@@ -186,7 +186,7 @@ def _warm_up(pool, workers, scenario, controllers, simulate_fn, progress) -> boo
         return True
     from dampc_drake import warmup
 
-    if not warmup.cold_cache():
+    if not warmup.cold_cache(scenario.plant):
         return True
     if progress:
         print(warmup.MESSAGE, file=sys.stderr, flush=True)
@@ -209,7 +209,7 @@ def _simulate_all(scenario, controllers, simulate_fn, jobs, progress, finish=Non
         if progress and _uses_default_simulation(simulate_fn):
             from dampc_drake import warmup
 
-            if warmup.cold_cache():  # compiled here at the first calls, one process: no lanes
+            if warmup.cold_cache(scenario.plant):  # compiled here at the first calls, one process: no lanes
                 print(warmup.MESSAGE, file=sys.stderr, flush=True)
         out = {c: _run_one(simulate_fn, scenario, c, progress) for c in controllers}
         return out if finish is None else finish(out, None)

@@ -36,41 +36,54 @@ MESSAGE = "dampc: compiling kernels, first run only ..."
 
 
 def _lane_dispatchers(lane: int) -> tuple:
-    """The kernels ``warm_lane(lane)`` compiles at top level (what ``cold_cache`` looks up)."""
+    """The kernels ``warm_lane(lane)`` compiles at top level in every run (what ``cold_cache``
+    looks up; the reference plant's step helpers are ``_plant_dispatchers``)."""
     from dampc_drake.core.model import quadrotor
     from dampc_drake.core.solver import ipddp_kernels
 
     if lane == 0:
         from dampc_drake.core.control import mpc
-        from dampc_drake.core.model import lie, plant_io, state_maps
+        from dampc_drake.core.model import lie
         from dampc_drake.core.solver import warmstart
 
         k = ipddp_kernels
         return (quadrotor.linearize, quadrotor.rollout, quadrotor.step, k.backward_pass, k.kkt_residual,
                 k.merit_terms, k.trial_terms, k.into_box, k.all_finite, k.start_duals, k.step_finite,
-                warmstart._shift_iterate_into, mpc._plan_ok, mpc._state_ok, mpc._start_ok, mpc._clipped_row, k.quad_cost_grad, k.quad_cost_derivs,
-                lie.quat_to_rot, state_maps.free_joint_state_into, plant_io.prepare_step,
-                plant_io.finish_step)
+                warmstart._shift_iterate_into, mpc._plan_ok, mpc._state_ok, mpc._start_ok, mpc._clipped_row,
+                k.quad_cost_grad, k.quad_cost_derivs, lie.quat_to_rot)
     from dampc_drake.core.model import lie
 
     return (ipddp_kernels.quad_forward, ipddp_kernels.quad_constraints, ipddp_kernels.quad_cost,
             ipddp_kernels.quad_kkt_residual, lie.state_difference)
 
 
-def cold_cache() -> bool:
-    """True when some lane kernel has no entry in a writable numba cache (the first run after an
-    install, or after a kernel's source changed: numba's index is stamped with the source file's
-    modification time and size). False when every one has an entry, or when a cache directory is
-    not writable, or numba's cache internals are not as expected (then nothing is warmed up)."""
+def _plant_dispatchers(plant: str) -> tuple:
+    """The step helpers of the reference plant ``plant`` (``Scenario.plant``) that lane 0 compiles
+    (``_plant_step``): the MuJoCo plant's (``core/model/plant_io.py``, ``core/model/state_maps.py``);
+    none for the Drake plant, whose only kernel, ``lie.quat_to_rot``, is in lane 0 anyway. A run
+    on the Drake plant never compiles the MuJoCo helpers, so ``cold_cache`` must not ask for them
+    (it would find the cache cold at every run)."""
+    if plant != "mujoco":
+        return ()
+    from dampc_drake.core.model import plant_io, state_maps
+
+    return (state_maps.free_joint_state_into, plant_io.prepare_step, plant_io.finish_step)
+
+
+def cold_cache(plant: str = "mujoco") -> bool:
+    """True when some lane kernel of a run on the reference plant ``plant`` has no entry in a
+    writable numba cache (the first run after an install, or after a kernel's source changed:
+    numba's index is stamped with the source file's modification time and size). False when every
+    one has an entry, or when a cache directory is not writable, or numba's cache internals are not
+    as expected (then nothing is warmed up)."""
     try:
         cold = False
-        for lane in range(LANES):
-            for disp in _lane_dispatchers(lane):
-                cache = disp._cache
-                if not os.access(cache._cache_path, os.W_OK):
-                    return False
-                if not cache._cache_file._load_index():
-                    cold = True
+        for disp in (*(d for lane in range(LANES) for d in _lane_dispatchers(lane)), *_plant_dispatchers(plant)):
+            cache = disp._cache
+            if not os.access(cache._cache_path, os.W_OK):
+                return False
+            if not cache._cache_file._load_index():
+                cold = True
         return cold
     except Exception:  # noqa: BLE001 - unknown numba layout: behave as without a warm-up
         return False

@@ -18,6 +18,7 @@ from dampc_drake.core.control import l1
 from dampc_drake.core.estimation import ndob
 
 kernels = [d for lane in range(warmup.LANES) for d in warmup._lane_dispatchers(lane)]
+kernels += list(warmup._plant_dispatchers("mujoco"))
 kernels += [ndob.ndob_tick_kernel, l1._l1_update]
 for name in ("scenario1", "scenario3"):  # without and with obstacles
     s = builtin_scenarios.get(name).fast()
@@ -91,7 +92,7 @@ class _Pool:
 def test_cold_cache_submits_one_task_per_lane_and_says_so_once(monkeypatch, capsys):
     from dampc_drake import builtin_scenarios, runner
 
-    monkeypatch.setattr(warmup, "cold_cache", lambda: True)
+    monkeypatch.setattr(warmup, "cold_cache", lambda plant="mujoco": True)
     s = builtin_scenarios.get("scenario1").fast()
     pool = _Pool()
     assert runner._warm_up(pool, 2, s, s.controllers, None, True) is True
@@ -104,12 +105,12 @@ def test_no_lanes_for_a_custom_simulation_one_worker_or_a_warm_cache(monkeypatch
     from dampc_drake import builtin_scenarios, runner
 
     s = builtin_scenarios.get("scenario1").fast()
-    monkeypatch.setattr(warmup, "cold_cache", lambda: True)
+    monkeypatch.setattr(warmup, "cold_cache", lambda plant="mujoco": True)
     for workers, fn in ((2, lambda scenario, controller, cb: {}), (1, None)):
         pool = _Pool()
         assert runner._warm_up(pool, workers, s, s.controllers, fn, True) is True
         assert pool.tasks == []
-    monkeypatch.setattr(warmup, "cold_cache", lambda: False)
+    monkeypatch.setattr(warmup, "cold_cache", lambda plant="mujoco": False)
     pool = _Pool()
     assert runner._warm_up(pool, 2, s, s.controllers, None, True) is True and pool.tasks == []
     assert capsys.readouterr().err == ""
@@ -120,7 +121,7 @@ def test_a_worker_that_died_in_a_lane_asks_for_a_new_pool(monkeypatch):
 
     from dampc_drake import builtin_scenarios, runner
 
-    monkeypatch.setattr(warmup, "cold_cache", lambda: True)
+    monkeypatch.setattr(warmup, "cold_cache", lambda plant="mujoco": True)
     s = builtin_scenarios.get("scenario1").fast()
     assert runner._warm_up(_Pool(BrokenProcessPool("worker died")), 2, s, s.controllers, None, False) is False
 
@@ -128,3 +129,26 @@ def test_a_worker_that_died_in_a_lane_asks_for_a_new_pool(monkeypatch):
 def test_a_failing_lane_is_reported_not_raised(monkeypatch):
     monkeypatch.setattr(warmup, "warm_lane", lambda lane, scenario, controllers: 1 / 0)
     assert warmup.try_warm_lane(0, None, ()) == "ZeroDivisionError: division by zero"
+
+
+class _FakeCache:
+    """A numba cache stand-in: writable, with or without an index entry."""
+
+    def __init__(self, path, has_entry):
+        self._cache_path = str(path)
+        self._cache_file = type("F", (), {"_load_index": staticmethod(lambda: {"sig": 1} if has_entry else {})})()
+
+
+def test_cold_cache_asks_only_for_the_kernels_of_the_run_s_plant(monkeypatch, tmp_path):
+    """A run on the Drake plant never compiles the MuJoCo plant's step helpers: with every other
+    lane kernel cached, its cache is warm (it used to be cold at every run, re-running the lanes
+    and printing the first-run message each time); a MuJoCo run's is cold without them."""
+    for lane in range(warmup.LANES):
+        for disp in warmup._lane_dispatchers(lane):
+            monkeypatch.setattr(disp, "_cache", _FakeCache(tmp_path, True))
+    mujoco_helpers = warmup._plant_dispatchers("mujoco")
+    assert mujoco_helpers and warmup._plant_dispatchers("drake") == ()
+    for disp in mujoco_helpers:
+        monkeypatch.setattr(disp, "_cache", _FakeCache(tmp_path, False))
+    assert warmup.cold_cache("drake") is False
+    assert warmup.cold_cache("mujoco") is True
