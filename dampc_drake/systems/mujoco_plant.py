@@ -66,7 +66,7 @@ class MujocoQuadrotor(LeafSystem):
         self.model = load_model(self.params, self.time_step, integrator, com_offset, thrust_gain)
         self._com = None if com_offset is None or not np.any(np.asarray(com_offset, float)) \
             else np.asarray(com_offset, float).copy()
-        self._data = mujoco.MjData(self.model)  # scratch only: overwritten from the Context each step
+        self._data = mujoco.MjData(self.model)  # scratch: holds the Context's state for a step (module docstring)
         self._warn = self._data.warning.number  # view of the scratch warning counters
         # views of the scratch arrays the step reads and writes (they live as long as _data)
         self._qpos, self._qvel = self._data.qpos, self._data.qvel

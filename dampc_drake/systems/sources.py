@@ -75,12 +75,18 @@ def disturbance_source(profile, sample_period: float | None = None, duration: fl
             return src
     if type(profile) is not _profiles.PiecewiseConstantWrench:
         return DisturbanceSource(profile)
-    W = np.array(profile.wrenches, float)
-    if np.any((W == 0) & np.signbit(W)):
-        return DisturbanceSource(profile)
     t = np.array(profile.times, float)
-    breaks = np.r_[t, t[-1] + max(1.0, abs(t[-1]))]
-    return TrajectorySource(PiecewisePolynomial.ZeroOrderHold(breaks, np.c_[W.T, W[-1]]))
+    src = _held(t, np.array(profile.wrenches, float), t[-1] + max(1.0, abs(t[-1])))
+    return DisturbanceSource(profile) if src is None else src
+
+
+def _held(ts, W, t_end):
+    """The ``TrajectorySource`` holding W[i] (6,) on [ts[i], ts[i+1]) and the last row up to
+    ``t_end`` and beyond, or None when W has a negative zero (a constant polynomial evaluates to
+    its coefficient plus 0.0, which would turn it into +0.0)."""
+    if np.any((W == 0) & np.signbit(W)):
+        return None
+    return TrajectorySource(PiecewisePolynomial.ZeroOrderHold(np.r_[ts, t_end], np.c_[W.T, W[-1]]))
 
 
 MAX_SAMPLES = 100_000
@@ -99,11 +105,7 @@ def _sampled_source(profile, dt: float, duration: float):
     if n > MAX_SAMPLES:
         return None
     ts = np.arange(n, dtype=float) * dt
-    W = profile.values(ts)
-    if np.any((W == 0) & np.signbit(W)):
-        return None
-    breaks = np.r_[ts, ts[-1] + dt]
-    return TrajectorySource(PiecewisePolynomial.ZeroOrderHold(breaks, np.c_[W.T, W[-1]]))
+    return _held(ts, profile.values(ts), ts[-1] + dt)
 
 
 class ReferenceSource(LeafSystem):

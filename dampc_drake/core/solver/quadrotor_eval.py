@@ -9,8 +9,8 @@ The packed read-only data that depend only on immutable inputs (``model_arrays``
 obstacle tuple) are computed once per distinct value (``packed_constants``) instead of once per
 problem: the MPC builds one problem per tick with the same parameters. The kernels never write
 to them. A problem of a ``core.solver.ocp.QuadrotorOcpFactory`` (the MPC's) gets its kernels from
-the factory's prototype (``QuadrotorKernels.for_problem``: the packed data shared, the previous
-tick's scratch buffers fresh).
+the factory's prototype (``QuadrotorKernels.for_problem``: the packed data shared, fresh scratch
+buffers).
 """
 from __future__ import annotations
 
