@@ -68,7 +68,7 @@ from . import controllers as registry
 from .core import bounds
 from .core.estimation import state_estimator as est_core
 from .core.control.mpc import MPC_WEIGHTS, MpcController, MpcSettings
-from .core.estimation.ndob import NdobParams, body_to_world_unchecked, design_gains
+from .core.estimation.ndob import NdobParams, body_to_world_rows, design_gains
 from .core.model.params import QuadrotorParams, hover_state
 from .core.profiles import PiecewiseConstantReference
 from .systems.mpc_system import MpcSystem
@@ -418,7 +418,7 @@ def collect_logs(scenario, loop: ClosedLoop, ctx, wall: float) -> dict:
         s = get("ndob_state")[1][:n]
         out["x_nominal"] = s[:, :nx].copy()
         # the NDOB's disturbance_estimate_world port, sample by sample (body_to_world with q_n)
-        out["d_hat_world"] = np.array([body_to_world_unchecked(r[nx:nx + nd], r[3:7]) for r in s]).reshape(-1, nd)
+        out["d_hat_world"] = body_to_world_rows(s[:, nx:nx + nd], s[:, 3:7])
     else:
         out["x_nominal"] = np.full((n, nx), np.nan)
         out["d_hat_world"] = np.full((n, nd), np.nan)

@@ -178,6 +178,35 @@ def body_to_world_unchecked(d_B: np.ndarray, q: np.ndarray) -> np.ndarray:
     return np.concatenate([R @ d_B[:3], R @ d_B[3:]])
 
 
+def body_to_world_rows(d_B: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """:func:`body_to_world_unchecked` of every row: d_B (n, 6) and q (n, 4) float64 -> (n, 6), in
+    whole-array numpy operations with the same arithmetic per row (the norm of
+    ``np.linalg.norm(q, axis=1)``, the rotation formula of ``core/model/lie.py`` ``quat_to_rot``
+    element-wise, R @ f as a stacked matmul); ``closed_loop.collect_logs`` converts the NDOB's logged
+    estimate with it. A row with a zero or non-finite q gives a non-finite row, without a warning."""
+    d_B = np.asarray(d_B, dtype=float)
+    q = np.asarray(q, dtype=float)
+    if d_B.ndim != 2 or d_B.shape[1] != 6 or q.shape != (d_B.shape[0], 4):
+        raise ValueError(f"body_to_world_rows: need d_B (n, 6) and q (n, 4), got {d_B.shape} and {q.shape}")
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        qn = q / np.linalg.norm(q, axis=1)[:, None]
+        w, x, y, z = qn[:, 0], qn[:, 1], qn[:, 2], qn[:, 3]
+        R = np.empty((q.shape[0], 3, 3))
+        R[:, 0, 0] = 1 - 2 * (y * y + z * z)
+        R[:, 0, 1] = 2 * (x * y - w * z)
+        R[:, 0, 2] = 2 * (x * z + w * y)
+        R[:, 1, 0] = 2 * (x * y + w * z)
+        R[:, 1, 1] = 1 - 2 * (x * x + z * z)
+        R[:, 1, 2] = 2 * (y * z - w * x)
+        R[:, 2, 0] = 2 * (x * z - w * y)
+        R[:, 2, 1] = 2 * (y * z + w * x)
+        R[:, 2, 2] = 1 - 2 * (x * x + y * y)
+        out = np.empty((q.shape[0], 6))
+        out[:, :3] = (R @ np.ascontiguousarray(d_B[:, :3])[:, :, None])[:, :, 0]
+        out[:, 3:] = (R @ np.ascontiguousarray(d_B[:, 3:])[:, :, None])[:, :, 0]
+    return out
+
+
 def world_to_body(d_W, q) -> np.ndarray:
     """World-frame wrench (f_W, tau_W) -> body-frame (R^T f_W, R^T tau_W) (eq. 46 coordinates)."""
     d_W = finite_vector("d_W", d_W, 6)
