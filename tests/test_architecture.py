@@ -98,3 +98,29 @@ def test_sources_cite_no_file_outside_the_repository():
     hits = sorted(str(p.relative_to(PKG.parent)) for r in roots for p in r.rglob("*") if p.suffix in (".py", ".md")
                   and pat.search(p.read_text(errors="replace")))
     assert hits == [], hits
+
+
+def test_no_kernel_is_compiled_with_fast_math():
+    """Strict IEEE arithmetic in every compiled kernel (core/model/params.py, FASTMATH): with
+    fast-math flags a kernel's rounding depended on what its process had compiled before (README,
+    "Numba's cache"), so results depended on the numba cache's history."""
+    import importlib
+
+    from numba.core.registry import CPUDispatcher
+
+    names = [m.name for m in pkgutil.walk_packages([str(PKG)], "dampc_drake.")
+             if not m.name.startswith(("dampc_drake.systems", "dampc_drake.plotting"))]
+    kernels, fast = 0, []
+    for name in names:
+        try:
+            mod = importlib.import_module(name)
+        except ImportError:
+            continue
+        for attr, obj in vars(mod).items():
+            if isinstance(obj, CPUDispatcher) and obj.__module__ == name:
+                kernels += 1
+                flags = obj.targetoptions.get("fastmath")
+                if flags:
+                    fast.append(f"{name}.{attr}: fastmath={flags!r}")
+    assert kernels >= 60, kernels  # the walk found the kernels
+    assert fast == []

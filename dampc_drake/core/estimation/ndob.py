@@ -69,6 +69,8 @@ from numba import njit
 
 from ..model.lie import config_error, quat_to_rot
 from ..model.params import FASTMATH, ND, NU, NX, QuadrotorParams
+# FASTMATH (strict IEEE, core/model/params.py): a change of it must also change this file, since numba's
+# cache checks only the kernel's own source file (an unchanged file would keep the old machine code).
 from ..validation import finite_vector
 from ..model.quadrotor import _step_into, model_arrays
 

@@ -13,9 +13,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-# numba fast-math flags for the compiled kernels: everything except 'nnan' and 'ninf', which would
-# let LLVM fold np.isfinite(...) to True and silently remove the overflow / NaN guards.
-FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
+# numba fast-math flags for the compiled kernels: none (strict IEEE 754 arithmetic). With fast-math
+# ('reassoc', 'contract', ...) LLVM may reorder and fuse floating-point operations differently
+# depending on what it inlines, and the result then depended on what the process compiling a kernel
+# had compiled before: closed-loop logs made with a numba cache that a test run had filled differed
+# from fresh-cache logs by up to 1e-10 in u (115 of 336 arrays, 1.5 s of scenarios 1-4; README
+# "Numba's cache"). Without the flags a kernel's result is fixed by its source; measured cost: B4
+# step ratio 0.95-1.02 (benchmarks/phases.py, within its noise). tests/test_architecture.py keeps
+# every kernel without fast-math.
+FASTMATH = False
 
 NX = 13
 NDX = 12

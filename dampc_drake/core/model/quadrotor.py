@@ -21,6 +21,8 @@ import numpy as np
 from numba import njit
 
 from .params import FASTMATH, NDX, NU, NX, QuadrotorParams
+# FASTMATH (strict IEEE, core/model/params.py): a change of it must also change this file, since numba's
+# cache checks only the kernel's own source file (an unchanged file would keep the old machine code).
 
 
 def model_arrays(params: QuadrotorParams):

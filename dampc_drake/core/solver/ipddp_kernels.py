@@ -12,6 +12,8 @@ from numba import njit
 
 from ..model.lie import quat_conj, quat_log, quat_mul
 from ..model.params import FASTMATH
+# FASTMATH (strict IEEE, core/model/params.py): a change of it must also change this file, since numba's
+# cache checks only the kernel's own source file (an unchanged file would keep the old machine code).
 from ..model.quadrotor import _step_into, _step_vjp_into, _vjp_workspace, input_matrix
 
 
