@@ -299,6 +299,11 @@ class MpcController:
         self._set_points = {}  # piece index -> (N+1, 3) reference rows of a held set point (constants)
         self._model_arrays = self.model.arrays  # (the arrays of QuadrotorModel.step, for the prediction)
         self._no_d = np.zeros(6)  # the held estimate's check without one (read only)
+        # per-tick constants of ``step`` (the settings are frozen)
+        self._faults = bool(settings.fault_windows)
+        self._feedback = settings.warm_start == "feedback"
+        self._shift = feedback_warm_start if self._feedback else shifted_warm_start
+        self._warm_shape = (settings.N, 4)
         ref_type = type(reference)
         # a reference whose values / velocities are the base classes' checked wrappers of _values /
         # _velocities (core/profiles/base.py): the tick calls those directly with its finite knot times
@@ -490,10 +495,10 @@ class MpcController:
                            status="unsafe_state", iterations=0, solve_time_s=0.0, cost=np.nan, fallback=fb_ok)
         recovery, recovery_t0 = self.recovery_profile(x_start, t, warm)
         ocp = self.build_ocp(x_start, t, d_hat_B, recovery, recovery_t0)
-        faulted = bool(S.fault_windows) and S.faulted(t)
-        cold = warm is None or warm.s is None or warm.U.shape != (S.N, 4) or warm.s.shape[1] != (
+        faulted = self._faults and S.faulted(t)
+        cold = warm is None or warm.s is None or warm.U.shape != self._warm_shape or warm.s.shape[1] != (
             self.ocp_factory.nc if ocp.__class__ is QuadrotorOcp else ocp.nc)  # (the factory's problems' nc)
-        if not cold and S.warm_start == "feedback" and isinstance(warm, FeedbackWarmStart) and warm.K is not None:
+        if not cold and self._feedback and isinstance(warm, FeedbackWarmStart) and warm.K is not None:
             warm = self.closed_loop_warm(ocp, warm)
         res = self._solve(solver or (self.cold_solver if cold else self.solver), ocp,
                           self.initial_warm_start() if cold else warm, faulted)
@@ -507,9 +512,14 @@ class MpcController:
             iterations += res.iterations
             solve_time += res.solve_time_s
             ok = self.valid(res)
-        release = getattr(ocp, "release", None)  # the problem's kernels (QuadrotorOcp.release): done
-        if release is not None:
-            release()
+        if ocp.__class__ is QuadrotorOcp:
+            # done with the problem: its kernels and scratch buffers go back to the factory for the
+            # next tick's problem (QuadrotorOcp.release; nothing of this tick lives in them)
+            ocp.release(True)
+        else:
+            release = getattr(ocp, "release", None)
+            if release is not None:
+                release()
         if not ok:
             u = self.fallback_input(x_fb, t, warm)
             return MpcStep(u=u, x_pred=self.model.step(x_start, u, S.period, d_W=ocp.d_W, d_B=ocp.d_B),
@@ -525,8 +535,7 @@ class MpcController:
         else:
             u = np.clip(res.U[0], self.params.u_min, self.params.u_max)
             x_pred = self.model.step(x_start, u, S.period, d_W=ocp.d_W, d_B=ocp.d_B)
-        shift = feedback_warm_start if S.warm_start == "feedback" else shifted_warm_start
-        nxt = shift(res, S.period, S.knot_dt, mu_floor=S.mu_floor)
+        nxt = self._shift(res, S.period, S.knot_dt, S.mu_floor)
         nxt.plan_X, nxt.plan_t0 = res.X.copy(), float(t)
         nxt.recovery, nxt.recovery_t0 = recovery, recovery_t0
         return MpcStep._of(u, x_pred, nxt, res.status, iterations, solve_time, res.cost, res.X, cold_restart)

@@ -484,26 +484,49 @@ class QuadrotorOcp:
         return self.model().rollout(self.x0, U, self.dt, d_W=self.d_W, d_B=self.d_B)
 
     # ---------------- core.solver.ocp_model.OcpModel (compiled kernels, core.solver.quadrotor_eval) ----------
+    #: the ``OcpModel`` methods delegated to the compiled evaluation (``_kernels``)
+    _DELEGATED = ("rollout", "cost", "constraints", "derivatives", "optimality", "forward")
+
     def _kernels(self):
-        k = self.__dict__.get("_kernel_cache")
+        """The compiled evaluation (``core.solver.quadrotor_eval.QuadrotorKernels``), built on first
+        use; its methods ``_DELEGATED`` are then also bound on this instance (they shadow the
+        class's delegating methods, so the solver's calls go straight to the kernels, without two
+        Python frames each: about 10 of them per MPC solve)."""
+        f = self.__dict__
+        k = f.get("_kernel_cache")
         if k is None:
-            proto = self.__dict__.get("_kernel_proto")  # a QuadrotorOcpFactory's problem (its docstring)
+            proto = f.get("_kernel_proto")  # a QuadrotorOcpFactory's problem (its docstring)
             if proto is not None:
                 k = proto.for_problem(self)
             else:
                 from .quadrotor_eval import QuadrotorKernels
 
                 k = QuadrotorKernels(self)
-            self.__dict__["_kernel_cache"] = k
+            f["_kernel_cache"] = k
+            for name in self._DELEGATED:
+                f[name] = getattr(k, name)
         return k
 
-    def release(self) -> None:
-        """Drop the cached compiled evaluation (``_kernels``). The kernels refer to their problem,
-        so the two form a reference cycle that only Python's cyclic garbage collector frees; the
-        MPC calls this when its tick is done with the problem, so that the problem, its kernels
-        and their scratch buffers are freed at once, not at the collector's next pass. A later
-        evaluation builds the kernels again."""
-        self.__dict__.pop("_kernel_cache", None)
+    def release(self, recycle: bool = False) -> None:
+        """Drop the cached compiled evaluation (``_kernels``) and its bound methods. The kernels
+        refer to their problem, so the two form a reference cycle that only Python's cyclic
+        garbage collector frees; the MPC calls this when its tick is done with the problem, so
+        that the problem, its kernels and their scratch buffers are freed at once, not at the
+        collector's next pass. A later evaluation builds the kernels again.
+
+        ``recycle`` (a ``QuadrotorOcpFactory`` problem only): hand the kernels and their scratch
+        buffers back to the factory, whose next problem reuses them
+        (``QuadrotorKernels.recycle``). Only for a caller that keeps nothing the problem's
+        evaluations returned that lives in those buffers: the ``Derivatives`` arrays (the
+        solver's ``OcpResult`` holds none of them; ``core.control.mpc.MpcController.step``)."""
+        f = self.__dict__
+        k = f.pop("_kernel_cache", None)
+        for name in self._DELEGATED:
+            f.pop(name, None)
+        if recycle and k is not None:
+            proto = f.get("_kernel_proto")
+            if proto is not None:
+                proto.recycle(k)
 
     def input_bounds(self):
         lo, hi = np.empty(4), np.empty(4)  # (np.full costs a few times more; read once per solve)

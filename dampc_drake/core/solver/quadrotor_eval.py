@@ -141,11 +141,21 @@ class QuadrotorKernels:
         or looking up the constants again (the MPC builds one problem per tick).
 
         Every problem gets its own scratch buffers (``buf``): two problems alive at once never
-        share them (``tests/test_ocp_factory.py``). Handing the previous tick's buffers on would save
-        the 3.3 us of their allocation (N = 20) but would rest on reference counts, so it is not done."""
-        k = object.__new__(QuadrotorKernels)
-        d = k.__dict__
-        d.update(self.__dict__)
+        share them (``tests/test_ocp_factory.py``). The one exception is explicit: the kernels of a
+        problem whose owner released them with ``QuadrotorOcp.release(recycle=True)`` (``recycle``)
+        are reused, buffers and all, by the next problem (the MPC does so at the end of each tick,
+        ``core.control.mpc.MpcController.step``: it saves the allocation of the 13 buffers and
+        of the object, about 4 us per tick at N = 20). Nothing is handed on by reference counts."""
+        free = self.__dict__.get("_free")
+        if free:
+            k = free.pop()
+            d = k.__dict__
+        else:
+            k = object.__new__(QuadrotorKernels)
+            d = k.__dict__
+            d.update(self.__dict__)
+            d.pop("_free", None)
+            d["buf"] = self._buffers(self.N, self.nc)
         d["ocp"] = ocp
         d["relax"] = np.ascontiguousarray(ocp.relax)
         d["dB"] = np.asarray(ocp.d_B, float)
@@ -159,10 +169,18 @@ class QuadrotorKernels:
                 self.__dict__["_W_qref"] = W
                 self.__dict__["_watt"] = np.ascontiguousarray(self.W[3, :3])
             d["W"], d["watt"] = W, self.__dict__["_watt"]
+        elif q_ref is None and self.q_ref is None:  # (a recycled object may carry a q_ref problem's W)
+            d["W"] = self.W
         d.pop("_W_qref", None)
         d.pop("_watt", None)
-        d["buf"] = self._buffers(self.N, self.nc)
         return k
+
+    def recycle(self, kernels: "QuadrotorKernels") -> None:
+        """Take back ``kernels`` (from this prototype's ``for_problem``, released by their problem's
+        ``QuadrotorOcp.release(recycle=True)``): the next ``for_problem`` reuses the object and its
+        scratch buffers. At most one is kept (the MPC has one problem at a time)."""
+        kernels.__dict__["ocp"] = None  # (no reference to the finished problem)
+        self.__dict__["_free"] = [kernels]
 
     def step(self, x, u):
         o = self.ocp
