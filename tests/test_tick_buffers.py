@@ -94,3 +94,24 @@ def test_mpc_ticks_recycle_one_kernel_object():
         wa, wb = sa.warm, sb.warm
         x = sa.x_pred
     assert len(seen) == 1
+
+
+def test_solver_scratch_never_reaches_a_result():
+    """``IpddpSolver._backward`` keeps k, ks, Ks, ky, Ky, dV, err in the solver's scratch arrays:
+    a result (and the gains K it returns) must be untouched by the next solve with the same solver,
+    and equal to what a fresh solver returns."""
+    from dampc_drake.core.solver.ipddp import IpddpOptions, IpddpSolver
+
+    fac = QuadrotorOcpFactory(N, 0.05, P, W, OBS, intersample=True)
+    x0 = hover_state((0.0, 0.0, 1.0))
+    opt = IpddpOptions(tol=1e-6, max_iter=30, final_gains=True)
+    shared = IpddpSolver(opt)
+    first = shared.solve(fac.build(x0, np.full((N + 1, 3), 0.3)))
+    keep = {f: np.array(getattr(first, f)) for f in ("X", "U", "s", "y", "K")}
+    second = shared.solve(fac.build(x0, np.full((N + 1, 3), -0.4)))
+    assert first.iterations > 1 and second.iterations > 1 and first.K is not None
+    for f, v in keep.items():
+        np.testing.assert_array_equal(getattr(first, f), v, err_msg=f)
+    again = IpddpSolver(opt).solve(fac.build(x0, np.full((N + 1, 3), -0.4)))
+    for f in ("X", "U", "s", "y", "K"):
+        np.testing.assert_array_equal(getattr(second, f), getattr(again, f), err_msg=f)

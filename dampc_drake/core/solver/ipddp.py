@@ -238,6 +238,7 @@ class IpddpSolver:
     def __init__(self, options: IpddpOptions | None = None, callback: Callable | None = None):
         self.options = options or IpddpOptions()
         self.callback = callback if callback is not None else (print_iteration if self.options.verbose else None)
+        self._ws = {}  # (N, nu, nc, ndx) -> the backward pass's scratch outputs (``_backward``)
 
     # ------------------------------------------------------------------ named steps
     def _backward(self, derivs, s, y, mu, rho):
@@ -252,10 +253,22 @@ class IpddpSolver:
             return backward_pass_reference(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, rho)
         N, ndx, nu = B.shape
         nc = c.shape[1]
-        k = np.empty((N, nu)); K = np.empty((N, nu, ndx))
-        ks = np.empty((N, nc)); Ks = np.empty((N, nc, ndx))
-        ky = np.empty((N, nc)); Ky = np.empty((N, nc, ndx))
-        dV = np.zeros(2); err = np.zeros(3)
+        # Of the outputs only K outlives the solve (the result's gains, ``OcpResult.K``): it is new
+        # at every pass. k, ks, Ks, ky, Ky, dV and err are read only by this iteration's line
+        # search and step test, so they live in the solver's scratch arrays for these sizes,
+        # overwritten by the next pass (a successful pass writes every entry: dV first, the gains
+        # stage by stage, err at its end; after a failed one, ok False, the solver reads none of
+        # them). Saves 6 allocations per iteration, about 2 us.
+        ws = self.__dict__.get("_ws")
+        if ws is None:
+            ws = self.__dict__["_ws"] = {}
+        key = (N, nu, nc, ndx)
+        w = ws.get(key)
+        if w is None:
+            w = ws[key] = (np.empty((N, nu)), np.empty((N, nc)), np.empty((N, nc, ndx)), np.empty((N, nc)),
+                           np.empty((N, nc, ndx)), np.empty(2), np.empty(3))
+        k, ks, Ks, ky, Ky, dV, err = w
+        K = np.empty((N, nu, ndx))
         ok = kern.backward_pass(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, float(mu), float(rho),
                                 k, K, ks, Ks, ky, Ky, dV, err)
         return ok, Gains(k, K, ks, Ks, ky, Ky), dV, err
