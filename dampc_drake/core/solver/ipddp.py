@@ -230,7 +230,8 @@ class _Iterate:
 
 
 class IpddpSolver:
-    """IP-DDP solver. Stateless between calls: everything a warm start needs is in ``WarmStart``.
+    """IP-DDP solver. Stateless between calls: everything a warm start needs is in ``WarmStart``
+    (the solver keeps only scratch arrays that no result refers to, ``_backward``).
 
     ``callback(IterationInfo)``: called once per iteration (default: ``print_iteration`` when
     ``options.verbose``, else nothing)."""
@@ -458,9 +459,11 @@ class IpddpSolver:
                 "initial cost or constraints are not finite"
         c_max = c_max if nc else 0.0
         viol0 = max(0.0, c_max)
-        it = _Iterate(X, U, s, y, c, J, mu, opt.rho0, c_max=c_max, nc=nc, nb=nb)
-        it.filt = [self._merit(model, J, c, y, mu)]
-        it.best = (c_max, X, U, s, y)
+        # _Iterate(X, U, s, y, c, J, mu, rho0, filt, best, c_max=c_max, nc=nc, nb=nb) without the
+        # dataclass __init__ (the same fields; once per solve)
+        it = object.__new__(_Iterate)
+        it.__dict__.update(X=X, U=U, s=s, y=y, c=c, J=J, mu=mu, rho=opt.rho0, filt=[self._merit(model, J, c, y, mu)],
+                           best=(c_max, X, U, s, y), dual_reset=False, c_max=c_max, nc=nc, nb=nb)
         return it, viol0, ""
 
     # ------------------------------------------------------------------ solve

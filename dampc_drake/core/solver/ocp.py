@@ -529,6 +529,12 @@ class QuadrotorOcp:
                 proto.recycle(k)
 
     def input_bounds(self):
+        """(u_lo, u_hi), (4,) each: a new pair, or for a ``QuadrotorOcpFactory`` problem the
+        factory's pair, shared and read-only by convention (the solver reads them at every solve,
+        ``core.solver.ipddp``; so do ``core.solver.warmstart.feedback_rollout`` and ``warmup.py``)."""
+        b = self.__dict__.get("_bounds")
+        if b is not None:
+            return b
         lo, hi = np.empty(4), np.empty(4)  # (np.full costs a few times more; read once per solve)
         lo.fill(self.params.u_min)
         hi.fill(self.params.u_max)
@@ -636,7 +642,7 @@ class QuadrotorOcpFactory:
 
     Shared constants (never written: the kernels and the solver only read problem data): the
     default input reference ``u_ref``, the zero velocity reference, the zero held wrench, the
-    zero relaxation ``zero_relax`` and the packed kernel data (``core.solver.quadrotor_eval``,
+    zero relaxation ``zero_relax``, the input bounds (``QuadrotorOcp.input_bounds``) and the packed kernel data (``core.solver.quadrotor_eval``,
     ``QuadrotorKernels.for_problem``); every other array of a problem is its own. The factory
     holds no state that changes from tick to tick.
     """
@@ -656,6 +662,9 @@ class QuadrotorOcpFactory:
         self._static = dict(N=proto.N, dt=proto.dt, params=proto.params, weights=proto.weights, u_ref=proto.u_ref,
                             obstacles=proto.obstacles, intersample=proto.intersample,
                             intersample_method=proto.intersample_method, recover=True, q_ref=None)
+        # QuadrotorOcp.input_bounds of every problem: constants, read-only by convention (left
+        # writeable: a read-only array would give the solver's compiled callees another specialisation)
+        self._static["_bounds"] = proto.input_bounds()
         from .quadrotor_eval import QuadrotorKernels
 
         self._static["_kernel_proto"] = QuadrotorKernels(proto)
