@@ -115,3 +115,25 @@ def test_solver_scratch_never_reaches_a_result():
     again = IpddpSolver(opt).solve(fac.build(x0, np.full((N + 1, 3), -0.4)))
     for f in ("X", "U", "s", "y", "K"):
         np.testing.assert_array_equal(getattr(second, f), getattr(again, f), err_msg=f)
+
+
+def test_mpc_system_logs_each_fallback_transition_once(caplog):
+    """``MpcSystem._update`` reads the previous tick's stats from the update's pre-filled output
+    (systems/mpc_system.py): a fault window gives one warning when the fallback starts and one
+    when it ends, not one per faulted tick."""
+    import logging
+
+    from dampc_drake.closed_loop import simulate
+    from dampc_drake.core.profiles import PiecewiseConstantWrench
+    from dampc_drake.scenario import Scenario
+
+    sc = Scenario(name="t", description="fault", duration=0.3, p0=(0.0, 0.0, 1.0),
+                  reference=PiecewiseConstantReference(times=(0.0,), positions=((0.2, 0.0, 1.1),)),
+                  disturbance=PiecewiseConstantWrench(times=(0.0,), wrenches=((0.0,) * 6,)),
+                  controllers=("vanilla-mpc",), mpc_dt=0.01)
+    with caplog.at_level(logging.WARNING, logger="dampc_drake.mpc"):
+        log = simulate(sc, "vanilla-mpc", fault_windows=((0.1, 0.2),))
+    assert log["fallback"].sum() >= 9  # the faulted ticks fell back
+    msgs = [r.getMessage() for r in caplog.records]
+    assert sum("closed-loop fallback" in m for m in msgs) == 1, msgs
+    assert sum("fallback off" in m for m in msgs) == 1, msgs

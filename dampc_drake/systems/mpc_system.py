@@ -102,8 +102,8 @@ class MpcSystem(LeafSystem):
         state.get_mutable_abstract_state(self._iw).set_value(_Held(step.warm))
 
     def _update(self, context, state):
-        # one DiscreteValues handle each way (this runs at the MPC rate; every pydrake call from
-        # here costs microseconds)
+        # one DiscreteValues handle for reading and writing (this runs at the MPC rate; every
+        # pydrake call from here costs microseconds)
         t = context.get_time() + self.state_time_shift
         x_meas = self._plant_state.Eval(context)
         d_hat = None
@@ -113,9 +113,12 @@ class MpcSystem(LeafSystem):
         else:
             x_start = x_meas
         warm = context.get_abstract_state(self._iw).get_value().warm
-        xd = context.get_discrete_state()
-        last_u = xd.value(self._iu)
-        prev = xd.value(self._is)
+        # Drake hands the update its output already holding the Context's state
+        # (System::CalcUnrestrictedUpdate copies it in first): the last input and stats are read
+        # from there, before anything is written to it below
+        out = state.get_mutable_discrete_state()
+        last_u = out.value(self._iu)
+        prev = out.value(self._is)
         step = self.controller.step(x_start, t, warm, last_u=last_u, d_hat_B=d_hat, x_meas=x_meas)
         code = STATUS_CODES[step.status]
         if (code >= 3 and prev[0] != code) or (step.fallback and not prev[4]):
@@ -124,7 +127,6 @@ class MpcSystem(LeafSystem):
             LOG.warning("MPC at t=%.4f s: %s; %s", t, step.status, what)
         elif prev[4] and not step.fallback:
             LOG.warning("MPC at t=%.4f s: valid plan again (%s); fallback off", t, step.status)
-        out = state.get_mutable_discrete_state()
         out.set_value(self._iu, step.u)
         out.set_value(self._ix, step.x_pred)
         out.set_value(self._is, np.array([code, step.iterations, step.solve_time_s, step.cost, float(step.fallback),
