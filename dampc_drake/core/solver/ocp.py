@@ -642,9 +642,11 @@ class QuadrotorOcpFactory:
 
     Shared constants (never written: the kernels and the solver only read problem data): the
     default input reference ``u_ref``, the zero velocity reference, the zero held wrench, the
-    zero relaxation ``zero_relax``, the input bounds (``QuadrotorOcp.input_bounds``) and the packed kernel data (``core.solver.quadrotor_eval``,
-    ``QuadrotorKernels.for_problem``); every other array of a problem is its own. The factory
-    holds no state that changes from tick to tick.
+    zero relaxation ``zero_relax``, the input bounds (``QuadrotorOcp.input_bounds``) and the
+    packed kernel data (``core.solver.quadrotor_eval``, ``QuadrotorKernels.for_problem``); every
+    other array of a problem is its own. The factory carries nothing from tick to tick: the
+    kernels a problem hands back (``QuadrotorOcp.release(recycle=True)``) are scratch, every
+    buffer written before it is read.
     """
 
     def __init__(self, N: int, dt: float, params: QuadrotorParams, weights: QuadrotorCostWeights,

@@ -10,7 +10,8 @@ obstacle tuple) are computed once per distinct value (``packed_constants``) inst
 problem: the MPC builds one problem per tick with the same parameters. The kernels never write
 to them. A problem of a ``core.solver.ocp.QuadrotorOcpFactory`` (the MPC's) gets its kernels from
 the factory's prototype (``QuadrotorKernels.for_problem``: the packed data shared, fresh scratch
-buffers).
+buffers, or those of the problem the MPC released at the end of its last tick,
+``QuadrotorKernels.recycle``).
 """
 from __future__ import annotations
 
