@@ -230,7 +230,8 @@ class _Iterate:
 
 
 class IpddpSolver:
-    """IP-DDP solver. Stateless between calls: everything a warm start needs is in ``WarmStart``.
+    """IP-DDP solver. Stateless between calls: everything a warm start needs is in ``WarmStart``
+    (the solver keeps only scratch arrays that no result refers to, ``_backward``).
 
     ``callback(IterationInfo)``: called once per iteration (default: ``print_iteration`` when
     ``options.verbose``, else nothing)."""
@@ -238,6 +239,7 @@ class IpddpSolver:
     def __init__(self, options: IpddpOptions | None = None, callback: Callable | None = None):
         self.options = options or IpddpOptions()
         self.callback = callback if callback is not None else (print_iteration if self.options.verbose else None)
+        self._ws = {}  # (N, nu, nc, ndx) -> the backward pass's scratch outputs (``_backward``)
 
     # ------------------------------------------------------------------ named steps
     def _backward(self, derivs, s, y, mu, rho):
@@ -252,10 +254,22 @@ class IpddpSolver:
             return backward_pass_reference(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, rho)
         N, ndx, nu = B.shape
         nc = c.shape[1]
-        k = np.empty((N, nu)); K = np.empty((N, nu, ndx))
-        ks = np.empty((N, nc)); Ks = np.empty((N, nc, ndx))
-        ky = np.empty((N, nc)); Ky = np.empty((N, nc, ndx))
-        dV = np.zeros(2); err = np.zeros(3)
+        # Of the outputs only K outlives the solve (the result's gains, ``OcpResult.K``): it is new
+        # at every pass. k, ks, Ks, ky, Ky, dV and err are read only by this iteration's line
+        # search and step test, so they live in the solver's scratch arrays for these sizes,
+        # overwritten by the next pass (a successful pass writes every entry: dV first, the gains
+        # stage by stage, err at its end; after a failed one, ok False, the solver reads none of
+        # them). Saves 6 allocations per iteration, about 2 us.
+        ws = self.__dict__.get("_ws")
+        if ws is None:
+            ws = self.__dict__["_ws"] = {}
+        key = (N, nu, nc, ndx)
+        w = ws.get(key)
+        if w is None:
+            w = ws[key] = (np.empty((N, nu)), np.empty((N, nc)), np.empty((N, nc, ndx)), np.empty((N, nc)),
+                           np.empty((N, nc, ndx)), np.empty(2), np.empty(3))
+        k, ks, Ks, ky, Ky, dV, err = w
+        K = np.empty((N, nu, ndx))
         ok = kern.backward_pass(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, float(mu), float(rho),
                                 k, K, ks, Ks, ky, Ky, dV, err)
         return ok, Gains(k, K, ks, Ks, ky, Ky), dV, err
@@ -445,9 +459,11 @@ class IpddpSolver:
                 "initial cost or constraints are not finite"
         c_max = c_max if nc else 0.0
         viol0 = max(0.0, c_max)
-        it = _Iterate(X, U, s, y, c, J, mu, opt.rho0, c_max=c_max, nc=nc, nb=nb)
-        it.filt = [self._merit(model, J, c, y, mu)]
-        it.best = (c_max, X, U, s, y)
+        # _Iterate(X, U, s, y, c, J, mu, rho0, filt, best, c_max=c_max, nc=nc, nb=nb) without the
+        # dataclass __init__ (the same fields; once per solve)
+        it = object.__new__(_Iterate)
+        it.__dict__.update(X=X, U=U, s=s, y=y, c=c, J=J, mu=mu, rho=opt.rho0, filt=[self._merit(model, J, c, y, mu)],
+                           best=(c_max, X, U, s, y), dual_reset=False, c_max=c_max, nc=nc, nb=nb)
         return it, viol0, ""
 
     # ------------------------------------------------------------------ solve

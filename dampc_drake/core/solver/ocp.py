@@ -484,28 +484,57 @@ class QuadrotorOcp:
         return self.model().rollout(self.x0, U, self.dt, d_W=self.d_W, d_B=self.d_B)
 
     # ---------------- core.solver.ocp_model.OcpModel (compiled kernels, core.solver.quadrotor_eval) ----------
+    #: the ``OcpModel`` methods delegated to the compiled evaluation (``_kernels``)
+    _DELEGATED = ("rollout", "cost", "constraints", "derivatives", "optimality", "forward")
+
     def _kernels(self):
-        k = self.__dict__.get("_kernel_cache")
+        """The compiled evaluation (``core.solver.quadrotor_eval.QuadrotorKernels``), built on first
+        use; its methods ``_DELEGATED`` are then also bound on this instance (they shadow the
+        class's delegating methods, so the solver's calls go straight to the kernels, without two
+        Python frames each: about 10 of them per MPC solve)."""
+        f = self.__dict__
+        k = f.get("_kernel_cache")
         if k is None:
-            proto = self.__dict__.get("_kernel_proto")  # a QuadrotorOcpFactory's problem (its docstring)
+            proto = f.get("_kernel_proto")  # a QuadrotorOcpFactory's problem (its docstring)
             if proto is not None:
                 k = proto.for_problem(self)
             else:
                 from .quadrotor_eval import QuadrotorKernels
 
                 k = QuadrotorKernels(self)
-            self.__dict__["_kernel_cache"] = k
+            f["_kernel_cache"] = k
+            for name in self._DELEGATED:
+                f[name] = getattr(k, name)
         return k
 
-    def release(self) -> None:
-        """Drop the cached compiled evaluation (``_kernels``). The kernels refer to their problem,
-        so the two form a reference cycle that only Python's cyclic garbage collector frees; the
-        MPC calls this when its tick is done with the problem, so that the problem, its kernels
-        and their scratch buffers are freed at once, not at the collector's next pass. A later
-        evaluation builds the kernels again."""
-        self.__dict__.pop("_kernel_cache", None)
+    def release(self, recycle: bool = False) -> None:
+        """Drop the cached compiled evaluation (``_kernels``) and its bound methods. The kernels
+        refer to their problem, so the two form a reference cycle that only Python's cyclic
+        garbage collector frees; the MPC calls this when its tick is done with the problem, so
+        that the problem, its kernels and their scratch buffers are freed at once, not at the
+        collector's next pass. A later evaluation builds the kernels again.
+
+        ``recycle`` (a ``QuadrotorOcpFactory`` problem only): hand the kernels and their scratch
+        buffers back to the factory, whose next problem reuses them
+        (``QuadrotorKernels.recycle``). Only for a caller that keeps nothing the problem's
+        evaluations returned that lives in those buffers: the ``Derivatives`` arrays (the
+        solver's ``OcpResult`` holds none of them; ``core.control.mpc.MpcController.step``)."""
+        f = self.__dict__
+        k = f.pop("_kernel_cache", None)
+        for name in self._DELEGATED:
+            f.pop(name, None)
+        if recycle and k is not None:
+            proto = f.get("_kernel_proto")
+            if proto is not None:
+                proto.recycle(k)
 
     def input_bounds(self):
+        """(u_lo, u_hi), (4,) each: a new pair, or for a ``QuadrotorOcpFactory`` problem the
+        factory's pair, shared and read-only by convention (the solver reads them at every solve,
+        ``core.solver.ipddp``; so do ``core.solver.warmstart.feedback_rollout`` and ``warmup.py``)."""
+        b = self.__dict__.get("_bounds")
+        if b is not None:
+            return b
         lo, hi = np.empty(4), np.empty(4)  # (np.full costs a few times more; read once per solve)
         lo.fill(self.params.u_min)
         hi.fill(self.params.u_max)
@@ -613,9 +642,11 @@ class QuadrotorOcpFactory:
 
     Shared constants (never written: the kernels and the solver only read problem data): the
     default input reference ``u_ref``, the zero velocity reference, the zero held wrench, the
-    zero relaxation ``zero_relax`` and the packed kernel data (``core.solver.quadrotor_eval``,
-    ``QuadrotorKernels.for_problem``); every other array of a problem is its own. The factory
-    holds no state that changes from tick to tick.
+    zero relaxation ``zero_relax``, the input bounds (``QuadrotorOcp.input_bounds``) and the
+    packed kernel data (``core.solver.quadrotor_eval``, ``QuadrotorKernels.for_problem``); every
+    other array of a problem is its own. The factory carries nothing from tick to tick: the
+    kernels a problem hands back (``QuadrotorOcp.release(recycle=True)``) are scratch, every
+    buffer written before it is read.
     """
 
     def __init__(self, N: int, dt: float, params: QuadrotorParams, weights: QuadrotorCostWeights,
@@ -633,6 +664,9 @@ class QuadrotorOcpFactory:
         self._static = dict(N=proto.N, dt=proto.dt, params=proto.params, weights=proto.weights, u_ref=proto.u_ref,
                             obstacles=proto.obstacles, intersample=proto.intersample,
                             intersample_method=proto.intersample_method, recover=True, q_ref=None)
+        # QuadrotorOcp.input_bounds of every problem: constants, read-only by convention (left
+        # writeable: a read-only array would give the solver's compiled callees another specialisation)
+        self._static["_bounds"] = proto.input_bounds()
         from .quadrotor_eval import QuadrotorKernels
 
         self._static["_kernel_proto"] = QuadrotorKernels(proto)
