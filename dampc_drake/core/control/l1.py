@@ -142,7 +142,7 @@ def _l1_update(s, x, u_mpc, Ts, m, g, J, Jinv, A4, A4inv, ev, ew, kv, kw, aT, aM
     for i in range(u_mpc.shape[0]):
         if not np.isfinite(u_mpc[i]):
             ok = False
-    nq = np.sqrt(x[3] ** 2 + x[4] ** 2 + x[5] ** 2 + x[6] ** 2)
+    nq = np.sqrt((x[3] * x[3]) + (x[4] * x[4]) + (x[5] * x[5]) + (x[6] * x[6]))
     if not (nq > 0.5 and nq < 2.0):  # not a (near) unit quaternion: not a usable measurement
         ok = False
     if not ok:

@@ -215,7 +215,7 @@ def _usable_state(x: np.ndarray) -> bool:
     return bool(np.all(np.isfinite(x))) and np.linalg.norm(x[3:7]) > 0.5
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def _state_ok(x):
     """``_usable_state`` of a float (13,) x in one compiled call (run at every MPC tick)."""
     for i in range(x.shape[0]):
@@ -224,7 +224,7 @@ def _state_ok(x):
     return math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6]) > 0.5
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def _start_ok(x, d):
     """``_usable_state(x)`` of a float (13,) x and d (6,) finite, in one compiled call (the check
     of every tick's start state and held estimate)."""
@@ -234,7 +234,7 @@ def _start_ok(x, d):
     return _state_ok(x)
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def _clipped_row(U, lo, hi):
     """``np.clip(U[0], lo, hi)`` (a new (nu,) array) with numpy's result element by element: lo
     where u < lo, hi where u > hi, else u itself (so NaN stays NaN and -0.0 at lo = 0.0 stays -0.0;
@@ -250,7 +250,7 @@ def _clipped_row(U, lo, hi):
     return out
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def _plan_ok(U, X, u_lo, u_hi):
     """The plan checks of ``MpcController.valid`` in one compiled call: X and U finite, U inside
     [u_lo, u_hi] to 1e-9 (every tick's solve goes through them)."""

@@ -199,7 +199,7 @@ def ndob_update_kernel(xn, dhat, xr, u, dt, Kg, kp, m, g, J, Jinv, Bal):
     return xn1, d1
 
 
-@njit(cache=True, no_cfunc_wrapper=True, error_model="numpy")
+@njit(cache=True, no_cfunc_wrapper=True, error_model="numpy", fastmath=False)
 def _divide_quaternion(xr, nq):
     # exact IEEE division, as numpy's ``x_r[3:7] /= norm`` (this function has no fastmath flags, so
     # no reciprocal multiplication even when inlined into a fastmath caller); a zero norm gives
@@ -208,7 +208,7 @@ def _divide_quaternion(xr, nq):
         xr[i] = xr[i] / nq
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def quaternion_norm(xr):
     """||x_r[3:7]|| bit for bit as ``numpy.linalg.norm(x_r[3:7])``, which is
     ``sqrt(0.0 + ddot(q, q))``: BLAS ddot sums four products in index order (OpenBLAS's loop for
@@ -221,7 +221,7 @@ def quaternion_norm(xr):
     return np.sqrt(acc)
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def ndob_tick_kernel(s, xr, u, nq, dt, Kg, kp, m, g, J, Jinv, Bal):
     """The Drake system's observer tick in one call, in place: ``s`` = [x_n (13), d_hat (6)].
 
@@ -252,7 +252,7 @@ def ndob_tick_kernel(s, xr, u, nq, dt, Kg, kp, m, g, J, Jinv, Bal):
     return 0
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def ndob_error_kernel(xn, xr):
     """x_nr = (e, e_dot) (12,) with the observer's conventions."""
     out = np.empty(12)

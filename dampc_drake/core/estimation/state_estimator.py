@@ -132,7 +132,7 @@ IQ, IBG, IX, IP, IGY, ISEQ = slice(0, 4), slice(4, 7), slice(7, 16), slice(16, 2
 EST_SIZE = 29
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def _estimator_kernel(s, gyro, accel, mp, mq, new_capture, seq, dt, g, F, Qd, r_p, k_q, k_i, T_cap):
     out = s.copy()
     q = s[0:4].copy()
@@ -143,7 +143,7 @@ def _estimator_kernel(s, gyro, accel, mp, mq, new_capture, seq, dt, g, F, Qd, r_
     # attitude propagation with the mean of the last two bias-corrected gyro samples
     w = 0.5 * (gyro + gyro_prev) - bg
     q = quat_mul(q, quat_exp(w * dt))
-    q = q / np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+    q = q / np.sqrt((q[0] * q[0]) + (q[1] * q[1]) + (q[2] * q[2]) + (q[3] * q[3]))
     R = quat_to_rot(q)
     a_W = R @ accel
     a_W[2] -= g
@@ -169,7 +169,7 @@ def _estimator_kernel(s, gyro, accel, mp, mq, new_capture, seq, dt, g, F, Qd, r_
         dq = quat_mul(qc, mq)
         delta = quat_log(dq)
         q = quat_mul(q, quat_exp(k_q * delta))
-        q = q / np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+        q = q / np.sqrt((q[0] * q[0]) + (q[1] * q[1]) + (q[2] * q[2]) + (q[3] * q[3]))
         bg = bg - k_i * T_cap * delta
         out[28] = seq
     out[0:4] = q
@@ -180,7 +180,7 @@ def _estimator_kernel(s, gyro, accel, mp, mq, new_capture, seq, dt, g, F, Qd, r_
     return out
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def _estimate_kernel(s, gyro):
     x = np.empty(13)
     q = s[0:4]

@@ -9,7 +9,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def latency_tick(s, cap, k, push, n, u) -> bool:
     """One plant step ``k`` of the latency buffer's state ``s`` = [output (4), ``cap`` slots of
     (compute step, release step, u (4))], in place (``systems/realism_systems.LatencyBuffer``).
@@ -52,7 +52,7 @@ def latency_tick(s, cap, k, push, n, u) -> bool:
     return True
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def rotor_lag_into(T, u, alpha, u_min, u_max, out) -> None:
     """out = T + alpha (clip(u, u_min, u_max) - T), with numpy's float clip (a NaN stays NaN;
     max then min as ``a > b ? a : b`` / ``a < b ? a : b``)."""

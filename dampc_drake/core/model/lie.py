@@ -16,15 +16,17 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .params import FASTMATH
+
 _EPS = 1e-9
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def hat(w):
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def quat_mul(a, b):
     return np.array([
         a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
@@ -34,12 +36,12 @@ def quat_mul(a, b):
     ])
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def quat_conj(q):
     return np.array([q[0], -q[1], -q[2], -q[3]])
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def quat_to_rot(q):
     """Rotation matrix of q (formula valid for unit q; polynomial in q)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -50,7 +52,7 @@ def quat_to_rot(q):
     ])
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def rot_to_quat(R):
     tr = R[0, 0] + R[1, 1] + R[2, 2]
     q = np.empty(4)
@@ -83,10 +85,10 @@ def rot_to_quat(R):
     return q / np.linalg.norm(q)
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def quat_exp(w):
     """Exp: rotation vector -> unit quaternion."""
-    th = np.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
+    th = np.sqrt((w[0] * w[0]) + (w[1] * w[1]) + (w[2] * w[2]))
     q = np.empty(4)
     if th < _EPS:
         q[0] = 1.0
@@ -98,7 +100,7 @@ def quat_exp(w):
     return q
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def quat_log(q):
     """Log: unit quaternion -> rotation vector in [-pi, pi] (shortest)."""
     w = q[0]
@@ -106,43 +108,43 @@ def quat_log(q):
     if w < 0:
         w = -w
         v = -v
-    n = np.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
+    n = np.sqrt((v[0] * v[0]) + (v[1] * v[1]) + (v[2] * v[2]))
     if n < _EPS:
         return 2.0 * v / max(w, _EPS)
     return 2.0 * np.arctan2(n, w) * v / n
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def so3_exp(w):
     return quat_to_rot(quat_exp(w))
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def so3_log(R):
     return quat_log(rot_to_quat(R))
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def so3_left_jacobian_inv(phi):
     """Inverse left Jacobian of SO(3) (used by the SE(3) log)."""
-    th = np.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2)
+    th = np.sqrt((phi[0] * phi[0]) + (phi[1] * phi[1]) + (phi[2] * phi[2]))
     P = hat(phi)
     if th < 1e-6:
         return np.eye(3) - 0.5 * P + P @ P / 12.0
-    a = (1.0 / th ** 2) * (1.0 - (th * np.sin(th)) / (2.0 * (1.0 - np.cos(th))))
+    a = (1.0 / (th * th)) * (1.0 - (th * np.sin(th)) / (2.0 * (1.0 - np.cos(th))))
     return np.eye(3) - 0.5 * P + a * (P @ P)
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def so3_left_jacobian(phi):
-    th = np.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2)
+    th = np.sqrt((phi[0] * phi[0]) + (phi[1] * phi[1]) + (phi[2] * phi[2]))
     P = hat(phi)
     if th < 1e-6:
         return np.eye(3) + 0.5 * P + P @ P / 6.0
-    return (np.eye(3) + (1 - np.cos(th)) / th ** 2 * P + (th - np.sin(th)) / th ** 3 * (P @ P))
+    return (np.eye(3) + (1 - np.cos(th)) / (th * th) * P + (th - np.sin(th)) / (th * (th * th)) * (P @ P))
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def se3_log(R, p):
     """log of g = (R, p) as a twist (v, w) (6,)."""
     w = so3_log(R)
@@ -153,7 +155,7 @@ def se3_log(R, p):
     return out
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def se3_exp(xi):
     """exp of a twist (v, w) -> (R, p)."""
     w = xi[3:]
@@ -162,7 +164,7 @@ def se3_exp(xi):
     return R, p
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def config_error(p1, q1, p0, q0):
     """SE(3) right difference e = log(g0^-1 g1) (6,), twist order (v, w).
 
@@ -179,7 +181,7 @@ def config_error(p1, q1, p0, q0):
     return out
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def state_integrate(x, dx):
     """x ⊕ dx for the quadrotor state: p + dp, q ⊗ Exp(dtheta), v + dv, w + dw."""
     out = np.empty(13)
@@ -189,7 +191,7 @@ def state_integrate(x, dx):
     return out
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def state_difference(x0, x1):
     """x1 ⊖ x0 (12,): p1 - p0, Log(q0^-1 q1), v1 - v0, w1 - w0."""
     out = np.empty(12)

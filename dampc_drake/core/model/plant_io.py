@@ -19,7 +19,7 @@ from numba import njit
 from .state_maps import free_joint_state_into
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def load_step_inputs(u, d_W, ctrl, xfrc, body, warn) -> int:
     """Write the step's inputs: ``ctrl = u``, ``xfrc`` (nbody, 6) zero except row ``body`` = d_W,
     the warning counters ``warn`` zero. Returns 0, or 1 / 2 (nothing written) if u / d_W has a
@@ -40,7 +40,7 @@ def load_step_inputs(u, d_W, ctrl, xfrc, body, warn) -> int:
     return 0
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def prepare_step(u, d_W, s, synced, ctrl, xfrc, body, warn) -> int:
     """:func:`load_step_inputs` if the scratch MjData already holds the state ``s`` (module
     docstring: flag set and ``s`` bitwise equal to ``synced[:n]``); returns its code (0: inputs
@@ -61,7 +61,7 @@ def prepare_step(u, d_W, s, synced, ctrl, xfrc, body, warn) -> int:
     return code
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def store_step_state(qpos, qvel, x, warn) -> bool:
     """x (13) into ``x`` from the stepped qpos / qvel of a free joint at the CoM
     (``state_maps.free_joint_state_into``); True if any warning counter is nonzero."""
@@ -72,7 +72,7 @@ def store_step_state(qpos, qvel, x, warn) -> bool:
     return False
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def finish_step(qpos, qvel, x, warn, s, synced) -> bool:
     """:func:`store_step_state`; without a warning also records ``s`` (the state ``mj_getState``
     just copied out of the scratch MjData) in ``synced`` with the flag set (module docstring).

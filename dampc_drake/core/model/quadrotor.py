@@ -262,7 +262,7 @@ def _cont_vjp(x, Gk, nv, dW, m, g, J, Jinv, T, Out):
         out[12] += jw1 * h0 - jw0 * h1
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def continuous(x, u, dW, dB, m, g, J, Jinv, Bal):
     """x_dot (13,) of eq. 46."""
     xd = np.empty(13)
@@ -270,7 +270,7 @@ def continuous(x, u, dW, dB, m, g, J, Jinv, Bal):
     return xd
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def input_matrix(m, Jinv, Bal):
     """d x_dot / du (13x4): constant for this model."""
     G = np.zeros((13, Bal.shape[1]))
@@ -284,7 +284,7 @@ def input_matrix(m, Jinv, Bal):
     return G
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def continuous_jac(x, u, dW, dB, m, g, J, Jinv, Bal):
     """(x_dot, dxdot/dx (13x13), dxdot/du (13x4), dxdot/ddW (13x6))."""
     xd = np.empty(13)
@@ -310,7 +310,7 @@ def _step_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, out, w):
     _cont_r(xs, u, dW, dB, m, g, J, Jinv, Bal, k4)
     for i in range(13):
         out[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    n = np.sqrt(out[3] ** 2 + out[4] ** 2 + out[5] ** 2 + out[6] ** 2)
+    n = np.sqrt((out[3] * out[3]) + (out[4] * out[4]) + (out[5] * out[5]) + (out[6] * out[6]))
     if n > 0.0 and np.isfinite(n):
         for i in range(3, 7):
             out[i] /= n
@@ -319,7 +319,7 @@ def _step_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, out, w):
             out[i] = np.nan
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def step(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
     """One RK4 step of dt, quaternion renormalised."""
     out = np.empty(13)
@@ -327,7 +327,7 @@ def step(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
     return out
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def tangent_maps(q):
     """E = d(q ⊗ Exp(dθ))/dθ (4x3) and its left inverse E+ (3x4) at unit q."""
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
@@ -381,7 +381,7 @@ def _normalise_with_output_map(xn, nq, E0, Ep, P):
             P[i, j] = acc_ / nq
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def _jac_workspace(nu, want_d):
     ncol = 12 + nu + (6 if want_d else 0)
     Ein = np.zeros((13, 12))  # the tangent input map; its quaternion block is written per knot
@@ -453,7 +453,7 @@ def _step_jac_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, xn, A, Bu, Bd, want_
         xn[i] = x[i] + (h / 6.0) * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
         for j in range(ncol):
             T[i, j] = S[i, j] + (h / 6.0) * acc[i, j]
-    nq = np.sqrt(xn[3] ** 2 + xn[4] ** 2 + xn[5] ** 2 + xn[6] ** 2)
+    nq = np.sqrt((xn[3] * xn[3]) + (xn[4] * xn[4]) + (xn[5] * xn[5]) + (xn[6] * xn[6]))
     if not (nq > 0.0 and np.isfinite(nq)):
         xn[:] = np.nan
         A[:, :] = np.nan
@@ -479,7 +479,7 @@ def _step_jac_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, xn, A, Bu, Bd, want_
                 Bd[i, j] = out[i, 12 + nu + j]
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def step_jac(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
     """x_next (13,), A (12x12), Bu (12x4), Bd (12x6): exact Jacobians of ``step`` in tangent coords."""
     G = input_matrix(m, Jinv, Bal)
@@ -491,7 +491,7 @@ def step_jac(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
     return xn, A, Bu, Bd
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _vjp_workspace(nu, nv):
     """Scratch of ``_step_vjp_into`` for up to nv vectors: T (3, 3, 4), stage rates K (4x13), stage
     states Xs (4x13), next state, E0, Ep, P, adjoints bar_x, bar_k, sum bar_k, mu, F^T bar_k (nv, 13)."""
@@ -531,7 +531,7 @@ def _step_vjp_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, Wv, nv, ATw, BTw, ws
     _cont_r(Xs[3], u, dW, dB, m, g, J, Jinv, Bal, K[3])
     for i in range(13):  # raw next state
         xn[i] = x[i] + (h / 6.0) * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
-    nq = np.sqrt(xn[3] ** 2 + xn[4] ** 2 + xn[5] ** 2 + xn[6] ** 2)
+    nq = np.sqrt((xn[3] * xn[3]) + (xn[4] * xn[4]) + (xn[5] * xn[5]) + (xn[6] * xn[6]))
     if not (nq > 0.0 and np.isfinite(nq)):
         for r in range(nv):
             for i in range(12):
@@ -581,7 +581,7 @@ def _step_vjp_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, Wv, nv, ATw, BTw, ws
             BTw[r, j] = acc
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def step_vjp(x, u, dW, dB, dt, m, g, J, Jinv, Bal, w):
     """(A^T w (12,), B^T w (nu,)) of ``step`` in tangent coordinates (``_step_vjp_into``), w (12,)."""
     nu = Bal.shape[1]
@@ -594,7 +594,7 @@ def step_vjp(x, u, dW, dB, dt, m, g, J, Jinv, Bal, w):
     return ATw[0], BTw[0]
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def rollout(x0, U, dW, dB, dt, m, g, J, Jinv, Bal):
     N = U.shape[0]
     X = np.empty((N + 1, 13))
@@ -606,7 +606,7 @@ def rollout(x0, U, dW, dB, dt, m, g, J, Jinv, Bal):
     return X
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def linearize(X, U, dW, dB, dt, m, g, J, Jinv, Bal):
     """Batched Jacobians over the horizon: A (N,12,12), B (N,12,4)."""
     N = U.shape[0]

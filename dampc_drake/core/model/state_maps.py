@@ -36,7 +36,7 @@ def com_from_origin(p_o_W, R_WB, v_o_B, w_B, com=None):
     return p_o_W + R_WB @ com, v_o_B + np.cross(w_B, com)
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def free_joint_state_into(qpos, qvel, out):
     """x (13) into ``out`` from a free joint at the CoM: qpos = [p_W, q_WB (w x y z)], qvel = [v_W
     (world), w_B (body)]; v_B = R_WB^T v_W, summed in index order exactly as numpy's ``R.T @ v_W``

@@ -46,7 +46,7 @@ def _exact_discretization(A, B, dt):
     return Ad, 0.5 * (Qd + Qd.T)
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def _lti_states(Ad, x0, W):
     """States (n, m) of x_{k+1} = Ad x_k + W[k], x_0 = x0 (n = len(W) + 1)."""
     n, m = W.shape[0] + 1, x0.shape[0]

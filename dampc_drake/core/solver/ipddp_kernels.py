@@ -20,7 +20,7 @@ from ..model.quadrotor import _step_into, _step_vjp_into, _vjp_workspace, input_
 NO_GAINS = np.empty((0, 0, 0))
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _state_difference_into(x0, x1, out):
     """``core.model.lie.state_difference`` (x1 ⊖ x0) into out (12,), bit for bit (the quaternion part
     through the same ``lie`` functions; a scalar rewrite of them rounded differently), with fewer
@@ -356,7 +356,7 @@ def kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err):
 # about a microsecond of dispatch; the arrays are N x nc, a few hundred numbers). No fastmath: the
 # finiteness tests must survive, and the sums are plain sequential loops, used for every merit
 # value the filter compares (``merit_terms``, ``trial_terms``).
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def merit_terms(c, y, n_box):
     """(sum log y over all rows, sum |c + y| over the slack rows n_box..nc) of y, c (N, nc): the
     barrier term and the infeasibility theta of the merit (``IpddpSolver._merit``)."""
@@ -371,7 +371,7 @@ def merit_terms(c, y, n_box):
     return logsum, theta
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def trial_terms(s, y, sn, yn, cn, keep, n_box):
     """Line-search trial (E6): fraction to boundary sn >= keep s and yn >= keep y (keep = 1 - tau),
     then ``merit_terms(cn, yn, n_box)`` and the largest constraint value max cn (NaN if an entry
@@ -395,7 +395,7 @@ def trial_terms(s, y, sn, yn, cn, keep, n_box):
     return True, logsum, theta, cmax
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def all_finite(Z):
     """Every entry of the 2-D array Z is finite."""
     for i in range(Z.shape[0]):
@@ -405,7 +405,7 @@ def all_finite(Z):
     return True
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def step_finite(dV, k, ks, ky):
     """The backward pass's expected decrease dV (2,) and feedforward steps k (N, nu), ks, ky (N, nc)
     are all finite (the solver's guard against an overflowing step)."""
@@ -414,7 +414,7 @@ def step_finite(dV, k, ks, ky):
     return all_finite(k) and all_finite(ks) and all_finite(ky)
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def into_box(U, lo, hi):
     """U (N, nu) clipped in place strictly inside the box, into [lo + m, hi - m] with the margin
     m = 1e-6 max(1, hi - lo) per input (as ``np.clip(U, lo + m, hi - m)``); returns False if U is
@@ -430,7 +430,7 @@ def into_box(U, lo, hi):
     return True
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def start_duals(c, wy, ws, n_box, y0, mu, s0, central, y, s):
     """Slacks and duals of the first iterate (``IpddpSolver._initial_iterate``) into y, s (N, nc):
     y = max(-c, y0), the slack rows from the warm start wy (max(wy, 1e-8)) when wy has c's shape,
@@ -486,13 +486,14 @@ def quad_cost(X, U, p_ref, v_ref, u_ref, W, dt):
             l = 0.0
             att = quat_log(x[3:7])
             for i in range(3):
-                l += W[0, i] * ep[i] ** 2 + W[1, i] * ev[i] ** 2 + W[2, i] * x[10 + i] ** 2 + W[3, i] * att[i] ** 2
+                l += W[0, i] * (ep[i] * ep[i]) + W[1, i] * (ev[i] * ev[i]) + W[2, i] * (x[10 + i] * x[10 + i]) + W[3, i] * (att[i] * att[i])
             for i in range(4):
-                l += W[4, i] * (U[k, i] - u_ref[k, i]) ** 2
+                du = U[k, i] - u_ref[k, i]
+                l += W[4, i] * (du * du)
             J += dt * l
         else:
             for i in range(3):
-                J += W[5, i] * ep[i] ** 2 + W[6, i] * ev[i] ** 2
+                J += W[5, i] * (ep[i] * ep[i]) + W[6, i] * (ev[i] * ev[i])
     return J
 
 

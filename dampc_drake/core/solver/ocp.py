@@ -179,7 +179,7 @@ def obstacle_columns(obstacles):
     return C, R, M, cyl
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def no_start_violation(x0, C, R, M, cyl):
     """True when the start state x0 violates no obstacle, i.e. every violation v0 of
     ``relaxation_profile`` is <= 0, in one compiled pass (the MPC's test at every tick): v0 =
@@ -570,7 +570,7 @@ class QuadrotorOcp:
         return float(max(0.0, np.max(self.constraint_values(X, U))))
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def _tick_data_ok(x, p, v, d):
     """``QuadrotorOcpFactory.build``'s one compiled pass over a tick's arrays: x (13,) (a copy of
     the start state), p and v (n, 3) and d (6,) all finite and the quaternion x[3:7] of norm in

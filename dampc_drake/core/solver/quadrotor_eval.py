@@ -62,17 +62,17 @@ def packed_constants(params, weights, obstacles: tuple):
 # the base kernels run with Watt = 0 and these add the term. Gradient and Gauss-Newton Hessian in the
 # tangent direction dtheta of q Exp(dtheta): att(dtheta) = att + Jr^-1(att) dtheta, Jr^-1(phi) =
 # Jl^-1(phi)^T, so g = 2 dt Jr^-T Watt att (exact) and H = 2 dt Jr^-T Watt Jr^-1.
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def attitude_ref_cost(X, q_ref, watt, dt):
     J = 0.0
     for k in range(X.shape[0] - 1):
         att = quat_log(quat_mul(quat_conj(q_ref[k]), X[k, 3:7]))
         for i in range(3):
-            J += dt * watt[i] * att[i] ** 2
+            J += dt * watt[i] * (att[i] * att[i])
     return J
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def _attitude_ref_grad_knot(q_ref_k, q_k, watt, dt, lx_k):
     """Knot k's attitude-reference gradient added to lx_k (12,); returns Jr^-1(att) (3x3)."""
     att = quat_log(quat_mul(quat_conj(q_ref_k), q_k))
@@ -85,7 +85,7 @@ def _attitude_ref_grad_knot(q_ref_k, q_k, watt, dt, lx_k):
     return Jri
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def attitude_ref_derivs(X, q_ref, watt, dt, lx, lxx):
     for k in range(X.shape[0] - 1):
         Jri = _attitude_ref_grad_knot(q_ref[k], X[k, 3:7], watt, dt, lx[k])
@@ -97,7 +97,7 @@ def attitude_ref_derivs(X, q_ref, watt, dt, lx, lxx):
                 lxx[k, 3 + a, 3 + b] += 2.0 * dt * h
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def attitude_ref_grad(X, q_ref, watt, dt, lx):
     """The gradient part of ``attitude_ref_derivs`` alone (added to lx)."""
     for k in range(X.shape[0] - 1):

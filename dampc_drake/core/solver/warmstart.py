@@ -43,7 +43,7 @@ def shift_array(Z: np.ndarray, shift_knots: float) -> np.ndarray:
     return out
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def _shift_rows_into(Z, whole, f, out):
     """``shift_array`` of a 2-D float array Z by ``whole + f`` knots (0 <= f < 1, whole < N - 1) into
     out, in one compiled loop (the same arithmetic, so the same numbers); returns whether Z is
@@ -62,7 +62,7 @@ def _shift_rows_into(Z, whole, f, out):
     return finite
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def _shift_iterate_into(U, s, y, K, whole, f, Un, sn, yn, Kn):
     """The four arrays of a warm start (U, s, y, K flattened to (N, nu ndx)) shifted in one call
     into Un, sn, yn, Kn (allocated by the caller: cheaper than returning four new arrays from
