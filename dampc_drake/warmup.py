@@ -6,16 +6,19 @@ numba cache each worker process of ``runner._simulate_all`` compiled the same so
 for the wall time of one compile. Instead, when the cache is cold, the pool's two workers first
 compile one *lane* each (``warm_lane``): disjoint sets of kernels of about equal compile time,
 written to the numba cache (``cache=True``), from which the other worker then loads them at its
-first call. Lane 0 holds the model kernels (``linearize``, ``rollout``, ``step``), the
-backward pass, both cost-derivative kernels (they share the velocity map and ``quat_log``), the
-solver's and MPC tick's small bookkeeping kernels and the reference plant's step helpers
-(``core/model/plant_io.py``, ``core/model/state_maps.py``), lane 1 the fused forward pass, the VJP
-optimality kernel, the cost and constraint kernels, the NDOB and L1 updates of the controllers
-that use them and the metrics' ``lie.state_difference`` (``metrics.py``): the kernels that use
-numba's matrix product or an array-to-slice assignment, whose BLAS call and shape-error
-formatting (about 1 s each) compile once per process. Every kernel the closed loop of a
-quadrotor scenario calls from Python is in a lane, so no worker compiles one of them at the start
-of its runs.
+first call. Lane 0 holds the model kernels (``rollout`` first, then ``step``, ``linearize``),
+the backward pass, both cost-derivative kernels (they share the velocity map and ``quat_log``) and
+the solver's and MPC tick's small bookkeeping kernels; lane 1 first the kernels that share no
+callee with lane 0 (the L1 update, the reference plant's step helpers ``core/model/plant_io.py``,
+``core/model/state_maps.py``), then the constraint kernel, the metrics' ``lie.state_difference``
+(``metrics.py``), the VJP optimality kernel, the cost, the fused forward pass and the NDOB update:
+by the time it reaches the forward pass, lane 0 has written the model's step helpers
+(``_step_into`` and its callees, compiled for ``rollout``) to the cache, and lane 1 loads them
+instead of compiling them a second time. The lanes' kernels copy arrays element by element, no
+array-to-slice assignment, whose shape-error formatting (numba's string kernels, about 1-2 s of
+CPU per process and fastmath setting) would otherwise compile in every lane that has one. Every
+kernel the closed loop of a quadrotor scenario calls from Python is in a lane, so no worker
+compiles one of them at the start of its runs.
 
 A lane calls each kernel once with arguments built the way the run builds them (the MPC's own
 ``QuadrotorOcp`` and ``QuadrotorKernels``, ``IpddpSolver._backward``, the observers' kernel
@@ -43,24 +46,25 @@ def _lane_dispatchers(lane: int) -> tuple:
 
     if lane == 0:
         from dampc_drake.core.control import mpc
-        from dampc_drake.core.model import lie
-        from dampc_drake.core.solver import warmstart
+        from dampc_drake.core.solver import ocp
 
         k = ipddp_kernels
-        return (quadrotor.linearize, quadrotor.rollout, quadrotor.step, k.backward_pass, k.kkt_residual,
+        return (quadrotor.linearize, quadrotor.rollout, quadrotor.step, k.backward_pass,
                 k.merit_terms, k.trial_terms, k.into_box, k.all_finite, k.start_duals, k.step_finite,
-                warmstart._shift_iterate_into, mpc._plan_ok, mpc._state_ok, mpc._start_ok, mpc._clipped_row,
-                k.quad_cost_grad, k.quad_cost_derivs, lie.quat_to_rot)
+                mpc._plan_ok, mpc._state_ok, mpc._start_ok, mpc._clipped_row,
+                k.quad_cost_grad, k.quad_cost_derivs, ocp._tick_data_ok)
     from dampc_drake.core.model import lie
+    from dampc_drake.core.solver import warmstart
 
-    return (ipddp_kernels.quad_forward, ipddp_kernels.quad_constraints, ipddp_kernels.quad_cost,
-            ipddp_kernels.quad_kkt_residual, lie.state_difference)
+    k = ipddp_kernels
+    return (k.quad_forward, k.quad_constraints, k.quad_cost, k.quad_kkt_residual, k.kkt_residual,
+            warmstart._shift_iterate_into, lie.state_difference, lie.quat_to_rot)
 
 
 def _plant_dispatchers(plant: str) -> tuple:
-    """The step helpers of the reference plant ``plant`` (``Scenario.plant``) that lane 0 compiles
+    """The step helpers of the reference plant ``plant`` (``Scenario.plant``) that lane 1 compiles
     (``_plant_step``): the MuJoCo plant's (``core/model/plant_io.py``, ``core/model/state_maps.py``);
-    none for the Drake plant, whose only kernel, ``lie.quat_to_rot``, is in lane 0 anyway. A run
+    none for the Drake plant, whose only kernel, ``lie.quat_to_rot``, is in lane 1 anyway. A run
     on the Drake plant never compiles the MuJoCo helpers, so ``cold_cache`` must not ask for them
     (it would find the cache cold at every run)."""
     if plant != "mujoco":
@@ -105,6 +109,21 @@ def warm_lane(lane: int, scenario, controllers) -> None:
     params = scenario.vehicle
     ctrl = MpcController(mpc_settings_for(scenario, controllers[0], params), scenario.reference, params)
     x0 = hover_state(scenario.p0)
+    names = set(controllers)
+    if lane == 1:
+        # first the kernels that share no callee with lane 0 (the L1 update, the reference plant's
+        # step helpers): meanwhile lane 0 compiles the model's step helpers (``_step_into``,
+        # ``_cont_r``, ``_write_dRv``, ...) with ``rollout`` and ``ocp._tick_data_ok`` with
+        # ``build_ocp`` and writes them to the cache, from which this lane's forward pass and NDOB
+        # update then load them instead of compiling them a second time (about 4 s of CPU)
+        if "l1-nmpc" in names:
+            from dampc_drake.core.control.l1 import L1Augmentation
+
+            aug = L1Augmentation(params, scenario.controller_config("l1-nmpc").l1_params())
+            s0 = aug.initial(x0)
+            s0.flags.writeable = False  # systems/l1_system reads Drake's discrete state: a read-only view
+            aug.update(s0, x0.copy(), ctrl.hover.copy())
+        _plant_step(scenario, params, x0, ctrl.hover)
     ocp = ctrl.build_ocp(x0, 0.0)
     k = ocp._kernels()
     N, nc = ocp.N, ocp.nc
@@ -123,13 +142,8 @@ def warm_lane(lane: int, scenario, controllers) -> None:
         # core/solver/ipddp.py, core/solver/warmstart.py and core/control/mpc.py (about 3 s of compile)
         from dampc_drake.core.control.mpc import _clipped_row, _plan_ok, _start_ok, _usable_state
         from dampc_drake.core.solver.ipddp import _NO_ROWS
-        from dampc_drake.core.solver.warmstart import _shift_iterate_into
 
         c = np.full((N, nc), -0.1)
-        err = np.zeros(3)
-        kern.kkt_residual(A, B, derivs.lx, derivs.lu, derivs.VxN, c, derivs.cx, derivs.cu, s, y, 0.1, kern.NO_GAINS,
-                          err)
-        kern.kkt_residual(A, B, derivs.lx, derivs.lu, derivs.VxN, c, derivs.cx, derivs.cu, s, y, 0.1, gains.K, err)
         kern.merit_terms(c, y, ocp.n_box)
         kern.trial_terms(s, y, s.copy(), y.copy(), c, 0.01, ocp.n_box)
         lo, hi = ocp.input_bounds()
@@ -139,9 +153,6 @@ def warm_lane(lane: int, scenario, controllers) -> None:
         kern.start_duals(c, _NO_ROWS, _NO_ROWS, ocp.n_box, opt.y0, 0.1, opt.s0, opt.central_start,
                          np.empty((N, nc)), np.empty((N, nc)))
         kern.step_finite(dV, gains.k, gains.ks, gains.ky)
-        K2 = gains.K.reshape(N, -1)
-        _shift_iterate_into(U, s, y, K2, 0, 0.1, np.empty_like(U), np.empty_like(s), np.empty_like(y),
-                            np.empty_like(K2))
         _plan_ok(U, X, float(params.u_min), float(params.u_max))
         _usable_state(x0)
         _start_ok(x0, np.zeros(6))
@@ -153,19 +164,30 @@ def warm_lane(lane: int, scenario, controllers) -> None:
         kern.quad_cost_grad(X, U, ocp.p_ref, ocp.v_ref, ocp.u_ref, k.W, ocp.dt, b["gx"], b["gu"], b["gN"])
         kern.quad_cost_derivs(X, U, ocp.p_ref, ocp.v_ref, ocp.u_ref, k.W, ocp.dt, b["lx"], b["lu"], b["lxx"],
                               b["luu"], b["lux"], b["VxN"], b["VxxN"])  # as QuadrotorKernels.derivatives
-        _plant_step(scenario, params, x0, ctrl.hover)
         return
     gains = tuple(np.zeros(shape) for shape in ((N, 4), (N, 4, 12), (N, nc), (N, nc, 12), (N, nc), (N, nc, 12)))
-    k.forward(X, U, s, y, gains, 1.0)
-    # the VJP optimality kernel, called as QuadrotorKernels.optimality calls it (with gains)
-    kern.quad_kkt_residual(X, U, b["gx"], b["gu"], b["gN"], k.obs, k.relax, k.chord, k.umin, k.umax, ocp.d_W, k.dB,
-                           ocp.dt, *k.arr, s, y, 0.1, gains[1], np.zeros(3))
-    k.cost(X, U)
     k.constraints(X, U)
     from dampc_drake.core.model.lie import state_difference
 
     state_difference(x0.copy(), x0.copy())  # as metrics.py: two contiguous rows of the logs
-    names = set(controllers)
+    # the VJP optimality kernel, called as QuadrotorKernels.optimality calls it (with gains)
+    kern.quad_kkt_residual(X, U, b["gx"], b["gu"], b["gN"], k.obs, k.relax, k.chord, k.umin, k.umax, ocp.d_W, k.dB,
+                           ocp.dt, *k.arr, s, y, 0.1, gains[1], np.zeros(3))
+    # the cheap optimality test without and with gains (IpddpSolver) and the warm start's shift
+    # (core/solver/warmstart.py), on the argument types lane 0's linearisation and backward pass give
+    # (moved here from lane 0 to even out the lanes' compile times; they share _max_abs and
+    # _store_errors with the VJP kernel)
+    from dampc_drake.core.model.params import NDX, NU
+    from dampc_drake.core.solver.warmstart import _shift_iterate_into
+
+    A, B, c, err = np.zeros((N, NDX, NDX)), np.zeros((N, NDX, NU)), np.full((N, nc), -0.1), np.zeros(3)
+    kkt_args = (A, B, b["lx"].copy(), b["lu"].copy(), b["VxN"].copy(), c, b["cx"].copy(), b["cu"].copy(), s, y, 0.1)
+    kern.kkt_residual(*kkt_args, kern.NO_GAINS, err)
+    kern.kkt_residual(*kkt_args, gains[1], err)
+    K2 = gains[1].reshape(N, -1)
+    _shift_iterate_into(U, s, y, K2, 0, 0.1, np.empty_like(U), np.empty_like(s), np.empty_like(y), np.empty_like(K2))
+    k.cost(X, U)
+    k.forward(X, U, s, y, gains, 1.0)  # (the model's step helpers: from lane 0's cache entries by now)
     if any(registry.get(c).mpc_mode == "da" for c in names):
         from dampc_drake.core.estimation.ndob import QuadrotorNdob, ndob_tick_kernel
 
@@ -173,13 +195,6 @@ def warm_lane(lane: int, scenario, controllers) -> None:
         # as systems/ndob_system.NdobSystem._update: the discrete state (writable), two port values
         state = np.concatenate([x0, np.zeros(6)])
         ndob_tick_kernel(state, x0.copy(), ctrl.hover.copy(), 1.0, *obs.kernel_args)
-    if "l1-nmpc" in names:  # (shares helpers with the NDOB kernel: cheaper in the same lane)
-        from dampc_drake.core.control.l1 import L1Augmentation
-
-        aug = L1Augmentation(params, scenario.controller_config("l1-nmpc").l1_params())
-        s0 = aug.initial(x0)
-        s0.flags.writeable = False  # systems/l1_system reads Drake's discrete state: a read-only view
-        aug.update(s0, x0.copy(), ctrl.hover.copy())
 
 
 def _plant_step(scenario, params, x0, hover) -> None:

@@ -152,13 +152,16 @@ def _l1_update(s, x, u_mpc, Ts, m, g, J, Jinv, A4, A4inv, ev, ew, kv, kw, aT, aM
     R = np.empty((3, 3))
     _rot(q, R)
     z = np.empty(6)
-    z[0:3] = R @ x[7:10]
-    z[3:6] = x[10:13]
+    Rv = R @ x[7:10]
+    for i in range(3):  # element copies: no array-to-slice assignment (see lie.state_difference)
+        z[i] = Rv[i]
+        z[3 + i] = x[10 + i]
     resync = s[20] > 0.0
     zhat = s[0:6].copy()
     sigma = s[6:12].copy()
     if resync:  # stale prediction after skipped updates: restart the predictor, keep the estimate
-        zhat[:] = z
+        for i in range(6):
+            zhat[i] = z[i]
     zt = zhat - z
     if not resync:
         # sigma = -B_bar^-1 Phi^-1 e^{As Ts} z_tilde (As diagonal: elementwise gains kv, kw)
@@ -166,7 +169,9 @@ def _l1_update(s, x, u_mpc, Ts, m, g, J, Jinv, A4, A4inv, ev, ew, kv, kw, aT, aM
         mu_w = kw * zt[3:6]
         # layout (T, tau_x, tau_y, tau_z, f_x, f_y); B_v^-1 = m [R e3, R e1, R e2]^T, B_w^-1 = J
         sigma[0] = -m * (R[0, 2] * mu_v[0] + R[1, 2] * mu_v[1] + R[2, 2] * mu_v[2])
-        sigma[1:4] = -(J @ mu_w)
+        tau = -(J @ mu_w)
+        for i in range(3):
+            sigma[1 + i] = tau[i]
         sigma[4] = -m * (R[0, 0] * mu_v[0] + R[1, 0] * mu_v[1] + R[2, 0] * mu_v[2])
         sigma[5] = -m * (R[0, 1] * mu_v[0] + R[1, 1] * mu_v[1] + R[2, 1] * mu_v[2])
     filt = s[12:16].copy()
@@ -202,9 +207,11 @@ def _l1_update(s, x, u_mpc, Ts, m, g, J, Jinv, A4, A4inv, ev, ew, kv, kw, aT, aM
         sn = s.copy()
         sn[20] = s[20] + 1.0
         return sn
-    sn[6:12] = sigma
-    sn[12:16] = filt
-    sn[16:20] = u
+    for i in range(6):
+        sn[6 + i] = sigma[i]
+    for i in range(4):
+        sn[12 + i] = filt[i]
+        sn[16 + i] = u[i]
     sn[20] = 0.0
     return sn
 

@@ -247,8 +247,10 @@ def ndob_tick_kernel(s, xr, u, nq, dt, Kg, kp, m, g, J, Jinv, Bal):
     for i in range(6):
         if not np.isfinite(d1[i]):
             return 2
-    s[0:13] = xn1
-    s[13:19] = d1
+    for i in range(13):  # element copies: no array-to-slice assignment (see lie.state_difference)
+        s[i] = xn1[i]
+    for i in range(6):
+        s[13 + i] = d1[i]
     return 0
 
 

@@ -176,8 +176,9 @@ def config_error(p1, q1, p0, q0):
     w = quat_log(dq)
     v = so3_left_jacobian_inv(w) @ prel
     out = np.empty(6)
-    out[:3] = v
-    out[3:] = w
+    for i in range(3):  # element copies: no array-to-slice assignment (see state_difference)
+        out[i] = v[i]
+        out[3 + i] = w[i]
     return out
 
 
@@ -195,7 +196,10 @@ def state_integrate(x, dx):
 def state_difference(x0, x1):
     """x1 ⊖ x0 (12,): p1 - p0, Log(q0^-1 q1), v1 - v0, w1 - w0."""
     out = np.empty(12)
-    out[:3] = x1[:3] - x0[:3]
-    out[3:6] = quat_log(quat_mul(quat_conj(x0[3:7]), x1[3:7]))
-    out[6:] = x1[7:] - x0[7:]
+    r = quat_log(quat_mul(quat_conj(x0[3:7]), x1[3:7]))
+    for i in range(3):
+        out[i] = x1[i] - x0[i]
+        out[3 + i] = r[i]
+    for i in range(6):
+        out[6 + i] = x1[7 + i] - x0[7 + i]
     return out

@@ -809,7 +809,8 @@ def quad_forward(x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, n_box, obs, rela
     nc = s.shape[1]
     w = np.empty((5, 13))
     dx = np.empty(12)
-    Xn[0] = x0
+    for i in range(Xn.shape[1]):  # element copy: no array-to-slice assignment (see lie.state_difference)
+        Xn[0, i] = x0[i]
     for k in range(N):
         _state_difference_into(X[k], Xn[k], dx)
         for i in range(nu):
