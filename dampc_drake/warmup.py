@@ -7,11 +7,13 @@ for the wall time of one compile. Instead, when the cache is cold, the pool's tw
 compile one *lane* each (``warm_lane``): disjoint sets of kernels of about equal compile time,
 written to the numba cache (``cache=True``), from which the other worker then loads them at its
 first call. Lane 0 holds the model kernels (``rollout`` first, then ``step``, ``linearize``),
-the backward pass, both cost-derivative kernels (they share the velocity map and ``quat_log``) and
-the solver's and MPC tick's small bookkeeping kernels; lane 1 first the kernels that share no
+the backward pass, both cost-derivative kernels (they share the velocity map and ``quat_log``), the
+solver's box and finiteness kernels and the MPC tick's checks; lane 1 first the kernels that share no
 callee with lane 0 (the L1 update, the reference plant's step helpers ``core/model/plant_io.py``,
 ``core/model/state_maps.py``), then the constraint kernel, the metrics' ``lie.state_difference``
-(``metrics.py``), the VJP optimality kernel, the cost, the fused forward pass and the NDOB update:
+(``metrics.py``), the VJP optimality kernel, the linearised optimality test ``kkt_residual``, the
+warm start's shift, the interior-point bookkeeping kernels (merit, trial, start duals), the cost,
+the fused forward pass and the NDOB update:
 by the time it reaches the forward pass, lane 0 has written the model's step helpers
 (``_step_into`` and its callees, compiled for ``rollout``) to the cache, and lane 1 loads them
 instead of compiling them a second time. The lanes' kernels copy arrays element by element, no
@@ -50,7 +52,7 @@ def _lane_dispatchers(lane: int) -> tuple:
 
         k = ipddp_kernels
         return (quadrotor.linearize, quadrotor.rollout, quadrotor.step, k.backward_pass,
-                k.merit_terms, k.trial_terms, k.into_box, k.all_finite, k.start_duals, k.step_finite,
+                k.into_box, k.all_finite, k.step_finite,
                 mpc._plan_ok, mpc._state_ok, mpc._start_ok, mpc._clipped_row,
                 k.quad_cost_grad, k.quad_cost_derivs, ocp._tick_data_ok)
     from dampc_drake.core.model import lie
@@ -58,7 +60,8 @@ def _lane_dispatchers(lane: int) -> tuple:
 
     k = ipddp_kernels
     return (k.quad_forward, k.quad_constraints, k.quad_cost, k.quad_kkt_residual, k.kkt_residual,
-            warmstart._shift_iterate_into, lie.state_difference, lie.quat_to_rot)
+            warmstart._shift_iterate_into, k.merit_terms, k.trial_terms, k.start_duals, lie.state_difference,
+            lie.quat_to_rot)
 
 
 def _plant_dispatchers(plant: str) -> tuple:
@@ -138,20 +141,13 @@ def warm_lane(lane: int, scenario, controllers) -> None:
         derivs = Derivatives(A, B, *(np.zeros_like(b[key]) for key in
                                      ("lx", "lu", "lxx", "luu", "lux", "VxN", "VxxN", "c", "cx", "cu")))
         ok, gains, dV, _ = IpddpSolver(ctrl.settings.solver_options)._backward(derivs, s, y, 0.1, 1e-6)
-        # the solver's bookkeeping kernels and the MPC tick's checks, with the argument types of
-        # core/solver/ipddp.py, core/solver/warmstart.py and core/control/mpc.py (about 3 s of compile)
+        # the solver's box and finiteness kernels and the MPC tick's checks, with the argument types
+        # of core/solver/ipddp.py and core/control/mpc.py
         from dampc_drake.core.control.mpc import _clipped_row, _plan_ok, _start_ok, _usable_state
-        from dampc_drake.core.solver.ipddp import _NO_ROWS
 
-        c = np.full((N, nc), -0.1)
-        kern.merit_terms(c, y, ocp.n_box)
-        kern.trial_terms(s, y, s.copy(), y.copy(), c, 0.01, ocp.n_box)
         lo, hi = ocp.input_bounds()
         kern.into_box(U.copy(), np.asarray(lo, float), np.asarray(hi, float))
         kern.all_finite(X)
-        opt = ctrl.settings.solver_options
-        kern.start_duals(c, _NO_ROWS, _NO_ROWS, ocp.n_box, opt.y0, 0.1, opt.s0, opt.central_start,
-                         np.empty((N, nc)), np.empty((N, nc)))
         kern.step_finite(dV, gains.k, gains.ks, gains.ky)
         _plan_ok(U, X, float(params.u_min), float(params.u_max))
         _usable_state(x0)
@@ -186,6 +182,14 @@ def warm_lane(lane: int, scenario, controllers) -> None:
     kern.kkt_residual(*kkt_args, gains[1], err)
     K2 = gains[1].reshape(N, -1)
     _shift_iterate_into(U, s, y, K2, 0, 0.1, np.empty_like(U), np.empty_like(s), np.empty_like(y), np.empty_like(K2))
+    # the interior-point bookkeeping kernels of core/solver/ipddp.py (also moved from lane 0)
+    from dampc_drake.core.solver.ipddp import _NO_ROWS
+
+    kern.merit_terms(c, y, ocp.n_box)
+    kern.trial_terms(s, y, s.copy(), y.copy(), c, 0.01, ocp.n_box)
+    opt = ctrl.settings.solver_options
+    kern.start_duals(c, _NO_ROWS, _NO_ROWS, ocp.n_box, opt.y0, 0.1, opt.s0, opt.central_start,
+                     np.empty((N, nc)), np.empty((N, nc)))
     k.cost(X, U)
     k.forward(X, U, s, y, gains, 1.0)  # (the model's step helpers: from lane 0's cache entries by now)
     if any(registry.get(c).mpc_mode == "da" for c in names):

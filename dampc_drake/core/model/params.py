@@ -15,6 +15,10 @@ import numpy as np
 
 # numba fast-math flags for the compiled kernels: everything except 'nnan' and 'ninf', which would
 # let LLVM fold np.isfinite(...) to True and silently remove the overflow / NaN guards.
+# Every kernel in dampc_drake/core states its flags (FASTMATH or False) and squares by products,
+# never x ** 2: a kernel without flags inherits those of the kernel that compiles it first, and
+# numba's x ** k subroutine is shared by fastmath and plain kernels, so the rounding of a caller
+# depended on the compile order and the numba cache's history (tests/test_compile_order.py).
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 NX = 13
