@@ -580,7 +580,8 @@ def _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, lxx, luu, lu
 @njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def quad_cost_derivs(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, lxx, luu, lux, VxN, VxxN):
     """Gauss-Newton derivatives of the quadrotor cost in tangent coordinates (``_quad_cost_terms``)."""
-    _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, lxx, luu, lux, VxxN, True)
+    # (the flag as a run-time bool, not the literal True: one compiled _quad_cost_terms for both callers)
+    _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, lxx, luu, lux, VxxN, VxxN.shape[0] > 0)
 
 
 @njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
@@ -588,7 +589,8 @@ def quad_cost_grad(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN):
     """The gradients lx (N, 12), lu (N, 4), VxN (12,) of ``quad_cost_derivs`` alone (no
     Gauss-Newton Hessians): what the optimality error (E7) needs."""
     none3 = np.empty((0, 0, 0))
-    _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, none3, none3, none3, np.empty((0, 0)), False)
+    none2 = np.empty((0, 0))
+    _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, none3, none3, none3, none2, none2.shape[0] > 0)
 
 
 @njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
