@@ -30,7 +30,7 @@ def model_arrays(params: QuadrotorParams):
             params.allocation.copy())
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _write_dRv(F, r0, c0, qw, qx, qy, qz, vx, vy, vz, conj, scale):
     """F[r0:r0+3, c0:c0+4] = scale * d(R(q) v)/dq, or d(R(q)^T v)/dq when conj is True."""
     s = -1.0 if conj else 1.0
@@ -58,7 +58,7 @@ def _write_dRv(F, r0, c0, qw, qx, qy, qz, vx, vy, vz, conj, scale):
     F[r0 + 2, c0 + 2] += scale * s * (-2.0 * qw * vx)
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _rot(q, R):
     w, x, y, z = q[0], q[1], q[2], q[3]
     R[0, 0] = 1 - 2 * (y * y + z * z)
@@ -72,7 +72,7 @@ def _rot(q, R):
     R[2, 2] = 1 - 2 * (x * x + y * y)
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _cont_r(x, u, dW, dB, m, g, J, Jinv, Bal, xd):
     """x_dot into xd (13,); returns R(q) as 9 scalars (row major). No allocation."""
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
@@ -137,7 +137,7 @@ def _cont(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd):
     R[2, 0] = r[6]; R[2, 1] = r[7]; R[2, 2] = r[8]
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd, F, D, tmp34, zero):
     """x_dot into xd, d/dx into F (13x13), d/d(dW) into D (13x6). The entries written are the same
     at every call (the sparsity pattern of eq. 46), so with ``zero`` False the others are left
@@ -198,7 +198,7 @@ def _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd, F, D, tmp34, zero):
             D[10 + i, 3 + j] = Jinv[i, 0] * R[j, 0] + Jinv[i, 1] * R[j, 1] + Jinv[i, 2] * R[j, 2]
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _cont_vjp(x, Gk, nv, dW, m, g, J, Jinv, T, Out):
     """Out[r] (13,) = F^T Gk[r] for r < nv, F = d x_dot / dx (13x13) of ``_cont_jac`` at x, without
     forming F: its blocks transposed one by one (the three 3x4 quaternion blocks d(R v)/dq of
@@ -335,7 +335,7 @@ def tangent_maps(q):
     return E, 4.0 * E.T
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _tangent_into(q, E, Ep):
     """``tangent_maps`` into E (4x3) and Ep (3x4) (same arithmetic, no allocation)."""
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
@@ -364,7 +364,7 @@ def _mm(A, B, out):
 
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _normalise_with_output_map(xn, nq, E0, Ep, P):
     """Normalise the quaternion of the raw RK4 result xn (13,) of norm nq in place and write the
     tangent output map's quaternion block P = E+(qn) (I - qn qn^T) / nq (3x4) (the other rows of
@@ -491,7 +491,7 @@ def step_jac(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
     return xn, A, Bu, Bd
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _vjp_workspace(nu, nv):
     """Scratch of ``_step_vjp_into`` for up to nv vectors: T (3, 3, 4), stage rates K (4x13), stage
     states Xs (4x13), next state, E0, Ep, P, adjoints bar_x, bar_k, sum bar_k, mu, F^T bar_k (nv, 13)."""

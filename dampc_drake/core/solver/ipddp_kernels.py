@@ -252,7 +252,7 @@ def backward_pass(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, r
     return True
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _max_abs(e, v):
     """The running maximum e of |v| for the optimality error (E7): NaN once a v is not finite."""
     if abs(v) > e:
@@ -262,7 +262,7 @@ def _max_abs(e, v):
     return e
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _store_errors(e_u, e_r, e_p, err):
     """err[0:3] = (e_u, e_r, e_p); returns their maximum, NaN if one is NaN."""
     err[0] = e_u
@@ -497,7 +497,7 @@ def quad_cost(X, U, p_ref, v_ref, u_ref, W, dt):
     return J
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _velocity_map_into(x, R, rv, Jm):
     """At the state x (13,): R = R(q) (3x3), rv = R v_B (3,) and Jm = d(R v_B)/d(dtheta, dv) =
     [-R [v]x | R] (3x6), the world-velocity residual's value and Jacobian of the cost (written out:
@@ -517,7 +517,7 @@ def _velocity_map_into(x, R, rv, Jm):
             Jm[i, 3 + j] = R[i, j]
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, lxx, luu, lux, VxxN, hessians):
     """The gradients lx (N, 12), lu (N, 4), VxN (12,) of the quadrotor cost in tangent
     coordinates and, with ``hessians``, its Gauss-Newton Hessians lxx, luu, lux, VxxN (else those
@@ -688,7 +688,7 @@ def quad_kkt_residual(X, U, lx, lu, VxN, obs, relax, chord, umin, umax, dW, dB, 
     return _store_errors(e_u, e_r, e_p, err)
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _obstacle_offset(p, ob):
     """Offset (d0, d1, d2) of position p from obstacle ob (packed by ``obstacle_array``) and its norm;
     a cylinder (ob[4] = 1) ignores z."""
@@ -698,7 +698,7 @@ def _obstacle_offset(p, ob):
     return d0, d1, d2, np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _segment_offset(pa, pb, ob):
     """Offset (d0, d1, d2) from obstacle ob to the closest point of the segment [pa, pb], its norm
     and the segment parameter lam in [0, 1] of that point (cylinder, ob[4] = 1: in the xy plane).
@@ -724,7 +724,7 @@ def _segment_offset(pa, pb, ob):
     return d0, d1, d2, np.sqrt(d0 * d0 + d1 * d1 + d2 * d2), lam
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _point_offset(pa, pb, ob, lam):
     """Offset (d0, d1, d2) from obstacle ob to the point (1 - lam) pa + lam pb, its norm and lam
     (the gradient is (1 - lam) n on pa and lam n on pb, n the unit offset)."""
@@ -735,7 +735,7 @@ def _point_offset(pa, pb, ob, lam):
     return d0, d1, d2, n, lam
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _row_offset(pa, pb, ob, kind):
     """Obstacle row of kind 0 (the knot pb), 1 (the closest point of the segment [pa, pb]) or 2
     (the segment's midpoint): offset, its norm and the segment parameter of the point."""
@@ -744,7 +744,7 @@ def _row_offset(pa, pb, ob, kind):
     return _point_offset(pa, pb, ob, 0.5 if kind == 2 else 1.0)
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _stage_values(p_prev, p_next, u, obs, relax, chord, umin, umax, out):
     """One stage's constraint values into out (nc,): boxes [u - umax, umin - u], then per obstacle
     (radius + margin - relax) - distance, for the rows of ``chord`` (``core.solver.ocp.INTERSAMPLE_MODES``):
