@@ -13,14 +13,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-# numba fast-math flags for the compiled kernels: none (strict IEEE 754 arithmetic). With fast-math
-# ('reassoc', 'contract', ...) LLVM may reorder and fuse floating-point operations differently
-# depending on what it inlines, and the result then depended on what the process compiling a kernel
-# had compiled before: closed-loop logs made with a numba cache that a test run had filled differed
-# from fresh-cache logs by up to 1e-10 in u (115 of 336 arrays, 1.5 s of scenarios 1-4; README
-# "Numba's cache"). Without the flags a kernel's result is fixed by its source; measured cost: B4
-# step ratio 0.95-1.02 (benchmarks/phases.py, within its noise). tests/test_architecture.py keeps
-# every kernel without fast-math.
+# numba fast-math flags for the compiled kernels: none (strict IEEE 754 arithmetic). With the
+# fast-math flags of earlier rounds ('reassoc', 'contract', ...) a kernel's rounding depended on
+# what its process had compiled before, so results depended on the numba cache's history: a kernel
+# without flags inherited those of the kernel that compiled it first (numba keys a compiled version
+# by argument types only), and numba's x ** k subroutine was shared by fastmath and plain kernels
+# (tests/test_compile_order.py). Measured: closed-loop logs made with a numba cache that a test run
+# had filled differed from fresh-cache logs by up to 1e-10 in u (115 of 336 arrays, 1.5 s of
+# scenarios 1-4; README "Numba's cache"); without the flags, 0 of 336. Cost: B4 step ratio
+# 0.95-1.02 (benchmarks/phases.py, within its noise). Every kernel in dampc_drake/core still states
+# its flags (FASTMATH or False) and squares by products; tests/test_architecture.py keeps every
+# kernel without fast-math. ('nnan' / 'ninf' must never be used: LLVM would fold np.isfinite(...)
+# to True and remove the overflow / NaN guards.)
 FASTMATH = False
 
 NX = 13

@@ -32,7 +32,7 @@ def model_arrays(params: QuadrotorParams):
             params.allocation.copy())
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _write_dRv(F, r0, c0, qw, qx, qy, qz, vx, vy, vz, conj, scale):
     """F[r0:r0+3, c0:c0+4] = scale * d(R(q) v)/dq, or d(R(q)^T v)/dq when conj is True."""
     s = -1.0 if conj else 1.0
@@ -60,7 +60,7 @@ def _write_dRv(F, r0, c0, qw, qx, qy, qz, vx, vy, vz, conj, scale):
     F[r0 + 2, c0 + 2] += scale * s * (-2.0 * qw * vx)
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _rot(q, R):
     w, x, y, z = q[0], q[1], q[2], q[3]
     R[0, 0] = 1 - 2 * (y * y + z * z)
@@ -74,7 +74,7 @@ def _rot(q, R):
     R[2, 2] = 1 - 2 * (x * x + y * y)
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _cont_r(x, u, dW, dB, m, g, J, Jinv, Bal, xd):
     """x_dot into xd (13,); returns R(q) as 9 scalars (row major). No allocation."""
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
@@ -139,7 +139,7 @@ def _cont(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd):
     R[2, 0] = r[6]; R[2, 1] = r[7]; R[2, 2] = r[8]
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd, F, D, tmp34, zero):
     """x_dot into xd, d/dx into F (13x13), d/d(dW) into D (13x6). The entries written are the same
     at every call (the sparsity pattern of eq. 46), so with ``zero`` False the others are left
@@ -200,7 +200,7 @@ def _cont_jac(x, u, dW, dB, m, g, J, Jinv, Bal, R, xd, F, D, tmp34, zero):
             D[10 + i, 3 + j] = Jinv[i, 0] * R[j, 0] + Jinv[i, 1] * R[j, 1] + Jinv[i, 2] * R[j, 2]
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _cont_vjp(x, Gk, nv, dW, m, g, J, Jinv, T, Out):
     """Out[r] (13,) = F^T Gk[r] for r < nv, F = d x_dot / dx (13x13) of ``_cont_jac`` at x, without
     forming F: its blocks transposed one by one (the three 3x4 quaternion blocks d(R v)/dq of
@@ -264,7 +264,7 @@ def _cont_vjp(x, Gk, nv, dW, m, g, J, Jinv, T, Out):
         out[12] += jw1 * h0 - jw0 * h1
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def continuous(x, u, dW, dB, m, g, J, Jinv, Bal):
     """x_dot (13,) of eq. 46."""
     xd = np.empty(13)
@@ -272,7 +272,7 @@ def continuous(x, u, dW, dB, m, g, J, Jinv, Bal):
     return xd
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def input_matrix(m, Jinv, Bal):
     """d x_dot / du (13x4): constant for this model."""
     G = np.zeros((13, Bal.shape[1]))
@@ -286,7 +286,7 @@ def input_matrix(m, Jinv, Bal):
     return G
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def continuous_jac(x, u, dW, dB, m, g, J, Jinv, Bal):
     """(x_dot, dxdot/dx (13x13), dxdot/du (13x4), dxdot/ddW (13x6))."""
     xd = np.empty(13)
@@ -312,7 +312,7 @@ def _step_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, out, w):
     _cont_r(xs, u, dW, dB, m, g, J, Jinv, Bal, k4)
     for i in range(13):
         out[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    n = np.sqrt(out[3] ** 2 + out[4] ** 2 + out[5] ** 2 + out[6] ** 2)
+    n = np.sqrt((out[3] * out[3]) + (out[4] * out[4]) + (out[5] * out[5]) + (out[6] * out[6]))
     if n > 0.0 and np.isfinite(n):
         for i in range(3, 7):
             out[i] /= n
@@ -321,7 +321,7 @@ def _step_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, out, w):
             out[i] = np.nan
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def step(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
     """One RK4 step of dt, quaternion renormalised."""
     out = np.empty(13)
@@ -329,7 +329,7 @@ def step(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
     return out
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def tangent_maps(q):
     """E = d(q ⊗ Exp(dθ))/dθ (4x3) and its left inverse E+ (3x4) at unit q."""
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
@@ -337,7 +337,7 @@ def tangent_maps(q):
     return E, 4.0 * E.T
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _tangent_into(q, E, Ep):
     """``tangent_maps`` into E (4x3) and Ep (3x4) (same arithmetic, no allocation)."""
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
@@ -366,7 +366,7 @@ def _mm(A, B, out):
 
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _normalise_with_output_map(xn, nq, E0, Ep, P):
     """Normalise the quaternion of the raw RK4 result xn (13,) of norm nq in place and write the
     tangent output map's quaternion block P = E+(qn) (I - qn qn^T) / nq (3x4) (the other rows of
@@ -383,7 +383,7 @@ def _normalise_with_output_map(xn, nq, E0, Ep, P):
             P[i, j] = acc_ / nq
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def _jac_workspace(nu, want_d):
     ncol = 12 + nu + (6 if want_d else 0)
     Ein = np.zeros((13, 12))  # the tangent input map; its quaternion block is written per knot
@@ -455,7 +455,7 @@ def _step_jac_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, xn, A, Bu, Bd, want_
         xn[i] = x[i] + (h / 6.0) * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
         for j in range(ncol):
             T[i, j] = S[i, j] + (h / 6.0) * acc[i, j]
-    nq = np.sqrt(xn[3] ** 2 + xn[4] ** 2 + xn[5] ** 2 + xn[6] ** 2)
+    nq = np.sqrt((xn[3] * xn[3]) + (xn[4] * xn[4]) + (xn[5] * xn[5]) + (xn[6] * xn[6]))
     if not (nq > 0.0 and np.isfinite(nq)):
         xn[:] = np.nan
         A[:, :] = np.nan
@@ -481,7 +481,7 @@ def _step_jac_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, xn, A, Bu, Bd, want_
                 Bd[i, j] = out[i, 12 + nu + j]
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def step_jac(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
     """x_next (13,), A (12x12), Bu (12x4), Bd (12x6): exact Jacobians of ``step`` in tangent coords."""
     G = input_matrix(m, Jinv, Bal)
@@ -493,7 +493,7 @@ def step_jac(x, u, dW, dB, dt, m, g, J, Jinv, Bal):
     return xn, A, Bu, Bd
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _vjp_workspace(nu, nv):
     """Scratch of ``_step_vjp_into`` for up to nv vectors: T (3, 3, 4), stage rates K (4x13), stage
     states Xs (4x13), next state, E0, Ep, P, adjoints bar_x, bar_k, sum bar_k, mu, F^T bar_k (nv, 13)."""
@@ -533,7 +533,7 @@ def _step_vjp_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, Wv, nv, ATw, BTw, ws
     _cont_r(Xs[3], u, dW, dB, m, g, J, Jinv, Bal, K[3])
     for i in range(13):  # raw next state
         xn[i] = x[i] + (h / 6.0) * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
-    nq = np.sqrt(xn[3] ** 2 + xn[4] ** 2 + xn[5] ** 2 + xn[6] ** 2)
+    nq = np.sqrt((xn[3] * xn[3]) + (xn[4] * xn[4]) + (xn[5] * xn[5]) + (xn[6] * xn[6]))
     if not (nq > 0.0 and np.isfinite(nq)):
         for r in range(nv):
             for i in range(12):
@@ -583,7 +583,7 @@ def _step_vjp_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, Wv, nv, ATw, BTw, ws
             BTw[r, j] = acc
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def step_vjp(x, u, dW, dB, dt, m, g, J, Jinv, Bal, w):
     """(A^T w (12,), B^T w (nu,)) of ``step`` in tangent coordinates (``_step_vjp_into``), w (12,)."""
     nu = Bal.shape[1]
@@ -596,7 +596,7 @@ def step_vjp(x, u, dW, dB, dt, m, g, J, Jinv, Bal, w):
     return ATw[0], BTw[0]
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def rollout(x0, U, dW, dB, dt, m, g, J, Jinv, Bal):
     N = U.shape[0]
     X = np.empty((N + 1, 13))
@@ -608,7 +608,7 @@ def rollout(x0, U, dW, dB, dt, m, g, J, Jinv, Bal):
     return X
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def linearize(X, U, dW, dB, dt, m, g, J, Jinv, Bal):
     """Batched Jacobians over the horizon: A (N,12,12), B (N,12,4)."""
     N = U.shape[0]

@@ -22,7 +22,7 @@ from ..model.quadrotor import _step_into, _step_vjp_into, _vjp_workspace, input_
 NO_GAINS = np.empty((0, 0, 0))
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _state_difference_into(x0, x1, out):
     """``core.model.lie.state_difference`` (x1 ⊖ x0) into out (12,), bit for bit (the quaternion part
     through the same ``lie`` functions; a scalar rewrite of them rounded differently), with fewer
@@ -254,7 +254,7 @@ def backward_pass(A, B, lx, lu, lxx, luu, lux, VxN, VxxN, c, cx, cu, s, y, mu, r
     return True
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _max_abs(e, v):
     """The running maximum e of |v| for the optimality error (E7): NaN once a v is not finite."""
     if abs(v) > e:
@@ -264,7 +264,7 @@ def _max_abs(e, v):
     return e
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _store_errors(e_u, e_r, e_p, err):
     """err[0:3] = (e_u, e_r, e_p); returns their maximum, NaN if one is NaN."""
     err[0] = e_u
@@ -358,7 +358,7 @@ def kkt_residual(A, B, lx, lu, VxN, c, cx, cu, s, y, mu, K, err):
 # about a microsecond of dispatch; the arrays are N x nc, a few hundred numbers). No fastmath: the
 # finiteness tests must survive, and the sums are plain sequential loops, used for every merit
 # value the filter compares (``merit_terms``, ``trial_terms``).
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def merit_terms(c, y, n_box):
     """(sum log y over all rows, sum |c + y| over the slack rows n_box..nc) of y, c (N, nc): the
     barrier term and the infeasibility theta of the merit (``IpddpSolver._merit``)."""
@@ -373,7 +373,7 @@ def merit_terms(c, y, n_box):
     return logsum, theta
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def trial_terms(s, y, sn, yn, cn, keep, n_box):
     """Line-search trial (E6): fraction to boundary sn >= keep s and yn >= keep y (keep = 1 - tau),
     then ``merit_terms(cn, yn, n_box)`` and the largest constraint value max cn (NaN if an entry
@@ -397,7 +397,7 @@ def trial_terms(s, y, sn, yn, cn, keep, n_box):
     return True, logsum, theta, cmax
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def all_finite(Z):
     """Every entry of the 2-D array Z is finite."""
     for i in range(Z.shape[0]):
@@ -407,7 +407,7 @@ def all_finite(Z):
     return True
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def step_finite(dV, k, ks, ky):
     """The backward pass's expected decrease dV (2,) and feedforward steps k (N, nu), ks, ky (N, nc)
     are all finite (the solver's guard against an overflowing step)."""
@@ -416,7 +416,7 @@ def step_finite(dV, k, ks, ky):
     return all_finite(k) and all_finite(ks) and all_finite(ky)
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def into_box(U, lo, hi):
     """U (N, nu) clipped in place strictly inside the box, into [lo + m, hi - m] with the margin
     m = 1e-6 max(1, hi - lo) per input (as ``np.clip(U, lo + m, hi - m)``); returns False if U is
@@ -432,7 +432,7 @@ def into_box(U, lo, hi):
     return True
 
 
-@njit(cache=True, no_cfunc_wrapper=True)
+@njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def start_duals(c, wy, ws, n_box, y0, mu, s0, central, y, s):
     """Slacks and duals of the first iterate (``IpddpSolver._initial_iterate``) into y, s (N, nc):
     y = max(-c, y0), the slack rows from the warm start wy (max(wy, 1e-8)) when wy has c's shape,
@@ -488,17 +488,18 @@ def quad_cost(X, U, p_ref, v_ref, u_ref, W, dt):
             l = 0.0
             att = quat_log(x[3:7])
             for i in range(3):
-                l += W[0, i] * ep[i] ** 2 + W[1, i] * ev[i] ** 2 + W[2, i] * x[10 + i] ** 2 + W[3, i] * att[i] ** 2
+                l += W[0, i] * (ep[i] * ep[i]) + W[1, i] * (ev[i] * ev[i]) + W[2, i] * (x[10 + i] * x[10 + i]) + W[3, i] * (att[i] * att[i])
             for i in range(4):
-                l += W[4, i] * (U[k, i] - u_ref[k, i]) ** 2
+                du = U[k, i] - u_ref[k, i]
+                l += W[4, i] * (du * du)
             J += dt * l
         else:
             for i in range(3):
-                J += W[5, i] * ep[i] ** 2 + W[6, i] * ev[i] ** 2
+                J += W[5, i] * (ep[i] * ep[i]) + W[6, i] * (ev[i] * ev[i])
     return J
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _velocity_map_into(x, R, rv, Jm):
     """At the state x (13,): R = R(q) (3x3), rv = R v_B (3,) and Jm = d(R v_B)/d(dtheta, dv) =
     [-R [v]x | R] (3x6), the world-velocity residual's value and Jacobian of the cost (written out:
@@ -518,7 +519,7 @@ def _velocity_map_into(x, R, rv, Jm):
             Jm[i, 3 + j] = R[i, j]
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, lxx, luu, lux, VxxN, hessians):
     """The gradients lx (N, 12), lu (N, 4), VxN (12,) of the quadrotor cost in tangent
     coordinates and, with ``hessians``, its Gauss-Newton Hessians lxx, luu, lux, VxxN (else those
@@ -581,7 +582,8 @@ def _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, lxx, luu, lu
 @njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def quad_cost_derivs(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, lxx, luu, lux, VxN, VxxN):
     """Gauss-Newton derivatives of the quadrotor cost in tangent coordinates (``_quad_cost_terms``)."""
-    _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, lxx, luu, lux, VxxN, True)
+    # (the flag as a run-time bool, not the literal True: one compiled _quad_cost_terms for both callers)
+    _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, lxx, luu, lux, VxxN, VxxN.shape[0] > 0)
 
 
 @njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
@@ -589,7 +591,8 @@ def quad_cost_grad(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN):
     """The gradients lx (N, 12), lu (N, 4), VxN (12,) of ``quad_cost_derivs`` alone (no
     Gauss-Newton Hessians): what the optimality error (E7) needs."""
     none3 = np.empty((0, 0, 0))
-    _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, none3, none3, none3, np.empty((0, 0)), False)
+    none2 = np.empty((0, 0))
+    _quad_cost_terms(X, U, p_ref, v_ref, u_ref, W, dt, lx, lu, VxN, none3, none3, none3, none2, none2.shape[0] > 0)
 
 
 @njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
@@ -687,7 +690,7 @@ def quad_kkt_residual(X, U, lx, lu, VxN, obs, relax, chord, umin, umax, dW, dB, 
     return _store_errors(e_u, e_r, e_p, err)
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _obstacle_offset(p, ob):
     """Offset (d0, d1, d2) of position p from obstacle ob (packed by ``obstacle_array``) and its norm;
     a cylinder (ob[4] = 1) ignores z."""
@@ -697,7 +700,7 @@ def _obstacle_offset(p, ob):
     return d0, d1, d2, np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _segment_offset(pa, pb, ob):
     """Offset (d0, d1, d2) from obstacle ob to the closest point of the segment [pa, pb], its norm
     and the segment parameter lam in [0, 1] of that point (cylinder, ob[4] = 1: in the xy plane).
@@ -723,7 +726,7 @@ def _segment_offset(pa, pb, ob):
     return d0, d1, d2, np.sqrt(d0 * d0 + d1 * d1 + d2 * d2), lam
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _point_offset(pa, pb, ob, lam):
     """Offset (d0, d1, d2) from obstacle ob to the point (1 - lam) pa + lam pb, its norm and lam
     (the gradient is (1 - lam) n on pa and lam n on pb, n the unit offset)."""
@@ -734,7 +737,7 @@ def _point_offset(pa, pb, ob, lam):
     return d0, d1, d2, n, lam
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _row_offset(pa, pb, ob, kind):
     """Obstacle row of kind 0 (the knot pb), 1 (the closest point of the segment [pa, pb]) or 2
     (the segment's midpoint): offset, its norm and the segment parameter of the point."""
@@ -743,7 +746,7 @@ def _row_offset(pa, pb, ob, kind):
     return _point_offset(pa, pb, ob, 0.5 if kind == 2 else 1.0)
 
 
-@njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _stage_values(p_prev, p_next, u, obs, relax, chord, umin, umax, out):
     """One stage's constraint values into out (nc,): boxes [u - umax, umin - u], then per obstacle
     (radius + margin - relax) - distance, for the rows of ``chord`` (``core.solver.ocp.INTERSAMPLE_MODES``):
@@ -810,7 +813,8 @@ def quad_forward(x0, X, U, s, y, kk, KK, ks, Ks, ky, Ky, alpha, n_box, obs, rela
     nc = s.shape[1]
     w = np.empty((5, 13))
     dx = np.empty(12)
-    Xn[0] = x0
+    for i in range(Xn.shape[1]):  # element copy: no array-to-slice assignment (see lie.state_difference)
+        Xn[0, i] = x0[i]
     for k in range(N):
         _state_difference_into(X[k], Xn[k], dx)
         for i in range(nu):
