@@ -12,7 +12,8 @@ cache's history (a cached kernel keeps the code of the process that compiled it)
   fastmath and plain kernels: the first kernel compiled decides for all later ones.
 
 So every quadrotor-side kernel states its ``fastmath`` flags and squares by a product
-(``dampc_drake/core``). These tests check both rules in the source and, in two fresh processes
+(``dampc_drake/core``); since performance round four the flags are none (``FASTMATH = False``,
+strict IEEE, ``core/model/params.py``), which removes the dependence whatever the order. These tests check both rules in the source and, in two fresh processes
 with opposite compile orders, that the fastmath solver kernel ``quad_cost`` gets the same
 floating-point instructions and the same result.
 """
@@ -88,4 +89,10 @@ def test_quad_cost_code_does_not_depend_on_the_compile_order(tmp_path):
     after_plain = _probe("plain-first", tmp_path)
     assert after_plain["ops"] == first["ops"]  # same floating-point instructions and flags
     assert after_plain["J"] == first["J"]
-    assert any("reassoc" in op for op, _ in first["ops"])  # (the probe sees the fastmath flags)
+    from dampc_drake.core.model.params import FASTMATH
+
+    flagged = any(re.search(r"(fmul|fadd|fsub|fdiv) (reassoc|contract|nsz|arcp|afn|fast)", op) for op, _ in first["ops"])
+    # the probe reads the instructions' flags: strict IEEE (FASTMATH False, core/model/params.py) gives
+    # none; with fast-math kernels it would see them in both orders
+    assert flagged == bool(FASTMATH), first["ops"]
+    assert first["ops"], "the probe found no floating-point instructions"
