@@ -29,7 +29,8 @@ from collections import Counter
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-# the generated robot kernels (core/model/generic_model.py) never use fastmath: nothing to inherit
+# core/model/generic_model.py: the generated robot kernels' templates, plain njit (their cache key covers
+# the sources of the lie.py / params.py helpers they call, generic_model.cached_kernels)
 CORE = [p for p in sorted((ROOT / "dampc_drake" / "core").rglob("*.py")) if p.name != "generic_model.py"]
 
 
@@ -96,3 +97,18 @@ def test_quad_cost_code_does_not_depend_on_the_compile_order(tmp_path):
     # none; with fast-math kernels it would see them in both orders
     assert flagged == bool(FASTMATH), first["ops"]
     assert first["ops"], "the probe found no floating-point instructions"
+
+
+def test_generated_robot_kernels_are_keyed_by_their_callees_sources(monkeypatch):
+    """A generated robot kernel module (``core.model.generic_model.cached_kernels``) is named by a
+    hash that covers the lie.py / params.py helpers its kernels call: numba alone would keep a
+    cached caller whose callee's file changed (e.g. old fast-math machine code after the strict-IEEE
+    change)."""
+    from dampc_drake.core.model import generic_model as gm
+
+    deps = gm._dependency_sources()
+    assert "def quat_log" in deps and "FASTMATH" in deps  # lie.py and params.py are in it
+    name = gm._kernel_module_name("body")
+    assert name == gm._kernel_module_name("body") and name != gm._kernel_module_name("other body")
+    monkeypatch.setattr(gm, "_dependency_sources", lambda: deps.replace("def quat_log", "def quat_log "))
+    assert gm._kernel_module_name("body") != name  # a change in a callee's file renames the module

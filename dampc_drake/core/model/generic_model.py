@@ -393,6 +393,22 @@ def kernel_cache_dir() -> Path:
     return d
 
 
+def _dependency_sources() -> str:
+    """The sources a generated kernel module depends on besides its own text: this module and the
+    ``core/model/lie.py`` / ``params.py`` helpers its kernels call. Numba keeps a cached caller when
+    only a callee's file changed (the strict-IEEE change of ``params.FASTMATH`` in performance round
+    four is such a change: lie.py's helpers had carried fast-math flags before it)."""
+    here = Path(__file__).parent
+    return "".join((here / n).read_text() for n in ("generic_model.py", "lie.py", "params.py"))
+
+
+def _kernel_module_name(body: str) -> str:
+    """``dampc_robot_kernels_<hash>`` of a generated module's text, :func:`_dependency_sources` and
+    the numba version (:func:`cached_kernels`)."""
+    h = hashlib.sha256((body + _dependency_sources() + numba.__version__).encode()).hexdigest()[:20]
+    return f"dampc_robot_kernels_{h}"
+
+
 def cached_kernels(prelude: str, f_source: str, jac_source: str | None = None):
     """The kernels of this module specialised to one ``f``, as a generated module on disk whose
     functions are all ``njit(cache=True)``: numba cannot cache a kernel that takes a function as an
@@ -404,7 +420,8 @@ def cached_kernels(prelude: str, f_source: str, jac_source: str | None = None):
     what ``cs_jacobian`` returns (x_dot, Fx, Fu, Fd) in real arithmetic (e.g. from symbolic
     derivatives, ``models.mbp_model.euclidean_jacobian_source``); without it the RK4 Jacobians use
     the complex step. The file name hashes the source, this module's own source and the numba
-    version (numba does not invalidate a cached caller when a callee changes). Returns the module
+    version, and the sources of ``core/model/lie.py`` and ``params.py`` whose helpers they call
+    (numba does not invalidate a cached caller when a callee changes). Returns the module
     (attributes ``f``, ``fjac``, ``cs_jacobian``, ``rk4_step``, ``rk4_step_jac``, ``rollout``,
     ``jacobians``, ``forward``: the kernels above without their first argument; the models and
     the OCP call only ``rollout``, ``jacobians`` and ``forward``, so that numba compiles three
@@ -414,8 +431,7 @@ def cached_kernels(prelude: str, f_source: str, jac_source: str | None = None):
             + prelude + "\n\n@njit(cache=True)\n" + f_source
             + ("\n\n@njit(cache=True)\n" + jac_source if jac_source else "") + _kernel_sources()
             + ("" if jac_source else "\n\nfjac = cs_jacobian\n"))
-    h = hashlib.sha256((body + Path(__file__).read_text() + numba.__version__).encode()).hexdigest()[:20]
-    name = f"dampc_robot_kernels_{h}"
+    name = _kernel_module_name(body)
     if name in _LOADED:
         return _LOADED[name]
     path = kernel_cache_dir() / f"{name}.py"

@@ -24,7 +24,11 @@ import numpy as np
 # 0.95-1.02 (benchmarks/phases.py, within its noise). Every kernel in dampc_drake/core still states
 # its flags (FASTMATH or False) and squares by products; tests/test_architecture.py keeps every
 # kernel without fast-math. ('nnan' / 'ninf' must never be used: LLVM would fold np.isfinite(...)
-# to True and remove the overflow / NaN guards.)
+# to True and remove the overflow / NaN guards.) Numba's cache checks only a kernel's own source file:
+# a change of FASTMATH must come with a change to every kernel module that uses it or calls such
+# kernels (quadrotor.py, ipddp_kernels.py, ndob.py, lie.py, l1.py, state_estimator.py,
+# quadrotor_eval.py, ...), or users must clear their caches; the generated robot kernels hash
+# lie.py and this file (generic_model._dependency_sources).
 FASTMATH = False
 
 NX = 13
