@@ -11,12 +11,12 @@ Conventions
   with body velocities as generalized velocities only the right difference satisfies
   ``d/dt e(g_n, g_r) ≈ xi_n - xi_r`` (a test checks the sign), which eq. 15/18 need.
 
-Compile flags: the helpers the solver and observer kernels inline (``quat_mul``, ``quat_conj``,
-``quat_log``, ``hat``, ``so3_left_jacobian_inv``, ``config_error``) are compiled with the kernels'
-``FASTMATH`` (``core/model/params.py``), the ones called from Python (``quat_to_rot``,
-``quat_exp``, ``state_difference``, ...) without: the flags each got from its first caller in a
-fresh process before they were stated, so the results are unchanged, but they no longer depend on
-which kernel numba compiled first (``tests/test_compile_order.py``). Arrays are copied into slices
+Compile flags: every helper states its own, so none inherits those of whichever kernel numba
+compiles first (``tests/test_compile_order.py``): the ones the solver and observer kernels inline
+(``quat_mul``, ``quat_conj``, ``quat_log``, ``hat``, ``so3_left_jacobian_inv``, ``config_error``)
+take the kernels' ``FASTMATH`` (``core/model/params.py``; strict IEEE, False, since performance
+round four), the ones called from Python (``quat_to_rot``, ``quat_exp``, ``state_difference``, ...)
+``False``. Arrays are copied into slices
 element by element (no ``out[:3] = v``), which keeps numba's shape-error formatting out of the
 compiled code (``dampc_drake/warmup.py``).
 """

@@ -260,13 +260,10 @@ class IpddpSolver:
         # overwritten by the next pass (a successful pass writes every entry: dV first, the gains
         # stage by stage, err at its end; after a failed one, ok False, the solver reads none of
         # them). Saves 6 allocations per iteration, about 2 us.
-        ws = self.__dict__.get("_ws")
-        if ws is None:
-            ws = self.__dict__["_ws"] = {}
         key = (N, nu, nc, ndx)
-        w = ws.get(key)
+        w = self._ws.get(key)
         if w is None:
-            w = ws[key] = (np.empty((N, nu)), np.empty((N, nc)), np.empty((N, nc, ndx)), np.empty((N, nc)),
+            w = self._ws[key] = (np.empty((N, nu)), np.empty((N, nc)), np.empty((N, nc, ndx)), np.empty((N, nc)),
                            np.empty((N, nc, ndx)), np.empty(2), np.empty(3))
         k, ks, Ks, ky, Ky, dV, err = w
         K = np.empty((N, nu, ndx))
