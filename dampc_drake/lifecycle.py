@@ -1,7 +1,8 @@
 """Process and output-folder hygiene of ``dampc run`` / ``dampc campaign``.
 
 * ``handle_sigterm()``: SIGTERM raises ``KeyboardInterrupt`` in the main thread, so a terminated
-  run unwinds exactly like Ctrl-C (temporary folders removed, worker pools shut down).
+  run unwinds exactly like Ctrl-C (temporary folders removed, worker pools shut down);
+  ``raise_if_signalled()`` raises it again where a result is committed, in case C++ code lost it.
 * ``die_with_parent()``: a pool worker's initializer; on Linux ``prctl(PR_SET_PDEATHSIG,
   SIGTERM)`` makes the kernel terminate the worker when its parent dies, even by SIGKILL (no
   orphan workers of a killed ``--jobs 2`` run). A no-op elsewhere.
@@ -29,7 +30,11 @@ TMP_PREFIX = ".tmp-"
 OLD_PREFIX = ".old-"
 
 
+_signalled: list = []  # the signals _raise_interrupt received since handle_sigterm
+
+
 def _raise_interrupt(signum, frame):  # noqa: ARG001 - signal handler signature
+    _signalled.append(signum)
     raise KeyboardInterrupt(f"signal {signum}")
 
 
@@ -38,8 +43,19 @@ def handle_sigterm():
 
     Returns the previous handler (for ``restore_sigterm``), or None off the main thread."""
     if threading.current_thread() is threading.main_thread():
+        _signalled.clear()
         return signal.signal(signal.SIGTERM, _raise_interrupt)
     return None
+
+
+def raise_if_signalled() -> None:
+    """Raise the ``KeyboardInterrupt`` of a SIGTERM received since ``handle_sigterm`` even when
+    the handler's exception was lost: raised inside C++ code, it can come back as another error
+    that an optional extra catches (measured: a SIGTERM during the start of a Meshcat replay gave
+    "initialization failed", a skipped replay and a complete result with exit 0). Called before a
+    result is moved into place (``runner.run_scenario``)."""
+    if _signalled:
+        raise KeyboardInterrupt(f"signal {_signalled[-1]}")
 
 
 def restore_sigterm(previous) -> None:

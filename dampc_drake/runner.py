@@ -465,6 +465,7 @@ def run_scenario(
         )
         (tmp / "summary.md").write_text(summary_markdown(scenario, metrics, figures, failures))
         files += [tmp / "metrics.json", tmp / "summary.md"]
+        lifecycle.raise_if_signalled()  # a SIGTERM that C++ code swallowed still stops the run
         lifecycle.replace_dir(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -365,3 +365,31 @@ def test_figure_failure_still_writes_metrics_and_fails_the_run(tmp_path, monkeyp
     doc = json.loads((tmp_path / "scenario1" / "metrics.json").read_text())
     assert "synthetic figure failure" in doc["failed"]["figures"] and doc["controllers"], doc["failed"]
     assert "figures" in capsys.readouterr().err
+
+
+def test_a_sigterm_lost_inside_an_extra_still_stops_the_run(tmp_path, monkeypatch):
+    """A SIGTERM whose KeyboardInterrupt an optional extra swallows (seen: Drake's Meshcat start-up
+    turned it into RuntimeError("initialization failed"), the replay was skipped and the run wrote
+    its result and exited 0) still interrupts the run before its result is moved into place."""
+    def replay_that_loses_the_signal(scenario, logs, tmp):
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)  # handled now, in this thread: KeyboardInterrupt
+        except KeyboardInterrupt:
+            pass  # lost, as inside the C++ start-up
+        return []
+
+    monkeypatch.setattr(runner, "_write_replays", replay_that_loses_the_signal)
+    previous = lifecycle.handle_sigterm()
+    try:
+        with pytest.raises(KeyboardInterrupt, match="signal 15"):
+            runner.run_scenario(bs.SCENARIO1, out_dir=tmp_path, fast=True, simulate_fn=fake_sim.fake_simulate,
+                                jobs=1, progress=False)
+        assert not (tmp_path / "scenario1").exists()
+        assert [p.name for p in tmp_path.iterdir()] == []  # no temporary folder left either
+        lifecycle.handle_sigterm()  # a new invocation starts clean: its run completes
+        monkeypatch.setattr(runner, "_write_replays", lambda *a: [])
+        runner.run_scenario(bs.SCENARIO1, out_dir=tmp_path, fast=True, simulate_fn=fake_sim.fake_simulate, jobs=1,
+                            progress=False)
+    finally:
+        lifecycle.restore_sigterm(previous)
+    assert (tmp_path / "scenario1" / "metrics.json").exists()
