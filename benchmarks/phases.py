@@ -7,7 +7,14 @@ The instances are those of ``benchmarks/solver.py`` (built here, not imported): 
 knots. One cold solve (tol 1e-7, untimed), then ``--steps`` MPC steps at 100 Hz on the nominal
 model (first input held 10 ms, 10 RK4 substeps), each step = ``shifted_warm_start`` (0.2 knot,
 barrier floor 1e-4) + building the ``QuadrotorOcp`` + ``IpddpSolver.solve`` (tol 1e-4, at most 30
-iterations), as ``benchmarks/solver.py`` times B4.
+iterations) + handing the problem's kernels back, as ``benchmarks/solver.py`` times B4.
+
+``--build factory`` (default): the problem is built as the MPC builds it at every tick
+(``core.solver.ocp.QuadrotorOcpFactory.build``, its kernels and scratch reused across steps,
+``QuadrotorOcp.release(recycle=True)`` after the solve; ``core.control.mpc.MpcController.step``),
+as Crocoddyl's step in ``benchmarks/solver.py`` reuses its shooting problem. ``--build direct``: a
+new ``QuadrotorOcp(...)`` per step, validated in full and with its own compiled evaluation (the
+definition of the B4 step up to round four of issue 15, kept for comparison with older files).
 
 Two passes per instance and code version, interleaved in ``--rounds`` rounds:
 
@@ -87,9 +94,22 @@ class Code:
         self.quad = importlib.import_module(f"{pkg}.model.quadrotor")
         self.warmstart = importlib.import_module(f"{pkg}.solver.warmstart")
 
-    def instance(self, name: str):
+    def instance(self, name: str, build: str = "factory"):
+        """(make, done): ``make(x)`` the step's problem from the start state x, ``done(ocp)`` called
+        after its solve. ``build`` "factory": as the MPC builds it (``core.solver.ocp.
+        QuadrotorOcpFactory``, one per receding horizon; the problem's kernels handed back after the
+        solve, ``QuadrotorOcp.release(recycle=True)``, ``core.control.mpc.MpcController.step``);
+        "direct": a new ``QuadrotorOcp`` per step with its own compiled evaluation (the definition
+        of the B4 step up to round four)."""
         obstacles = (self.ocp.ObstacleConstraint(*SPHERE),) if name == "B4-obs" else ()
-        return lambda x: self.ocp.QuadrotorOcp(x0=x, p_ref=np.array(P_REF, float), N=N, dt=DT, obstacles=obstacles)
+        p_ref = np.array(P_REF, float)
+        if build == "direct":
+            return (lambda x: self.ocp.QuadrotorOcp(x0=x, p_ref=p_ref, N=N, dt=DT, obstacles=obstacles)), None
+        proto = self.ocp.QuadrotorOcp(x0=self.params.hover_state(X0), p_ref=p_ref, N=N, dt=DT, obstacles=obstacles)
+        fac = self.ocp.QuadrotorOcpFactory(N, DT, proto.params, proto.weights, obstacles)
+        p_knots = np.empty((N + 1, 3))
+        p_knots[:] = p_ref
+        return (lambda x: fac.build(x, p_knots)), (lambda ocp: ocp.release(True))
 
 
 def baseline_package(rev: str, tmp: Path) -> str:
@@ -203,12 +223,12 @@ class TimedSolver:
         return w
 
 
-def closed_loop(code: Code, name: str, steps: int, instrumented: bool):
+def closed_loop(code: Code, name: str, steps: int, instrumented: bool, build: str = "factory"):
     """One receding horizon of ``steps`` MPC steps. Returns (step times [s], iterations, plans U
     (steps, N, 4), Timer or None)."""
     P = code.params.QuadrotorParams()
     mdl = code.quad.QuadrotorModel(P)
-    make = code.instance(name)
+    make, done = code.instance(name, build)
     cold = code.ipddp.IpddpSolver(code.ipddp.IpddpOptions(tol=1e-7))
     warm = code.ipddp.IpddpSolver(code.ipddp.IpddpOptions(tol=1e-4, max_iter=30))
     timer = Timer() if instrumented else None
@@ -228,9 +248,9 @@ def closed_loop(code: Code, name: str, steps: int, instrumented: bool):
         t1 = CLOCK()
         ocp = make(x)
         t2 = CLOCK()
-        if instrumented:
-            ocp = TimedModel(ocp, timer)
-        res = warm.solve(ocp, warm=ws)
+        res = warm.solve(TimedModel(ocp, timer) if instrumented else ocp, warm=ws)
+        if done is not None:
+            done(ocp)
         t3 = CLOCK()
         times[i], its[i], plans[i] = t3 - t0, res.iterations, res.U
         if instrumented:
@@ -277,6 +297,9 @@ def main(argv=None) -> int:
     ap.add_argument("--instances", nargs="+", default=["B4", "B4-obs"], choices=["B4", "B4-obs"])
     ap.add_argument("--clock", choices=["wall", "cpu"], default="wall",
                     help="wall: time.perf_counter (default); cpu: time.thread_time (this thread's CPU time)")
+    ap.add_argument("--build", choices=["factory", "direct"], default="factory",
+                    help="factory: problems built as the MPC builds them (default); direct: a new QuadrotorOcp "
+                         "with its own kernels per step (the B4 step up to round four)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     global CLOCK
@@ -291,13 +314,13 @@ def main(argv=None) -> int:
         codes.insert(0, Code(baseline_package(args.baseline, Path(tmp.name)), f"baseline {args.baseline}"))
     for c in codes:  # compile / warm (not timed)
         for name in args.instances:
-            closed_loop(c, name, 5, True)
+            closed_loop(c, name, 5, True, args.build)
     raw = {(c.label, n): {"t": [], "it": [], "tm": [], "U": None} for c in codes for n in args.instances}
     for _ in range(args.rounds):
         for name in args.instances:
             for instrumented in (False, True):
                 for c in codes:
-                    t, it, U, tm = closed_loop(c, name, args.steps, instrumented)
+                    t, it, U, tm = closed_loop(c, name, args.steps, instrumented, args.build)
                     r = raw[(c.label, name)]
                     if instrumented:
                         r["tm"].append(tm)
@@ -320,7 +343,7 @@ def main(argv=None) -> int:
                                                       / row[codes[0].label]["step_ms"]["p95"])
         out["instances"][name] = row
     out["_meta"] = _meta.run_meta(started, steps=args.steps, rounds=args.rounds, baseline=args.baseline,
-                                 clock=args.clock)
+                                 clock=args.clock, build=args.build)
     for name, row in out["instances"].items():
         print(f"== {name}")
         for c in codes:

@@ -1,5 +1,6 @@
 """``core.estimation.ndob.body_to_world_rows`` (used by ``closed_loop.collect_logs`` for the logged
-``d_hat_world``) against the per-sample ``body_to_world_unchecked`` it replaced."""
+``d_hat_world``) against the per-sample ``body_to_world_unchecked`` (the NDOB system's world port):
+the same arithmetic, written out without BLAS, so equal bit for bit on every host."""
 import numpy as np
 import pytest
 
@@ -17,8 +18,12 @@ def test_rows_equal_the_per_sample_conversion():
     D = rng.normal(size=(n, 6)) * 10.0 ** rng.uniform(-4, 3, size=(n, 1))
     got = body_to_world_rows(D, Q)
     want = _per_row(D, Q)
-    # same arithmetic per row; equal to the last bit on the machines measured, allow 2 ulp elsewhere
-    np.testing.assert_allclose(got, want, rtol=4.5e-16, atol=1e-300)
+    assert got.tobytes() == want.tobytes()
+    # and it is the rotation: numpy's R(q / |q|) @ f (BLAS, whose rounding depends on the host) to round-off
+    from dampc_drake.core.model.lie import quat_to_rot
+    ref = np.array([np.r_[quat_to_rot(q / np.linalg.norm(q)) @ d[:3], quat_to_rot(q / np.linalg.norm(q)) @ d[3:]]
+                    for d, q in zip(D, Q)])
+    assert (np.abs(got - ref) <= 1e-14 * np.abs(D).max(axis=1, keepdims=True)).all()
     # a rotation keeps the force and torque norms
     np.testing.assert_allclose(np.linalg.norm(got[:, :3], axis=1), np.linalg.norm(D[:, :3], axis=1), rtol=1e-12)
 
@@ -35,7 +40,7 @@ def test_rows_of_a_logged_layout_and_non_finite_rows():
     assert np.array_equal(np.isfinite(got), np.isfinite(want))
     assert not np.isfinite(got[10]).any() and not np.isfinite(got[20]).all()
     ok = np.isfinite(want).all(axis=1)
-    np.testing.assert_allclose(got[ok], want[ok], rtol=4.5e-16, atol=1e-300)
+    assert got[ok].tobytes() == want[ok].tobytes()
 
 
 def test_rows_reject_wrong_shapes():

@@ -518,9 +518,11 @@ def test_observer_state_port_is_the_state():
 
 
 def test_tick_kernel_computes_the_norm_as_numpy():
-    """nq < 0: ndob_tick_kernel computes the quaternion norm itself (quaternion_norm), bit for bit
-    numpy.linalg.norm of x_r[3:7] (what the NdobSystem divided by before, as ``_clean`` does), so
-    the tick gives the same numbers as with the norm passed in."""
+    """nq < 0: ndob_tick_kernel computes the quaternion norm itself (quaternion_norm): the sum of
+    the four squares in index order, each rounded, bit for bit on every host (what the NdobSystem
+    divides by, ``_clean``), and numpy.linalg.norm to round-off (BLAS ddot, whose rounding depends
+    on the host's kernel); so the tick gives the same numbers as with that norm passed in."""
+    import math
     from dampc_drake.core.estimation.ndob import ndob_tick_kernel, quaternion_norm
     rng = np.random.default_rng(7)
     Q = rng.normal(size=(20000, 4))
@@ -532,7 +534,10 @@ def test_tick_kernel_computes_the_norm_as_numpy():
     with np.errstate(over="ignore"):  # the 1e154 row overflows to inf in both
         for q in Q:
             x[3:7] = q
-            bad += quaternion_norm(x) != np.linalg.norm(x[3:7])
+            a, b, c, d = q.tolist()
+            n = quaternion_norm(x)
+            bad += n != math.sqrt(a * a + b * b + c * c + d * d)
+            assert n == np.linalg.norm(x[3:7]) or abs(n - np.linalg.norm(x[3:7])) <= 4.5e-16 * n
     assert bad == 0
     obs = QuadrotorNdob(P, NdobParams())
     x_r = hover_state((0.01, 0, 1.0))

@@ -167,10 +167,12 @@ def test_shifted_warm_start_equals_shift_array():
             assert w.mu == 1e-4
 
 
-def test_start_state_normalisation_equals_numpy_on_random_states():
-    """``_tick_data_ok`` normalises the quaternion with a sequential sum of squares; numpy's
-    ``q.dot(q)`` of ``QuadrotorOcp.__post_init__`` must give the same norm (checked on 20000
-    random states of various scales), so the two start states are equal bit for bit."""
+def test_start_state_normalisation_equals_the_constructor_on_random_states():
+    """``_tick_data_ok`` normalises the quaternion as ``QuadrotorOcp.__post_init__`` does (the sum
+    of squares in index order, each rounded, then one division per entry), so the two start
+    states are equal bit for bit (checked on 20000 random states of various scales); numpy's
+    ``q.dot(q)`` (BLAS, whose rounding depends on the host) agrees to round-off."""
+    import math
     from dampc_drake.core.solver.ocp import _tick_data_ok
 
     rng = np.random.default_rng(7)
@@ -178,13 +180,16 @@ def test_start_state_normalisation_equals_numpy_on_random_states():
     d = np.zeros(6)
     X = rng.normal(size=(20000, 13))
     X[:, 3:7] *= (rng.uniform(0.51, 1.99, size=20000) / np.linalg.norm(X[:, 3:7], axis=1))[:, None]
-    for x0 in X:
+    for i, x0 in enumerate(X):
         x = x0.copy()
         assert _tick_data_ok(x, p, p, d)
         want = x0.copy()
-        q = want[3:7]
-        q /= np.sqrt(q.dot(q))
+        a, b, c, e = want[3:7].tolist()
+        want[3:7] /= math.sqrt(a * a + b * b + c * c + e * e)
         assert np.array_equal(x, want)
+        np.testing.assert_allclose(x[3:7], x0[3:7] / np.sqrt(x0[3:7].dot(x0[3:7])), rtol=5e-16, atol=0)
+        if i < 300:  # the constructor itself (slower)
+            assert np.array_equal(QuadrotorOcp(x0=x0, p_ref=np.zeros(3), N=2).x0, want)
 
 
 def test_factory_problems_never_share_scratch_buffers():

@@ -326,7 +326,9 @@ def test_sources_are_pure_functions_of_time():
 # --- Python-free output paths (systems/mujoco_plant.py state group, systems/sources.py) ---------
 
 def test_free_joint_state_map_is_numpys_bit_for_bit():
-    """The compiled qpos/qvel -> x map sums R^T v in numpy's order: the same bits as R.T @ v."""
+    """The compiled qpos/qvel -> x map sums R^T v in index order, each product rounded: the same
+    bits as those sums written out (the same on every host), and numpy's R.T @ v (BLAS, whose
+    rounding depends on the host's kernel) to round-off."""
     from dampc_drake.core.model.state_maps import free_joint_state_into
     rng = np.random.default_rng(7)
     x = np.empty(13)
@@ -336,8 +338,12 @@ def test_free_joint_state_map_is_numpys_bit_for_bit():
         qpos = np.r_[rng.normal(size=3), q]
         qvel = rng.normal(size=6) * 10.0 ** rng.uniform(-6, 2)
         free_joint_state_into(qpos, qvel, x)
-        want = np.r_[qpos, quat_to_rot(q).T @ qvel[:3], qvel[3:]]
+        R = quat_to_rot(q)
+        v = qvel
+        vB = [R[0, i] * v[0] + R[1, i] * v[1] + R[2, i] * v[2] for i in range(3)]
+        want = np.r_[qpos, vB, qvel[3:]]
         assert np.array_equal(x.view(np.int64), want.view(np.int64)), (qpos, qvel)
+        np.testing.assert_allclose(x[7:10], R.T @ qvel[:3], rtol=0, atol=1e-15 * np.abs(qvel[:3]).max())
 
 
 @pytest.mark.parametrize("com", [None, (0.01, -0.02, 0.005)])

@@ -1,11 +1,17 @@
 """Our IP-DDP (``dampc_drake/core/solver/ipddp.py``): cold solves at tol 1e-7; MPC steps at tol 1e-4
 and at most 30 iterations from ``shifted_warm_start`` (shift by the elapsed fraction of a knot,
-barrier floor 1e-4), the settings of ``dampc_drake/core/control/mpc.py``."""
+barrier floor 1e-4), the settings of ``dampc_drake/core/control/mpc.py``. An MPC step builds its
+problem as the MPC does at every tick (``core.solver.ocp.QuadrotorOcpFactory``, made once per
+problem in ``start_mpc``, and the problem's kernels handed back after the solve,
+``QuadrotorOcp.release(recycle=True)``), as Crocoddyl's step reuses its shooting problem."""
 from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from dampc_drake.core.solver.ipddp import IpddpOptions, IpddpSolver
+from dampc_drake.core.solver.ocp import QuadrotorOcpFactory
 from dampc_drake.core.solver.warmstart import shifted_warm_start
 
 from ..problems import DT, MPC_DT, PROBLEMS
@@ -35,9 +41,15 @@ class Ours(PeerBase):
         return Solve(r.U, r.iterations, r.status, dt)
 
     def start_mpc(self) -> None:
-        self.res = self.cold_solver.solve(self.problem.ocp())
+        ocp = self.problem.ocp()
+        self.res = self.cold_solver.solve(ocp)
+        self.factory = QuadrotorOcpFactory(ocp.N, ocp.dt, ocp.params, ocp.weights, ocp.obstacles, ocp.intersample,
+                                           ocp.intersample_method)
+        self.p_knots = np.ascontiguousarray(ocp.p_ref)
 
     def solve_warm(self, x) -> Solve:
         ws = shifted_warm_start(self.res, MPC_DT, DT, mu_floor=OURS_MU_FLOOR)
-        self.res = self.mpc_solver.solve(self.problem.ocp(x), warm=ws)
+        ocp = self.factory.build(x, self.p_knots)
+        self.res = self.mpc_solver.solve(ocp, warm=ws)
+        ocp.release(True)
         return Solve(self.res.U, self.res.iterations, self.res.status)

@@ -63,6 +63,7 @@ slow tail of relative size kp M / (K + 1/gamma^2) (paper's Remark 1: w contains 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 from numba import njit
@@ -175,37 +176,50 @@ def body_to_world(d_B, q) -> np.ndarray:
 
 def body_to_world_unchecked(d_B: np.ndarray, q: np.ndarray) -> np.ndarray:
     """:func:`body_to_world` on float64 arrays of sizes 6 and 4 without validation (a non-finite
-    input gives non-finite output); ``closed_loop.collect_logs`` applies it to every logged sample."""
-    R = quat_to_rot(q / np.linalg.norm(q))
-    return np.concatenate([R @ d_B[:3], R @ d_B[3:]])
+    input gives non-finite output); the NDOB system's ``disturbance_estimate_world`` port.
+
+    The arithmetic is written out, in Python floats, so that it does not depend on the host: the
+    norm ``sqrt(((w^2 + x^2) + y^2) + z^2)``, the rotation formula of ``core/model/lie.py``
+    ``quat_to_rot`` of q / norm, and each row of R times f summed in index order, every product
+    rounded. numpy's ``np.linalg.norm`` and ``R @ f`` of a vector call BLAS, whose kernels (and so
+    the rounding) depend on the CPU (on an AVX-512 host they round differently). :func:`body_to_world_rows`
+    does the same operations on whole arrays, so the two agree bit for bit on every host."""
+    w, x, y, z = q.tolist()
+    nq = math.sqrt(w * w + x * x + y * y + z * z)  # (Python floats: inf / nan propagate, nothing raises)
+    if not (nq > 0.0 and math.isfinite(nq)):  # zero or non-finite q: a non-finite wrench
+        return np.full(6, np.nan)
+    w, x, y, z = w / nq, x / nq, y / nq, z / nq
+    r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    f0, f1, f2, t0, t1, t2 = d_B.tolist()
+    return np.array([r00 * f0 + r01 * f1 + r02 * f2, r10 * f0 + r11 * f1 + r12 * f2, r20 * f0 + r21 * f1 + r22 * f2,
+                     r00 * t0 + r01 * t1 + r02 * t2, r10 * t0 + r11 * t1 + r12 * t2, r20 * t0 + r21 * t1 + r22 * t2])
 
 
 def body_to_world_rows(d_B: np.ndarray, q: np.ndarray) -> np.ndarray:
     """:func:`body_to_world_unchecked` of every row: d_B (n, 6) and q (n, 4) float64 -> (n, 6), in
-    whole-array numpy operations with the same arithmetic per row (the norm of
-    ``np.linalg.norm(q, axis=1)``, the rotation formula of ``core/model/lie.py`` ``quat_to_rot``
-    element-wise, R @ f as a stacked matmul); ``closed_loop.collect_logs`` converts the NDOB's logged
-    estimate with it. A row with a zero or non-finite q gives a non-finite row, without a warning."""
+    whole-array numpy operations with the same arithmetic per row, written out element-wise (no
+    BLAS call, so the result does not depend on the host); ``closed_loop.collect_logs`` converts
+    the NDOB's logged estimate with it. A row with a zero or non-finite q gives a non-finite row,
+    without a warning."""
     d_B = np.asarray(d_B, dtype=float)
     q = np.asarray(q, dtype=float)
     if d_B.ndim != 2 or d_B.shape[1] != 6 or q.shape != (d_B.shape[0], 4):
         raise ValueError(f"body_to_world_rows: need d_B (n, 6) and q (n, 4), got {d_B.shape} and {q.shape}")
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        qn = q / np.linalg.norm(q, axis=1)[:, None]
-        w, x, y, z = qn[:, 0], qn[:, 1], qn[:, 2], qn[:, 3]
-        R = np.empty((q.shape[0], 3, 3))
-        R[:, 0, 0] = 1 - 2 * (y * y + z * z)
-        R[:, 0, 1] = 2 * (x * y - w * z)
-        R[:, 0, 2] = 2 * (x * z + w * y)
-        R[:, 1, 0] = 2 * (x * y + w * z)
-        R[:, 1, 1] = 1 - 2 * (x * x + z * z)
-        R[:, 1, 2] = 2 * (y * z - w * x)
-        R[:, 2, 0] = 2 * (x * z - w * y)
-        R[:, 2, 1] = 2 * (y * z + w * x)
-        R[:, 2, 2] = 1 - 2 * (x * x + y * y)
+        w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+        nq = np.sqrt(w * w + x * x + y * y + z * z)
+        bad = ~((nq > 0.0) & np.isfinite(nq))
+        w, x, y, z = w / nq, x / nq, y / nq, z / nq
+        r = ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+             (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+             (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
         out = np.empty((q.shape[0], 6))
-        out[:, :3] = (R @ np.ascontiguousarray(d_B[:, :3])[:, :, None])[:, :, 0]
-        out[:, 3:] = (R @ np.ascontiguousarray(d_B[:, 3:])[:, :, None])[:, :, 0]
+        for i in range(3):
+            out[:, i] = r[i][0] * d_B[:, 0] + r[i][1] * d_B[:, 1] + r[i][2] * d_B[:, 2]
+            out[:, 3 + i] = r[i][0] * d_B[:, 3] + r[i][1] * d_B[:, 4] + r[i][2] * d_B[:, 5]
+        out[bad] = np.nan
     return out
 
 
@@ -241,11 +255,11 @@ def _divide_quaternion(xr, nq):
 
 @njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def quaternion_norm(xr):
-    """||x_r[3:7]|| bit for bit as ``numpy.linalg.norm(x_r[3:7])``, which is
-    ``sqrt(0.0 + ddot(q, q))``: BLAS ddot sums four products in index order (OpenBLAS's loop for
-    fewer than 16 elements), each rounded, no fused multiply-add; this function has no fastmath
-    flags, so the compiler keeps that order (``tests/test_ndob.py`` compares it with numpy on
-    random quaternions)."""
+    """||x_r[3:7]|| as ``sqrt(((q0^2 + q1^2) + q2^2) + q3^2)``: the four products summed in index
+    order, each rounded, no fused multiply-add (no fastmath flags), so the same on every host.
+    (``numpy.linalg.norm`` of a vector is ``sqrt(ddot(q, q))``, whose rounding depends on the CPU's
+    BLAS kernel: the same as this on the hosts of rounds one to four, different on an AVX-512
+    host; ``NdobSystem._clean`` divides by this norm, ``tests/test_ndob.py``.)"""
     acc = 0.0
     for i in range(3, 7):
         acc += xr[i] * xr[i]
@@ -259,7 +273,7 @@ def ndob_tick_kernel(s, xr, u, nq, dt, Kg, kp, m, g, J, Jinv, Bal):
     Checks that x_r (13) and u (4) are finite, divides x_r's quaternion by ``nq`` (its norm, so
     the numbers are those of :meth:`QuadrotorNdob.update_unchecked` on the normalised x_r), runs
     :func:`ndob_update_kernel` and writes the result into ``s``. ``nq < 0``: the norm is computed
-    here as ``numpy.linalg.norm`` computes it (:func:`quaternion_norm`). Returns 0 (updated), 1
+    here (:func:`quaternion_norm`). Returns 0 (updated), 1
     (non-finite x_r or u: ``s`` and x_r untouched) or 2 (the step produced non-finite numbers:
     ``s`` untouched)."""
     for i in range(13):

@@ -39,8 +39,9 @@ def com_from_origin(p_o_W, R_WB, v_o_B, w_B, com=None):
 @njit(cache=True, no_cfunc_wrapper=True, fastmath=False)
 def free_joint_state_into(qpos, qvel, out):
     """x (13) into ``out`` from a free joint at the CoM: qpos = [p_W, q_WB (w x y z)], qvel = [v_W
-    (world), w_B (body)]; v_B = R_WB^T v_W, summed in index order exactly as numpy's ``R.T @ v_W``
-    (the same numbers bit for bit; ``tests/test_plants.py``)."""
+    (world), w_B (body)]; v_B = R_WB^T v_W, each entry summed in index order with every product
+    rounded, so the same bits on every host (numpy's ``R.T @ v_W`` calls BLAS, whose rounding
+    depends on the CPU; it agrees to round-off; ``tests/test_plants.py``)."""
     R = quat_to_rot(qpos[3:7])
     for i in range(7):
         out[i] = qpos[i]

@@ -369,7 +369,11 @@ class QuadrotorOcp:
         if not np.isfinite(x0).all():
             raise ValueError(f"x0 must be finite, got {x0}")
         q = x0[3:7]
-        nq = math.sqrt(q.dot(q))  # np.linalg.norm of a vector, without its dispatch
+        # the sum of squares in index order, each product rounded (as ``_tick_data_ok`` computes it):
+        # numpy's ``q.dot(q)`` is BLAS's ddot, whose rounding depends on the CPU's kernel (on an
+        # AVX-512 host it differs in 12 % of random quaternions), so it would tie the problem to the host
+        q0, q1, q2, q3 = q.tolist()
+        nq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
         if not 0.5 < nq < 2.0:
             raise ValueError(f"x0 quaternion must be (near) unit norm, got norm {nq:.6g}")
         q /= nq
@@ -604,8 +608,8 @@ def _tick_data_ok(x, p, v, d):
     """``QuadrotorOcpFactory.build``'s one compiled pass over a tick's arrays: x (13,) (a copy of
     the start state), p and v (n, 3) and d (6,) all finite and the quaternion x[3:7] of norm in
     (0.5, 2); then x[3:7] is normalised in place as ``QuadrotorOcp.__post_init__`` does it (the
-    norm as ``math.sqrt(q.dot(q))``: numpy's dot of four numbers is this sequential sum,
-    ``tests/test_ocp_factory.py``; then one division per entry). Returns False (x unchanged)
+    norm as the square root of the sum of squares in index order, each product rounded; then one
+    division per entry; ``tests/test_ocp_factory.py``). Returns False (x unchanged)
     when a check fails."""
     for i in range(x.shape[0]):
         if not np.isfinite(x[i]):
