@@ -58,6 +58,7 @@ import argparse  # noqa: E402
 import importlib  # noqa: E402
 import io  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tarfile  # noqa: E402
@@ -109,7 +110,21 @@ class Code:
         fac = self.ocp.QuadrotorOcpFactory(N, DT, proto.params, proto.weights, obstacles)
         p_knots = np.empty((N + 1, 3))
         p_knots[:] = p_ref
-        return (lambda x: fac.build(x, p_knots)), (lambda ocp: ocp.release(True))
+        start_relaxation = self.ocp.start_relaxation
+
+        def make(x):
+            # the relaxation of a start inside an obstacle's margin, as QuadrotorOcp(recover=True)
+            # computes it from its normalised start (the same problem as "direct")
+            relax = None
+            if obstacles:
+                xn = np.array(x, float)
+                a, b, c, d = xn[3:7].tolist()
+                xn[3:7] /= math.sqrt(a * a + b * b + c * c + d * d)
+                r = start_relaxation(xn, obstacles, N, DT, False)
+                relax = r if r.any() else None
+            return fac.build(x, p_knots, relax=relax)
+
+        return make, (lambda ocp: ocp.release(True))
 
 
 def baseline_package(rev: str, tmp: Path) -> str:

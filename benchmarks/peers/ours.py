@@ -6,12 +6,13 @@ problem in ``start_mpc``, and the problem's kernels handed back after the solve,
 ``QuadrotorOcp.release(recycle=True)``), as Crocoddyl's step reuses its shooting problem."""
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 
 from dampc_drake.core.solver.ipddp import IpddpOptions, IpddpSolver
-from dampc_drake.core.solver.ocp import QuadrotorOcpFactory
+from dampc_drake.core.solver.ocp import QuadrotorOcpFactory, start_relaxation
 from dampc_drake.core.solver.warmstart import shifted_warm_start
 
 from ..problems import DT, MPC_DT, PROBLEMS
@@ -46,10 +47,23 @@ class Ours(PeerBase):
         self.factory = QuadrotorOcpFactory(ocp.N, ocp.dt, ocp.params, ocp.weights, ocp.obstacles, ocp.intersample,
                                            ocp.intersample_method)
         self.p_knots = np.ascontiguousarray(ocp.p_ref)
+        self.obstacles, self.intersample = ocp.obstacles, ocp.intersample
+
+    def _relax(self, x):
+        """The relaxation of a start inside an obstacle's margin, as ``QuadrotorOcp(recover=True)``
+        computes it from its normalised start (None: none), so the problem is the one
+        ``problem.ocp(x)`` builds."""
+        if not self.obstacles:
+            return None
+        xn = np.array(x, float)
+        a, b, c, d = xn[3:7].tolist()
+        xn[3:7] /= math.sqrt(a * a + b * b + c * c + d * d)
+        r = start_relaxation(xn, self.obstacles, self.factory.N, DT, self.intersample)
+        return r if r.any() else None
 
     def solve_warm(self, x) -> Solve:
         ws = shifted_warm_start(self.res, MPC_DT, DT, mu_floor=OURS_MU_FLOOR)
-        ocp = self.factory.build(x, self.p_knots)
+        ocp = self.factory.build(x, self.p_knots, relax=self._relax(x))
         self.res = self.mpc_solver.solve(ocp, warm=ws)
         ocp.release(True)
         return Solve(self.res.U, self.res.iterations, self.res.status)
