@@ -15,6 +15,8 @@ iterations) + handing the problem's kernels back, as ``benchmarks/solver.py`` ti
 as Crocoddyl's step in ``benchmarks/solver.py`` reuses its shooting problem. ``--build direct``: a
 new ``QuadrotorOcp(...)`` per step, validated in full and with its own compiled evaluation (the
 definition of the B4 step up to round four of issue 15, kept for comparison with older files).
+``--compare-build``: the working tree's code with both builds, interleaved in the same process,
+reported as "baseline" (direct) and "current" (factory); the plans must be equal.
 
 Two passes per instance and code version, interleaved in ``--rounds`` rounds:
 
@@ -315,8 +317,13 @@ def main(argv=None) -> int:
     ap.add_argument("--build", choices=["factory", "direct"], default="factory",
                     help="factory: problems built as the MPC builds them (default); direct: a new QuadrotorOcp "
                          "with its own kernels per step (the B4 step up to round four)")
+    ap.add_argument("--compare-build", action="store_true",
+                    help="instead of --baseline: the working tree's code with the direct and the factory build, "
+                         "interleaved (ratio factory / direct)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
+    if args.compare_build and args.baseline:
+        ap.error("--compare-build and --baseline exclude each other")
     global CLOCK
     CLOCK = time.thread_time if args.clock == "cpu" else time.perf_counter
     if args.steps < 2 or args.rounds < 1:
@@ -327,15 +334,20 @@ def main(argv=None) -> int:
     if args.baseline:
         tmp = tempfile.TemporaryDirectory()
         codes.insert(0, Code(baseline_package(args.baseline, Path(tmp.name)), f"baseline {args.baseline}"))
+    for c in codes:
+        c.build = args.build
+    if args.compare_build:  # the working tree's code with both builds: "baseline" direct, "current" factory
+        codes = [Code("dampc_drake.core", "direct build"), Code("dampc_drake.core", "factory build")]
+        codes[0].build, codes[1].build = "direct", "factory"
     for c in codes:  # compile / warm (not timed)
         for name in args.instances:
-            closed_loop(c, name, 5, True, args.build)
+            closed_loop(c, name, 5, True, c.build)
     raw = {(c.label, n): {"t": [], "it": [], "tm": [], "U": None} for c in codes for n in args.instances}
     for _ in range(args.rounds):
         for name in args.instances:
             for instrumented in (False, True):
                 for c in codes:
-                    t, it, U, tm = closed_loop(c, name, args.steps, instrumented, args.build)
+                    t, it, U, tm = closed_loop(c, name, args.steps, instrumented, c.build)
                     r = raw[(c.label, name)]
                     if instrumented:
                         r["tm"].append(tm)
@@ -358,7 +370,7 @@ def main(argv=None) -> int:
                                                       / row[codes[0].label]["step_ms"]["p95"])
         out["instances"][name] = row
     out["_meta"] = _meta.run_meta(started, steps=args.steps, rounds=args.rounds, baseline=args.baseline,
-                                 clock=args.clock, build=args.build)
+                                 clock=args.clock, build="both" if args.compare_build else args.build)
     for name, row in out["instances"].items():
         print(f"== {name}")
         for c in codes:

@@ -82,3 +82,37 @@ def test_driver_writes_the_committed_fields(driver, name):
         assert abs(r["cost"] - ref) <= 1e-3 * ref, (r["cost"], ref)
     else:
         assert r["final_position_error_m"] <= 0.02 and sum(r["status_counts"].values()) == problems.MPC_STEPS
+
+
+@pytest.mark.parametrize("name", ["B4-obs", "B4-obs-seg"])
+def test_our_mpc_step_solves_the_problem_of_the_direct_build(name):
+    """``ours`` builds each MPC step's problem as the MPC does (``QuadrotorOcpFactory``, with the
+    start relaxation of ``QuadrotorOcp(recover=True)`` when the start is inside a margin, and the
+    kernels handed back after the solve); its plans equal those of a fresh, fully validated
+    ``problem.ocp(x)`` per step bit for bit, over the 2 s receding horizon of B4-obs (which starts
+    inside the sphere's margin at a few steps)."""
+    from dampc_drake.core.model.params import QuadrotorParams
+    from dampc_drake.core.model.quadrotor import QuadrotorModel
+    from dampc_drake.core.solver.warmstart import shifted_warm_start
+    from benchmarks.peers.ours import OURS_MU_FLOOR
+
+    P = QuadrotorParams()
+    mdl = QuadrotorModel(P)
+    inst = problems.PROBLEMS[name]
+    peer, ref = PEERS["ours"](), PEERS["ours"]()
+    for p in (peer, ref):
+        p.setup(inst)
+        p.start_mpc()
+    x = inst.x0.copy()
+    relaxed = 0
+    for _ in range(problems.MPC_STEPS):
+        U = np.asarray(peer.solve_warm(x).U)
+        ws = shifted_warm_start(ref.res, problems.MPC_DT, problems.DT, mu_floor=OURS_MU_FLOOR)
+        ref.res = ref.mpc_solver.solve(inst.ocp(x), warm=ws)
+        assert U.tobytes() == ref.res.U.tobytes()
+        relaxed += peer._relax(x) is not None
+        u = np.clip(U[0], P.u_min, P.u_max)
+        for _ in range(problems.MPC_SUBSTEPS):
+            x = mdl.step(x, u, problems.MPC_DT / problems.MPC_SUBSTEPS)
+    if name == "B4-obs":
+        assert relaxed > 0  # the relaxed path was exercised
