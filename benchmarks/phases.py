@@ -112,13 +112,15 @@ class Code:
         fac = self.ocp.QuadrotorOcpFactory(N, DT, proto.params, proto.weights, obstacles)
         p_knots = np.empty((N + 1, 3))
         p_knots[:] = p_ref
-        start_relaxation = self.ocp.start_relaxation
+        start_relaxation, clear = self.ocp.start_relaxation, self.ocp.no_start_violation
+        columns = self.ocp.obstacle_columns(obstacles) if obstacles else None
 
         def make(x):
             # the relaxation of a start inside an obstacle's margin, as QuadrotorOcp(recover=True)
-            # computes it from its normalised start (the same problem as "direct")
+            # computes it from its normalised start (the same problem as "direct"); the usual step,
+            # no violation, by the MPC's one compiled test (core.control.mpc.recovery_profile)
             relax = None
-            if obstacles:
+            if obstacles and not clear(x, *columns):
                 xn = np.array(x, float)
                 a, b, c, d = xn[3:7].tolist()
                 xn[3:7] /= math.sqrt(a * a + b * b + c * c + d * d)

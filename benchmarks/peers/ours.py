@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from dampc_drake.core.solver.ipddp import IpddpOptions, IpddpSolver
-from dampc_drake.core.solver.ocp import QuadrotorOcpFactory, start_relaxation
+from dampc_drake.core.solver.ocp import QuadrotorOcpFactory, no_start_violation, obstacle_columns, start_relaxation
 from dampc_drake.core.solver.warmstart import shifted_warm_start
 
 from ..problems import DT, MPC_DT, PROBLEMS
@@ -48,12 +48,13 @@ class Ours(PeerBase):
                                            ocp.intersample_method)
         self.p_knots = np.ascontiguousarray(ocp.p_ref)
         self.obstacles, self.intersample = ocp.obstacles, ocp.intersample
+        self.columns = obstacle_columns(ocp.obstacles) if ocp.obstacles else None
 
     def _relax(self, x):
         """The relaxation of a start inside an obstacle's margin, as ``QuadrotorOcp(recover=True)``
         computes it from its normalised start (None: none), so the problem is the one
         ``problem.ocp(x)`` builds."""
-        if not self.obstacles:
+        if not self.obstacles or no_start_violation(x, *self.columns):  # (the MPC's test, core.control.mpc)
             return None
         xn = np.array(x, float)
         a, b, c, d = xn[3:7].tolist()
