@@ -17,11 +17,13 @@ adapter in ``benchmarks/peers/`` behind the ``Peer`` protocol (``benchmarks/peer
 Every ``cost`` is the benchmark cost of the solver's *inputs* re-simulated with our RK4
 (``problems.score``), never a solver's own number; ``max_violation`` is measured on the same
 rollout (input box and sphere). Times are wall-clock per solve (cold problems, ``--repeats``
-repeats) or per MPC step (B4: shift + solve), in ms.
+repeats per round) or per MPC step (B4: shift + build + solve), in ms, over ``--rounds`` rounds in
+which the peers take turns (so that a drift of the host's speed shifts every peer alike, not only
+the one that happened to run then; the status and cost are those of the last round).
 
 Usage::
 
-    python benchmarks/solver.py [--json PATH] [--only ours ipopt crocoddyl csqp] [--repeats N]
+    python benchmarks/solver.py [--json PATH] [--only ours ipopt crocoddyl csqp] [--repeats N] [--rounds R]
 
 The peers (casadi, crocoddyl, pinocchio, mim_solvers) are imported lazily, so ``--only ours``
 runs without them.
@@ -80,7 +82,7 @@ def run_cold(peer, inst, repeats) -> dict:
         statuses.append(r.status)
     out = score(inst, U)
     out.update({"time_ms": stats_ms(times), "iterations": float(np.median(its)), "status": statuses[-1],
-                "guess": inst.guess})
+                "guess": inst.guess, "_times_s": times, "_iterations": its})
     if getattr(peer, "tight_th_stop", None):
         out["th_stop"] = peer.th_stop
         tt, it2 = [], []
@@ -131,6 +133,7 @@ def run_mpc(peer, inst, repeats) -> dict:
     box_viol = max(0.0, P.u_min - u_lo, u_hi - P.u_max)
     out = {"cost": float(np.median(closed_cost)),
            "cost_definition": "closed-loop benchmark running cost integrated over the 2 s (rectangle rule at 100 Hz)",
+           "_times_s": times, "_iterations": its, "_closed_cost": closed_cost,
            "time_ms": stats_ms(times), "iterations": float(np.median(its)), "iterations_max": int(max(its)),
            "status_counts": statuses,
            "max_violation": float(max(worst_pred_viol, box_viol)),
@@ -196,22 +199,54 @@ def compare(results: dict) -> dict:
     return out
 
 
+def merge_rounds(rounds: list) -> dict:
+    """One peer's result from its runs in the interleaved rounds (``main``): the last round's
+    record, with the times, iterations (and, for an MPC problem, the status counts and the
+    closed-loop cost) over all rounds."""
+    out = dict(rounds[-1])
+    times = [t for r in rounds for t in r["_times_s"]]
+    its = [i for r in rounds for i in r["_iterations"]]
+    out["time_ms"] = stats_ms(times)
+    out["iterations"] = float(np.median(its))
+    if "_closed_cost" in out:
+        out["cost"] = float(np.median([c for r in rounds for c in r["_closed_cost"]]))
+        out["iterations_max"] = int(max(its))
+        counts = {}
+        for r in rounds:
+            for k, v in r["status_counts"].items():
+                counts[k] = counts.get(k, 0) + v
+        out["status_counts"] = counts
+        out["mpc_loops"] = sum(r["mpc_loops"] for r in rounds)
+        # the worst over the rounds (the loops are deterministic: every round flies the same one)
+        out["max_violation"] = max(r["max_violation"] for r in rounds)
+        out["applied_u_range"] = [min(r["applied_u_range"][0] for r in rounds),
+                                  max(r["applied_u_range"][1] for r in rounds)]
+        if "closed_loop_min_clearance_m" in out:
+            out["closed_loop_min_clearance_m"] = min(r["closed_loop_min_clearance_m"] for r in rounds)
+    out["rounds"] = len(rounds)
+    return {k: v for k, v in out.items() if not k.startswith("_")}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", type=str, default=None, help="write results to this JSON file")
     ap.add_argument("--only", nargs="+", choices=SOLVERS, default=list(SOLVERS), help="solvers to run")
-    ap.add_argument("--repeats", type=int, default=7, help="repeats per cold instance (>= 1)")
-    ap.add_argument("--mpc-repeats", type=int, default=2, help="closed loops per MPC instance (>= 1)")
+    ap.add_argument("--repeats", type=int, default=3, help="repeats per cold instance and round (>= 1)")
+    ap.add_argument("--mpc-repeats", type=int, default=1, help="closed loops per MPC instance and round (>= 1)")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="rounds, the peers interleaved within each (>= 1; default 3): on a host whose speed "
+                         "drifts, every peer then samples every phase of the run")
     ap.add_argument("--instances", nargs="+", default=[i.name for i in INSTANCES],
                     choices=[i.name for i in INSTANCES])
     args = ap.parse_args(argv)
-    if args.repeats < 1 or args.mpc_repeats < 1:
-        ap.error(f"--repeats and --mpc-repeats must be >= 1, got {args.repeats}, {args.mpc_repeats}")
+    if args.repeats < 1 or args.mpc_repeats < 1 or args.rounds < 1:
+        ap.error(f"--repeats, --mpc-repeats and --rounds must be >= 1, got {args.repeats}, {args.mpc_repeats}, "
+                 f"{args.rounds}")
 
     started = _run_start()
     meta = {"python": sys.version.split()[0], "machine": platform.machine(), "processor": platform.processor(),
             "threads": "1 (OMP/OPENBLAS/MKL/NUMBA_NUM_THREADS=1)", "repeats": args.repeats,
-            "mpc_repeats": args.mpc_repeats, "skipped": {}}
+            "mpc_repeats": args.mpc_repeats, "rounds": args.rounds, "skipped": {}}
     solvers = {}
     for name in args.only:
         cls = PEERS[name]
@@ -239,16 +274,22 @@ def main(argv=None) -> int:
         if inst.name not in args.instances:
             continue
         results[inst.name] = {}
-        for name, s in solvers.items():
-            if not s.handles(inst):
-                continue
-            t0 = time.perf_counter()
-            try:
-                r = run_mpc(s, inst, args.mpc_repeats) if inst.mpc else run_cold(s, inst, args.repeats)
-            except Exception as e:  # a peer failing must not kill the whole run; record it
-                r = {"error": f"{type(e).__name__}: {e}"}
-            results[inst.name][name] = r
-            print(f"  {inst.name:9s} {name:10s} done in {time.perf_counter() - t0:6.1f} s", file=sys.stderr)
+        runs = {name: [] for name, s in solvers.items() if s.handles(inst)}
+        for _round in range(args.rounds):  # the peers interleaved: each round runs every peer once
+            for name in list(runs):
+                s = solvers[name]
+                t0 = time.perf_counter()
+                try:
+                    r = run_mpc(s, inst, args.mpc_repeats) if inst.mpc else run_cold(s, inst, args.repeats)
+                except Exception as e:  # a peer failing must not kill the whole run; record it
+                    results[inst.name][name] = {"error": f"{type(e).__name__}: {e}"}
+                    del runs[name]
+                    continue
+                runs[name].append(r)
+                print(f"  {inst.name:9s} {name:10s} round {_round + 1} done in {time.perf_counter() - t0:6.1f} s",
+                      file=sys.stderr)
+        for name, rs in runs.items():
+            results[inst.name][name] = merge_rounds(rs)
 
     comp = compare(results)
     print_table(results, comp)

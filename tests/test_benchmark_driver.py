@@ -74,14 +74,19 @@ def test_driver_writes_the_committed_fields(driver, name):
     committed = json.loads((ROOT / "benchmarks/results/solver.json").read_text())[name]["ours"]
     inst = problems.problem(name)
     ours = PEERS["ours"]()
-    r = driver.run_mpc(ours, inst, 1) if inst.mpc else driver.run_cold(ours, inst, 1)
+    run = (lambda: driver.run_mpc(ours, inst, 1)) if inst.mpc else (lambda: driver.run_cold(ours, inst, 1))
+    one, two = run(), run()
+    r = driver.merge_rounds([one, two])  # what main writes: the peers' runs of its rounds merged
     assert _keys(r) == _keys(committed), sorted(_keys(r) ^ _keys(committed))
+    assert r["rounds"] == 2 and r["time_ms"]["n"] == one["time_ms"]["n"] + two["time_ms"]["n"]
+    assert r["time_ms"]["max"] == max(one["time_ms"]["max"], two["time_ms"]["max"])
     if not inst.mpc:
         ref = problems.IPOPT_COST[f"B2-{r['side']}" if inst.obstacles else name]
         assert r["status"] == "converged" and r["max_violation"] <= 1e-6, r
         assert abs(r["cost"] - ref) <= 1e-3 * ref, (r["cost"], ref)
     else:
-        assert r["final_position_error_m"] <= 0.02 and sum(r["status_counts"].values()) == problems.MPC_STEPS
+        assert r["final_position_error_m"] <= 0.02 and sum(r["status_counts"].values()) == 2 * problems.MPC_STEPS
+        assert r["mpc_loops"] == 2
 
 
 @pytest.mark.parametrize("name", ["B4-obs", "B4-obs-seg"])
