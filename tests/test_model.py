@@ -152,3 +152,31 @@ def test_quaternion_stays_unit():
     X = model.rollout(x, np.full((200, 4), 6.0), 0.05)
     np.testing.assert_allclose(np.linalg.norm(X[:, 3:7], axis=1), 1.0, atol=1e-12,
                                err_msg="quaternion norm after RK4 steps")
+
+
+def test_linearize_equals_the_step_jacobians_bit_for_bit():
+    """``linearize`` (four-rotor stage products by ``quadrotor._mm13x16``, rows in registers) and
+    ``step_jac`` (with the disturbance columns: the general ``_mm``) add the same products in the
+    same order, so their A and B agree bit for bit, on random states (exact zeros among the body
+    rates: the skipped terms), inputs, held wrenches and step sizes over many magnitudes."""
+    from dampc_drake.core.model import quadrotor as qm
+
+    P = QuadrotorParams()
+    arr = qm.model_arrays(P)
+    rng = np.random.default_rng(5)
+    for trial in range(60):
+        n = 8
+        scale = 10.0 ** rng.uniform(-3, 2)
+        X = rng.normal(size=(n + 1, 13))
+        X[:, :3] *= 10.0 * scale
+        X[:, 3:7] /= np.linalg.norm(X[:, 3:7], axis=1)[:, None]
+        X[:, 7:] *= scale * 10.0 ** rng.uniform(-6, 1, size=(n + 1, 1))
+        X[rng.uniform(size=n + 1) < 0.2, 10:13] = 0.0
+        U = P.hover_thrust * (1.0 + 0.5 * rng.normal(size=(n, 4)))
+        dW = rng.normal(size=6) * (0.0 if trial % 3 == 0 else 10.0 ** rng.uniform(-3, 1))
+        dB = rng.normal(size=6) * (0.0 if trial % 2 == 0 else 0.1)
+        dt = float(rng.choice([0.002, 0.02, 0.05]))
+        A, B = qm.linearize(X, U, dW, dB, dt, *arr)
+        for k in range(n):
+            _, Ak, Bk, _ = qm.step_jac(X[k].copy(), U[k].copy(), dW, dB, dt, *arr)
+            assert A[k].tobytes() == Ak.tobytes() and B[k].tobytes() == Bk.tobytes(), (trial, k)

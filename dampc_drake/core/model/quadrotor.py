@@ -367,6 +367,29 @@ def _mm(A, B, out):
 
 
 @njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
+def _mm13x16(A, B, out):
+    """``_mm`` for A (13x13) and B (13x16), the stage products of ``linearize`` (12 tangent
+    directions and 4 inputs): each output row accumulated in 16 local variables (registers) and
+    written once. ``_mm`` adds the same products in the same order (zero entries of A skipped), but
+    keeps the row in memory: the arrays are rows of ``_jac_workspace``, which the compiler cannot
+    prove distinct, so it stores and reloads the row at every term. The same bits
+    (``tests/test_model.py``), 0.89-0.90 of ``linearize``'s time (same process, B4's horizon)."""
+    for i in range(13):
+        v0 = v1 = v2 = v3 = v4 = v5 = v6 = v7 = 0.0
+        v8 = v9 = v10 = v11 = v12 = v13 = v14 = v15 = 0.0
+        for l in range(13):
+            a = A[i, l]
+            if a != 0.0:
+                v0 += a * B[l, 0]; v1 += a * B[l, 1]; v2 += a * B[l, 2]; v3 += a * B[l, 3]
+                v4 += a * B[l, 4]; v5 += a * B[l, 5]; v6 += a * B[l, 6]; v7 += a * B[l, 7]
+                v8 += a * B[l, 8]; v9 += a * B[l, 9]; v10 += a * B[l, 10]; v11 += a * B[l, 11]
+                v12 += a * B[l, 12]; v13 += a * B[l, 13]; v14 += a * B[l, 14]; v15 += a * B[l, 15]
+        out[i, 0] = v0; out[i, 1] = v1; out[i, 2] = v2; out[i, 3] = v3; out[i, 4] = v4; out[i, 5] = v5
+        out[i, 6] = v6; out[i, 7] = v7; out[i, 8] = v8; out[i, 9] = v9; out[i, 10] = v10; out[i, 11] = v11
+        out[i, 12] = v12; out[i, 13] = v13; out[i, 14] = v14; out[i, 15] = v15
+
+
+@njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True, fastmath=FASTMATH)
 def _normalise_with_output_map(xn, nq, E0, Ep, P):
     """Normalise the quaternion of the raw RK4 result xn (13,) of norm nq in place and write the
     tangent output map's quaternion block P = E+(qn) (I - qn qn^T) / nq (3x4) (the other rows of
@@ -433,13 +456,19 @@ def _step_jac_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, xn, A, Bu, Bd, want_
     # stage 1: dk1 = F1 S + [0 | G | D1]
     for s in range(4):
         if s == 0:
-            _mm(Fs[s], S, dk)
+            if ncol == 16:
+                _mm13x16(Fs[s], S, dk)
+            else:
+                _mm(Fs[s], S, dk)
         else:
             c = coef[s - 1]
             for i in range(13):
                 for j in range(ncol):
                     T[i, j] = S[i, j] + c * dk[i, j]
-            _mm(Fs[s], T, dk)
+            if ncol == 16:
+                _mm13x16(Fs[s], T, dk)
+            else:
+                _mm(Fs[s], T, dk)
         for i in range(13):
             for j in range(nu):
                 dk[i, 12 + j] += G[i, j]
