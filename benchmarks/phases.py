@@ -15,8 +15,11 @@ iterations) + handing the problem's kernels back, as ``benchmarks/solver.py`` ti
 as Crocoddyl's step in ``benchmarks/solver.py`` reuses its shooting problem. ``--build direct``: a
 new ``QuadrotorOcp(...)`` per step, validated in full and with its own compiled evaluation (the
 definition of the B4 step up to round four of issue 15, kept for comparison with older files).
-``--compare-build``: the working tree's code with both builds, interleaved in the same process,
-reported as "baseline" (direct) and "current" (factory); the plans must be equal.
+``--compare-build``: the working tree's code with both builds, interleaved in the same process
+(labels "direct build" and "factory build"; the ratio keys ``*_current_over_baseline`` are factory
+over direct); the plans must be equal. A start inside an obstacle's margin gets, in both builds,
+the relaxation ``QuadrotorOcp(recover=True)`` computes from that start alone (the closed-loop MPC
+instead anchors its relaxation profile over an episode, ``core.control.mpc.recovery_profile``).
 
 Two passes per instance and code version, interleaved in ``--rounds`` rounds:
 

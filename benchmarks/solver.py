@@ -18,8 +18,11 @@ Every ``cost`` is the benchmark cost of the solver's *inputs* re-simulated with 
 (``problems.score``), never a solver's own number; ``max_violation`` is measured on the same
 rollout (input box and sphere). Times are wall-clock per solve (cold problems, ``--repeats``
 repeats per round) or per MPC step (B4: shift + build + solve), in ms, over ``--rounds`` rounds in
-which the peers take turns (so that a drift of the host's speed shifts every peer alike, not only
-the one that happened to run then; the status and cost are those of the last round).
+which the peers take turns in an order rotated by one per round (so that a drift of the host's
+speed shifts every peer alike, not only the one that happened to run then). ``merge_rounds`` pools
+each peer's times and iterations over the rounds (also of Crocoddyl's tight-tolerance re-solves);
+a cold problem's cost is the last round's (the rounds solve the same problem), an MPC problem's
+the median closed-loop cost; a status or side that differs between rounds is kept as "a/b".
 
 Usage::
 
@@ -91,7 +94,7 @@ def run_cold(peer, inst, repeats) -> dict:
             tt.append(r2.seconds)
             it2.append(r2.iterations)
         out["tight"] = {"th_stop": peer.tight_th_stop, "cost": score(inst, r2.U)["cost"], "time_ms": stats_ms(tt),
-                        "iterations": float(np.median(it2))}
+                        "iterations": float(np.median(it2)), "_times_s": tt, "_iterations": it2}
     if inst.obstacles:
         out["guess_min_clearance_m"] = float(SPHERE.signed_distance(inst.ocp().rollout(U0)[1:, :3]).min())
     return out
@@ -208,6 +211,16 @@ def merge_rounds(rounds: list) -> dict:
     its = [i for r in rounds for i in r["_iterations"]]
     out["time_ms"] = stats_ms(times)
     out["iterations"] = float(np.median(its))
+    if "tight" in out:  # the tight-tolerance re-solves of a cold problem, pooled the same way
+        tight = dict(out["tight"])
+        tt = [t for r in rounds for t in r["tight"]["_times_s"]]
+        tight["time_ms"] = stats_ms(tt)
+        tight["iterations"] = float(np.median([i for r in rounds for i in r["tight"]["_iterations"]]))
+        out["tight"] = {k: v for k, v in tight.items() if not k.startswith("_")}
+    for key in ("status", "side"):  # values that differ between rounds are all kept ("a/b")
+        vals = [r[key] for r in rounds if key in r]
+        if vals and len(set(vals)) > 1:
+            out[key] = "/".join(dict.fromkeys(vals))
     if "_closed_cost" in out:
         out["cost"] = float(np.median([c for r in rounds for c in r["_closed_cost"]]))
         out["iterations_max"] = int(max(its))
@@ -275,14 +288,15 @@ def main(argv=None) -> int:
             continue
         results[inst.name] = {}
         runs = {name: [] for name, s in solvers.items() if s.handles(inst)}
-        for _round in range(args.rounds):  # the peers interleaved: each round runs every peer once
-            for name in list(runs):
+        for _round in range(args.rounds):  # the peers interleaved: each round runs every peer once,
+            names = list(runs)  # in an order rotated by one per round (no peer always first)
+            for name in names[_round % len(names):] + names[:_round % len(names)] if names else []:
                 s = solvers[name]
                 t0 = time.perf_counter()
                 try:
                     r = run_mpc(s, inst, args.mpc_repeats) if inst.mpc else run_cold(s, inst, args.repeats)
                 except Exception as e:  # a peer failing must not kill the whole run; record it
-                    results[inst.name][name] = {"error": f"{type(e).__name__}: {e}"}
+                    results[inst.name][name] = {"error": f"round {_round + 1}: {type(e).__name__}: {e}"}
                     del runs[name]
                     continue
                 runs[name].append(r)

@@ -121,3 +121,42 @@ def test_our_mpc_step_solves_the_problem_of_the_direct_build(name):
             x = mdl.step(x, u, problems.MPC_DT / problems.MPC_SUBSTEPS)
     if name == "B4-obs":
         assert relaxed > 0  # the relaxed path was exercised
+
+
+def test_merge_rounds_pools_times_and_keeps_differing_statuses(driver):
+    """``merge_rounds`` on two synthetic cold rounds: times and iterations pooled (also those of
+    the tight-tolerance re-solves), a status that differs between rounds kept as "a/b", and no
+    private field left in the record."""
+    def cold(times, status, tight_times):
+        return {"cost": 1.0, "status": status, "time_ms": driver.stats_ms(times), "iterations": 3.0,
+                "_times_s": times, "_iterations": [3] * len(times),
+                "tight": {"th_stop": 1e-9, "cost": 1.0, "time_ms": driver.stats_ms(tight_times), "iterations": 5.0,
+                          "_times_s": tight_times, "_iterations": [5] * len(tight_times)}}
+    r = driver.merge_rounds([cold([0.001, 0.002], "converged", [0.004]),
+                             cold([0.003], "max_iter", [0.005, 0.006])])
+    assert r["time_ms"]["n"] == 3 and r["time_ms"]["max"] == 3.0 and r["time_ms"]["median"] == 2.0
+    assert r["tight"]["time_ms"]["n"] == 3 and r["tight"]["time_ms"]["max"] == 6.0
+    assert r["status"] == "converged/max_iter" and r["rounds"] == 2
+    assert not [k for k in r if k.startswith("_")] and not [k for k in r["tight"] if k.startswith("_")]
+
+
+def test_compare_results_finds_exactly_the_changed_field(tmp_path):
+    """``benchmarks/compare_results.py`` (README "Across CPUs"): a tree against itself differs
+    nowhere; a copy with one result changed and one timing changed differs in that result only; a
+    missing scenario is exit 2."""
+    from benchmarks import compare_results as cr
+
+    src = ROOT / "docs/results/ideal"
+    n, diffs = cr.compare(src, src)
+    assert n > 500 and diffs == []
+    for sc in ("scenario1", "scenario2", "scenario3", "scenario4"):
+        (tmp_path / sc).mkdir()
+        m = json.loads((src / sc / "metrics.json").read_text())
+        if sc == "scenario2":
+            m["controllers"]["da-mpc"]["position_rmse_m"]["norm"] *= 1.5
+            m["controllers"]["da-mpc"]["realtime_factor"] *= 3.0
+        (tmp_path / sc / "metrics.json").write_text(json.dumps(m))
+    n2, diffs = cr.compare(src, tmp_path)
+    assert n2 == n and [(d[1], d[2]) for d in diffs] == [("scenario2", "controllers.da-mpc.position_rmse_m.norm")]
+    (tmp_path / "scenario4" / "metrics.json").unlink()
+    assert cr.main([str(src), str(tmp_path)]) == 2

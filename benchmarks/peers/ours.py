@@ -3,7 +3,10 @@ and at most 30 iterations from ``shifted_warm_start`` (shift by the elapsed frac
 barrier floor 1e-4), the settings of ``dampc_drake/core/control/mpc.py``. An MPC step builds its
 problem as the MPC does at every tick (``core.solver.ocp.QuadrotorOcpFactory``, made once per
 problem in ``start_mpc``, and the problem's kernels handed back after the solve,
-``QuadrotorOcp.release(recycle=True)``), as Crocoddyl's step reuses its shooting problem."""
+``QuadrotorOcp.release(recycle=True)``), as Crocoddyl's step reuses its shooting problem. A start
+inside the sphere's margin gets the relaxation ``QuadrotorOcp(recover=True)`` computes from that
+start alone, so the problem is the one ``problem.ocp(x)`` builds (the closed-loop MPC instead
+anchors its relaxation profile over an episode)."""
 from __future__ import annotations
 
 import math

@@ -41,10 +41,12 @@ generalized forces) and ``nominal_state`` (nq + nv)).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
-from ..core.estimation.ndob import NdobParams, QuadrotorNdob, body_to_world_unchecked, ndob_tick_kernel, quaternion_norm
+from ..core.estimation.ndob import NdobParams, QuadrotorNdob, body_to_world_unchecked, ndob_tick_kernel
 from ..core.estimation.ndob_generic import EulerLagrangeNdob
 from ..core.model.params import QuadrotorParams
 
@@ -145,7 +147,7 @@ class NdobSystem(_NdobSystemBase):
     def _update(self, context, discrete_state):
         # One compiled call per tick (core.estimation.ndob.ndob_tick_kernel): the finiteness checks
         # of the documented hold, the quaternion normalisation of ``_clean`` (nq = -1: the norm
-        # computed in the kernel, ``quaternion_norm``, as ``_clean`` computes it) and the update, written in
+        # computed in the kernel, ``quaternion_norm``, with the arithmetic of ``_clean``) and the update, written in
         # place into the update's output (Drake fills it with the current state first, so a
         # rejected tick leaves x_n and d_hat as they were). None is pydrake's Succeeded.
         if ndob_tick_kernel(discrete_state.get_mutable_value(self._state_index), self._x_port.Eval(context),
@@ -153,12 +155,13 @@ class NdobSystem(_NdobSystemBase):
             return EventStatus.DidNothing()  # hold x_n and d_hat (module docstring)
 
     def _clean(self, x_r):
-        x_r = x_r.copy()
-        x_r[3:7] /= quaternion_norm(x_r)  # (the sum of squares in index order, the same on every host)
-        return x_r
+        return self._clean_inplace(x_r.copy())
 
     def _clean_inplace(self, x_r):
-        x_r[3:7] /= quaternion_norm(x_r)
+        # the norm of ``quaternion_norm`` (the sum of squares in index order, every product rounded:
+        # the same on every host), in Python floats: no compiled entry point to build at the first run
+        a, b, c, d = x_r[3:7].tolist()
+        x_r[3:7] /= math.sqrt(a * a + b * b + c * c + d * d)
         return x_r
 
     def _step(self, x_n, d_hat, x_r, u):

@@ -183,10 +183,12 @@ def body_to_world_unchecked(d_B: np.ndarray, q: np.ndarray) -> np.ndarray:
     ``quat_to_rot`` of q / norm, and each row of R times f summed in index order, every product
     rounded. numpy's ``np.linalg.norm`` and ``R @ f`` of a vector call BLAS, whose kernels (and so
     the rounding) depend on the CPU (on an AVX-512 host they round differently). :func:`body_to_world_rows`
-    does the same operations on whole arrays, so the two agree bit for bit on every host."""
+    does the same operations on whole arrays, so the two agree bit for bit on every host. A zero or
+    non-finite q, or one whose norm underflows to 0 or overflows (|q| above about 1e154), gives
+    NaN (before, an overflowing norm gave R = I: the wrench unrotated)."""
     w, x, y, z = q.tolist()
     nq = math.sqrt(w * w + x * x + y * y + z * z)  # (Python floats: inf / nan propagate, nothing raises)
-    if not (nq > 0.0 and math.isfinite(nq)):  # zero or non-finite q: a non-finite wrench
+    if not (nq > 0.0 and math.isfinite(nq)):  # zero or non-finite q, or a norm that under- or overflows: NaN
         return np.full(6, np.nan)
     w, x, y, z = w / nq, x / nq, y / nq, z / nq
     r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
