@@ -63,7 +63,6 @@ import argparse  # noqa: E402
 import importlib  # noqa: E402
 import io  # noqa: E402
 import json  # noqa: E402
-import math  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tarfile  # noqa: E402
@@ -92,8 +91,9 @@ class Code:
     """One version of ``dampc_drake.core``: the working tree's, or a git revision's under another
     package name."""
 
-    def __init__(self, pkg: str, label: str):
+    def __init__(self, pkg: str, label: str, build: str = "factory"):
         self.label = label
+        self.build = build  # how its B4 steps build their problems (``instance``)
         self.ipddp = importlib.import_module(f"{pkg}.solver.ipddp")
         self.ocp = importlib.import_module(f"{pkg}.solver.ocp")
         self.params = importlib.import_module(f"{pkg}.model.params")
@@ -109,27 +109,26 @@ class Code:
         of the B4 step up to round four)."""
         obstacles = (self.ocp.ObstacleConstraint(*SPHERE),) if name == "B4-obs" else ()
         p_ref = np.array(P_REF, float)
+
+        def direct(x):
+            return self.ocp.QuadrotorOcp(x0=x, p_ref=p_ref, N=N, dt=DT, obstacles=obstacles)
+
         if build == "direct":
-            return (lambda x: self.ocp.QuadrotorOcp(x0=x, p_ref=p_ref, N=N, dt=DT, obstacles=obstacles)), None
-        proto = self.ocp.QuadrotorOcp(x0=self.params.hover_state(X0), p_ref=p_ref, N=N, dt=DT, obstacles=obstacles)
+            return direct, None
+        proto = direct(self.params.hover_state(X0))
         fac = self.ocp.QuadrotorOcpFactory(N, DT, proto.params, proto.weights, obstacles)
         p_knots = np.empty((N + 1, 3))
         p_knots[:] = p_ref
-        start_relaxation, clear = self.ocp.start_relaxation, self.ocp.no_start_violation
+        clear = self.ocp.no_start_violation
         columns = self.ocp.obstacle_columns(obstacles) if obstacles else None
 
         def make(x):
-            # the relaxation of a start inside an obstacle's margin, as QuadrotorOcp(recover=True)
-            # computes it from its normalised start (the same problem as "direct"); the usual step,
-            # no violation, by the MPC's one compiled test (core.control.mpc.recovery_profile)
-            relax = None
+            # the usual step (no obstacle violated at the start, the MPC's one compiled test,
+            # core.control.mpc.recovery_profile) from the factory; a start inside a margin by the
+            # constructor, whose relaxation (recover=True) is that of "direct"
             if obstacles and not clear(x, *columns):
-                xn = np.array(x, float)
-                a, b, c, d = xn[3:7].tolist()
-                xn[3:7] /= math.sqrt(a * a + b * b + c * c + d * d)
-                r = start_relaxation(xn, obstacles, N, DT, False)
-                relax = r if r.any() else None
-            return fac.build(x, p_knots, relax=relax)
+                return direct(x)
+            return fac.build(x, p_knots)
 
         return make, (lambda ocp: ocp.release(True))
 
@@ -334,16 +333,13 @@ def main(argv=None) -> int:
     if args.steps < 2 or args.rounds < 1:
         ap.error("--steps must be >= 2 and --rounds >= 1")
     started = _meta.start()
-    codes = [Code("dampc_drake.core", "current")]
+    codes = [Code("dampc_drake.core", "current", args.build)]
     tmp = None
     if args.baseline:
         tmp = tempfile.TemporaryDirectory()
-        codes.insert(0, Code(baseline_package(args.baseline, Path(tmp.name)), f"baseline {args.baseline}"))
-    for c in codes:
-        c.build = args.build
+        codes.insert(0, Code(baseline_package(args.baseline, Path(tmp.name)), f"baseline {args.baseline}", args.build))
     if args.compare_build:  # the working tree's code with both builds: "baseline" direct, "current" factory
-        codes = [Code("dampc_drake.core", "direct build"), Code("dampc_drake.core", "factory build")]
-        codes[0].build, codes[1].build = "direct", "factory"
+        codes = [Code("dampc_drake.core", "direct build", "direct"), Code("dampc_drake.core", "factory build")]
     for c in codes:  # compile / warm (not timed)
         for name in args.instances:
             closed_loop(c, name, 5, True, c.build)

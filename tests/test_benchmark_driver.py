@@ -91,9 +91,8 @@ def test_driver_writes_the_committed_fields(driver, name):
 
 @pytest.mark.parametrize("name", ["B4-obs", "B4-obs-seg"])
 def test_our_mpc_step_solves_the_problem_of_the_direct_build(name):
-    """``ours`` builds each MPC step's problem as the MPC does (``QuadrotorOcpFactory``, with the
-    start relaxation of ``QuadrotorOcp(recover=True)`` when the start is inside a margin, and the
-    kernels handed back after the solve); its plans equal those of a fresh, fully validated
+    """``ours`` builds each MPC step's problem as the MPC does (``QuadrotorOcpFactory``, the
+    kernels handed back after the solve; a start inside a margin by ``QuadrotorOcp(recover=True)``); its plans equal those of a fresh, fully validated
     ``problem.ocp(x)`` per step bit for bit, over the 2 s receding horizon of B4-obs (which starts
     inside the sphere's margin at a few steps)."""
     from dampc_drake.core.model.params import QuadrotorParams
@@ -115,7 +114,7 @@ def test_our_mpc_step_solves_the_problem_of_the_direct_build(name):
         ws = shifted_warm_start(ref.res, problems.MPC_DT, problems.DT, mu_floor=OURS_MU_FLOOR)
         ref.res = ref.mpc_solver.solve(inst.ocp(x), warm=ws)
         assert U.tobytes() == ref.res.U.tobytes()
-        relaxed += peer._relax(x) is not None
+        relaxed += peer._violated(x)
         u = np.clip(U[0], P.u_min, P.u_max)
         for _ in range(problems.MPC_SUBSTEPS):
             x = mdl.step(x, u, problems.MPC_DT / problems.MPC_SUBSTEPS)

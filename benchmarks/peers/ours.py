@@ -4,18 +4,17 @@ barrier floor 1e-4), the settings of ``dampc_drake/core/control/mpc.py``. An MPC
 problem as the MPC does at every tick (``core.solver.ocp.QuadrotorOcpFactory``, made once per
 problem in ``start_mpc``, and the problem's kernels handed back after the solve,
 ``QuadrotorOcp.release(recycle=True)``), as Crocoddyl's step reuses its shooting problem. A start
-inside the sphere's margin gets the relaxation ``QuadrotorOcp(recover=True)`` computes from that
-start alone, so the problem is the one ``problem.ocp(x)`` builds (the closed-loop MPC instead
-anchors its relaxation profile over an episode)."""
+inside the sphere's margin (a few steps of B4-obs) is built by ``problem.ocp(x)`` itself, with the
+relaxation ``QuadrotorOcp(recover=True)`` computes from that start alone (the closed-loop MPC
+instead anchors its relaxation profile over an episode)."""
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 
 from dampc_drake.core.solver.ipddp import IpddpOptions, IpddpSolver
-from dampc_drake.core.solver.ocp import QuadrotorOcpFactory, no_start_violation, obstacle_columns, start_relaxation
+from dampc_drake.core.solver.ocp import QuadrotorOcpFactory, no_start_violation, obstacle_columns
 from dampc_drake.core.solver.warmstart import shifted_warm_start
 
 from ..problems import DT, MPC_DT, PROBLEMS
@@ -50,24 +49,18 @@ class Ours(PeerBase):
         self.factory = QuadrotorOcpFactory(ocp.N, ocp.dt, ocp.params, ocp.weights, ocp.obstacles, ocp.intersample,
                                            ocp.intersample_method)
         self.p_knots = np.ascontiguousarray(ocp.p_ref)
-        self.obstacles, self.intersample = ocp.obstacles, ocp.intersample
+        self.obstacles = ocp.obstacles
         self.columns = obstacle_columns(ocp.obstacles) if ocp.obstacles else None
 
-    def _relax(self, x):
-        """The relaxation of a start inside an obstacle's margin, as ``QuadrotorOcp(recover=True)``
-        computes it from its normalised start (None: none), so the problem is the one
-        ``problem.ocp(x)`` builds."""
-        if not self.obstacles or no_start_violation(x, *self.columns):  # (the MPC's test, core.control.mpc)
-            return None
-        xn = np.array(x, float)
-        a, b, c, d = xn[3:7].tolist()
-        xn[3:7] /= math.sqrt(a * a + b * b + c * c + d * d)
-        r = start_relaxation(xn, self.obstacles, self.factory.N, DT, self.intersample)
-        return r if r.any() else None
+    def _violated(self, x) -> bool:
+        """Whether the start x is inside an obstacle's margin (the MPC's one compiled test,
+        ``core.control.mpc.recovery_profile``)."""
+        return bool(self.obstacles) and not no_start_violation(x, *self.columns)
 
     def solve_warm(self, x) -> Solve:
         ws = shifted_warm_start(self.res, MPC_DT, DT, mu_floor=OURS_MU_FLOOR)
-        ocp = self.factory.build(x, self.p_knots, relax=self._relax(x))
+        # a start inside a margin by the constructor, whose relaxation (recover=True) is the problem's own
+        ocp = self.problem.ocp(x) if self._violated(x) else self.factory.build(x, self.p_knots)
         self.res = self.mpc_solver.solve(ocp, warm=ws)
         ocp.release(True)
         return Solve(self.res.U, self.res.iterations, self.res.status)

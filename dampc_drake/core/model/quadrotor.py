@@ -352,8 +352,13 @@ def _tangent_into(q, E, Ep):
 
 @njit(cache=True, no_cfunc_wrapper=True, fastmath=FASTMATH)
 def _mm(A, B, out):
+    """out = A B, the terms of zero entries of A skipped (each entry summed in order of the inner
+    index); the 13 x 13 by 13 x 16 products of ``linearize`` by ``_mm13x16`` (the same bits)."""
     n, k = A.shape
     p = B.shape[1]
+    if n == 13 and k == 13 and p == 16:
+        _mm13x16(A, B, out)
+        return
     for i in range(n):
         for j in range(p):
             out[i, j] = 0.0
@@ -373,7 +378,8 @@ def _mm13x16(A, B, out):
     written once. ``_mm`` adds the same products in the same order (zero entries of A skipped), but
     keeps the row in memory: the arrays are rows of ``_jac_workspace``, which the compiler cannot
     prove distinct, so it stores and reloads the row at every term. The same bits
-    (``tests/test_model.py``), 0.89-0.90 of ``linearize``'s time (same process, B4's horizon)."""
+    (``tests/test_model.py``); timed alone, 0.89-0.90 of ``linearize``'s time at full speed, about 1.0
+    in the slow phases of the round-five host (the closing note of issue 15)."""
     for i in range(13):
         v0 = v1 = v2 = v3 = v4 = v5 = v6 = v7 = 0.0
         v8 = v9 = v10 = v11 = v12 = v13 = v14 = v15 = 0.0
@@ -456,19 +462,13 @@ def _step_jac_into(x, u, dW, dB, dt, m, g, J, Jinv, Bal, G, xn, A, Bu, Bd, want_
     # stage 1: dk1 = F1 S + [0 | G | D1]
     for s in range(4):
         if s == 0:
-            if ncol == 16:
-                _mm13x16(Fs[s], S, dk)
-            else:
-                _mm(Fs[s], S, dk)
+            _mm(Fs[s], S, dk)
         else:
             c = coef[s - 1]
             for i in range(13):
                 for j in range(ncol):
                     T[i, j] = S[i, j] + c * dk[i, j]
-            if ncol == 16:
-                _mm13x16(Fs[s], T, dk)
-            else:
-                _mm(Fs[s], T, dk)
+            _mm(Fs[s], T, dk)
         for i in range(13):
             for j in range(nu):
                 dk[i, 12 + j] += G[i, j]
