@@ -33,6 +33,14 @@ def flat(d, prefix=""):
         yield prefix, d
 
 
+def _load(path: Path):
+    """The JSON of ``path``; a file that is not JSON is a ValueError naming it."""
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not JSON ({e})") from None
+
+
 def compare(a_root: Path, b_root: Path) -> tuple[int, list]:
     """(number of numeric fields compared, [(relative difference, scenario, field, a, b)] of those
     that differ, largest first). A scenario missing from B is an error."""
@@ -44,8 +52,7 @@ def compare(a_root: Path, b_root: Path) -> tuple[int, list]:
         g = b_root / f.parent.name / "metrics.json"
         if not g.is_file():
             raise FileNotFoundError(f"{g} is missing")
-        A = dict(flat(json.loads(f.read_text())))
-        B = dict(flat(json.loads(g.read_text())))
+        A, B = (dict(flat(_load(h))) for h in (f, g))
         for k, v in A.items():
             w = B.get(k)
             if any(t in k for t in TIMING) or isinstance(v, bool) or not isinstance(v, (int, float)) \
@@ -69,7 +76,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         n, diffs = compare(args.a, args.b)
-    except (FileNotFoundError, json.JSONDecodeError) as e:
+    except (FileNotFoundError, ValueError) as e:
         print(f"compare_results.py: {e}", file=sys.stderr)
         return 2
     print(f"{n} numeric fields compared, {len(diffs)} differ")
